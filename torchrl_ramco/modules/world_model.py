@@ -1,0 +1,450 @@
+"""MC-dropout dynamics model of RAMCO: an MLP on normalised state deltas (paper sec. 4.1-4.3)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from torchrl_ramco.modules.normalizer import Normalizer
+
+Mode = Literal["fresh", "fixed", "mean"]
+_MODES = ("fresh", "fixed", "mean")
+_ACTIVATIONS = {"relu": F.relu, "tanh": torch.tanh, "elu": F.elu, "silu": F.silu}
+# Bernoulli masks are drawn from 16 random bits each, four per int64 draw: about 4x cheaper on
+# CPU than ``torch.rand(...) < keep`` and 2x cheaper than it per call of ``nn.Dropout``.
+# Keep probabilities are therefore rounded to a multiple of 2**-16 (error < 8e-6).
+_BITS = 16
+
+
+class NonFinitePredictionError(RuntimeError):
+    """A prediction from finite inputs contained nan or inf (a diverged or broken model)."""
+
+
+class DropoutWorldModel(nn.Module):
+    """MC-dropout MLP dynamics model ``s' = s + f(s, a)`` on normalised deltas (Eq. 1, 4, 5, 9).
+
+    The network has three dense layers ``in -> hidden_sizes[0] -> hidden_sizes[1] -> out`` and
+    a Bernoulli dropout mask on the *inputs of every layer*, as in the authors' code (keep
+    probability 0.9 on the inputs of all three layers, i.e. also on the normalised
+    ``(s, a)`` features). Dropout is part of the model, active at inference (Eq. 4, Gal and
+    Ghahramani): each mask sample is one plausible dynamics function. It is implemented as
+    explicit mask multiplication with ``F.linear``, so ``.train()``/``.eval()`` change nothing.
+
+    Inputs and outputs are in raw units; the model normalises ``(s, a)`` and de-normalises the
+    predicted delta with the statistics of :attr:`normalizer` (fit them with
+    :meth:`fit_normalizer`). With ``reward_head=True`` one extra output regresses the
+    normalised reward, for envs whose reward is not a function of the observation.
+
+    Three sampling modes, all explicit (``mode=``):
+
+    * ``"fresh"``: new masks for every row at every call, drawn from ``generator``.
+    * ``"fixed"``: the given ``masks`` (from :meth:`sample_masks`), broadcast over the leading
+      dims. The planner samples ``(num_particles,)`` masks once per planning call and lets them
+      broadcast over ``(num_candidates, num_particles)``: every candidate is scored under the
+      same M sampled models (common random numbers) and the draw cost is paid once per call.
+    * ``"mean"``: no dropout (the weight-scaling approximation of the predictive mean).
+
+    Masks use inverted dropout: values ``{0, 1/keep_prob}``, so ``"mean"`` needs no rescaling.
+    The original code did not rescale (and shared one mask across the whole batch); rescaling
+    changes only the parametrisation, not the model class. Weights are Glorot-uniform and
+    biases zero, as in the original (Keras defaults).
+
+    Args:
+        observation_dim: size of ``s``.
+        action_dim: size of ``a``.
+        hidden_sizes: widths of the hidden layers. Defaults to ``(500, 500)``.
+        dropout: drop probability in ``[0, 1)`` on the inputs of every layer, or one per
+            layer. Defaults to ``0.1`` (keep probability 0.9, as the original).
+        activation: one of ``"relu"``, ``"tanh"``, ``"elu"``, ``"silu"``. Defaults to relu.
+        reward_head: also predict the reward (see :meth:`step_with_reward`).
+        dtype: parameter dtype (the original used float64). Defaults to ``torch.float32``.
+        device: parameter device.
+
+    Attributes:
+        check_finite (bool): raise :class:`NonFinitePredictionError` when a prediction is not
+            finite (one reduction per call). Defaults to ``True``.
+
+    Examples:
+        >>> import torch
+        >>> model = DropoutWorldModel(4, 2, hidden_sizes=(32, 32))
+        >>> g = torch.Generator().manual_seed(0)
+        >>> obs, act = torch.randn(7, 3, 4, generator=g), torch.rand(7, 3, 2, generator=g)
+        >>> model(obs, act, generator=g).shape
+        torch.Size([7, 3, 4])
+        >>> masks = model.sample_masks((3,), generator=g)  # one model per particle
+        >>> [tuple(m.shape) for m in masks]
+        [(3, 6), (3, 32), (3, 32)]
+        >>> model(obs, act, mode="fixed", masks=masks).shape  # shared over the 7 candidates
+        torch.Size([7, 3, 4])
+        >>> mean, std = model.predict(obs, act, num_samples=5, generator=g)
+        >>> mean.shape, bool((std > 0).all())
+        (torch.Size([7, 3, 4]), True)
+    """
+
+    def __init__(
+        self,
+        observation_dim: int,
+        action_dim: int,
+        hidden_sizes: Sequence[int] = (500, 500),
+        dropout: float | Sequence[float] = 0.1,
+        activation: Literal["relu", "tanh", "elu", "silu"] = "relu",
+        reward_head: bool = False,
+        dtype: torch.dtype = torch.float32,
+        device: torch.device | str | None = None,
+    ) -> None:
+        super().__init__()
+        if observation_dim < 1 or action_dim < 1:
+            raise ValueError(
+                f"observation_dim and action_dim must be >= 1, got {observation_dim}, {action_dim}"
+            )
+        hidden_sizes = tuple(int(h) for h in hidden_sizes)
+        if any(h < 1 for h in hidden_sizes):
+            raise ValueError(f"hidden_sizes must be positive, got {hidden_sizes}")
+        if activation not in _ACTIVATIONS:
+            raise ValueError(f"activation must be one of {tuple(_ACTIVATIONS)}, got {activation!r}")
+        num_layers = len(hidden_sizes) + 1
+        drops = (
+            (float(dropout),) * num_layers
+            if isinstance(dropout, (int, float))
+            else tuple(float(d) for d in dropout)
+        )
+        if len(drops) != num_layers or any(not 0.0 <= d < 1.0 for d in drops):
+            raise ValueError(
+                f"dropout must be in [0, 1) (one value, or one per layer: {num_layers}), "
+                f"got {dropout}"
+            )
+        self.observation_dim = int(observation_dim)
+        self.action_dim = int(action_dim)
+        self.hidden_sizes = hidden_sizes
+        self.dropout = drops
+        self.activation = activation
+        self.reward_head = bool(reward_head)
+        self.check_finite = True
+        self._act = _ACTIVATIONS[activation]
+        sizes = (self.observation_dim + self.action_dim, *hidden_sizes)
+        out = self.observation_dim + int(self.reward_head)
+        self.layers = nn.ModuleList(
+            nn.Linear(i, o, dtype=dtype, device=device) for i, o in zip(sizes, (*hidden_sizes, out))
+        )
+        for layer in self.layers:
+            nn.init.xavier_uniform_(layer.weight)
+            nn.init.zeros_(layer.bias)
+        self.normalizer = Normalizer(self.observation_dim, self.action_dim, dtype=dtype)
+        self.normalizer.to(device)
+        levels = 2**_BITS
+        self._thresholds = tuple(round((1.0 - d) * levels) for d in drops)
+        self.keep_probs: tuple[float, ...] = tuple(t / levels for t in self._thresholds)
+        """Effective keep probability of each layer's input mask (``1 - dropout``, rounded)."""
+
+    @property
+    def in_features(self) -> tuple[int, ...]:
+        """The feature size of each dropout mask: the input size of each layer."""
+        return tuple(layer.in_features for layer in self.layers)
+
+    @property
+    def dtype(self) -> torch.dtype:
+        """Parameter dtype."""
+        return self.layers[0].weight.dtype
+
+    @property
+    def device(self) -> torch.device:
+        """Parameter device."""
+        return self.layers[0].weight.device
+
+    def fit_normalizer(
+        self,
+        observation: Tensor,
+        action: Tensor,
+        next_observation: Tensor,
+        reward: Tensor | None = None,
+    ) -> None:
+        """Fits :attr:`normalizer` on transitions ``(..., dim)`` (see :meth:`Normalizer.fit`)."""
+        self.normalizer.fit(observation, action, next_observation, reward)
+
+    def sample_masks(
+        self, batch_shape: Sequence[int] | torch.Size, generator: torch.Generator | None = None
+    ) -> tuple[Tensor, ...]:
+        """Samples one dropout mask per layer.
+
+        Args:
+            batch_shape: leading shape of the masks, e.g. ``(num_particles,)``.
+            generator: source of randomness (its device must be the model's).
+
+        Returns:
+            one tensor per layer, shape ``(*batch_shape, in_features[l])``, values in
+            ``{0, 1/keep_probs[l]}``, in the model's dtype. Drawing layer by layer with the same
+            generator consumes it exactly as ``mode="fresh"`` does for that batch shape.
+        """
+        batch_shape = tuple(batch_shape)
+        masks = []
+        for layer, thr, keep in zip(self.layers, self._thresholds, self.keep_probs):
+            shape = (*batch_shape, layer.in_features)
+            if thr == 2**_BITS:
+                masks.append(torch.ones(shape, dtype=self.dtype, device=self.device))
+                continue
+            bits = self._keep_bits(shape, thr, generator)
+            masks.append(torch.where(bits, 1.0 / keep, 0.0).to(self.dtype))
+        return tuple(masks)
+
+    def forward(
+        self,
+        observation: Tensor,
+        action: Tensor,
+        *,
+        mode: Mode = "fresh",
+        masks: Sequence[Tensor] | None = None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
+        """Predicts the next observation (Eq. 1) under one dropout sample per row.
+
+        Args:
+            observation: ``(*batch, observation_dim)`` raw units.
+            action: ``(*batch, action_dim)``; leading dims broadcast with ``observation``.
+            mode: ``"fresh"``, ``"fixed"`` or ``"mean"`` (see the class docstring).
+            masks: for ``mode="fixed"``, one tensor per layer ``(*mask_batch, in_features[l])``
+                broadcastable against ``*batch``.
+            generator: randomness of ``mode="fresh"``.
+
+        Returns:
+            next observation ``(*batch, observation_dim)`` in the model's dtype.
+        """
+        return self._step(observation, action, mode, masks, generator)[0]
+
+    def step_with_reward(
+        self,
+        observation: Tensor,
+        action: Tensor,
+        *,
+        mode: Mode = "fresh",
+        masks: Sequence[Tensor] | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """Like :meth:`forward`, plus the learned reward ``(*batch, 1)`` of the reward head."""
+        if not self.reward_head:
+            raise ValueError("step_with_reward needs a model built with reward_head=True")
+        return self._step(observation, action, mode, masks, generator)
+
+    def predict(
+        self,
+        observation: Tensor,
+        action: Tensor,
+        num_samples: int = 5,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """Mean and std of the next observation over ``num_samples`` fresh dropout samples.
+
+        The samples are one vectorised call with an extra ``K`` dim before the features. The
+        std is the maximum-likelihood one (``correction=0``), so ``K = 1`` gives std 0.
+
+        Returns:
+            ``(mean, std)``, each ``(*batch, observation_dim)``.
+        """
+        samples = self._samples(observation, action, num_samples, None, generator)[0]
+        return samples.mean(-2), samples.std(-2, correction=0)
+
+    def moment_matched_step(
+        self,
+        observation: Tensor,
+        action: Tensor,
+        num_samples: int = 5,
+        *,
+        masks: Sequence[Tensor] | None = None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
+        """One moment-matched step (Eq. 9): K samples, a Gaussian fit, one draw from it.
+
+        Args:
+            observation: ``(*batch, observation_dim)``.
+            action: ``(*batch, action_dim)``.
+            num_samples: K. With ``K = 1`` the step is the single sample (as the original).
+            masks: optional fixed masks broadcastable to ``(*batch, K, in_features[l])`` (the K
+                axis sits just before the feature axis), e.g. ``sample_masks((M, K))`` for
+                ``*batch = (N, M)``; without them the K samples use fresh masks.
+            generator: randomness of the fresh masks and of the Gaussian draw.
+
+        Returns:
+            ``s' ~ N(mean_K, std_K^2)`` per dimension, shape ``(*batch, observation_dim)``.
+        """
+        samples = self._samples(observation, action, num_samples, masks, generator)[0]
+        return self._gaussian_draw(samples, generator)
+
+    # internals -----------------------------------------------------------------------------
+
+    def _samples(
+        self,
+        observation: Tensor,
+        action: Tensor,
+        num_samples: int,
+        masks: Sequence[Tensor] | None,
+        generator: torch.Generator | None,
+    ) -> tuple[Tensor, Tensor | None]:
+        if not isinstance(num_samples, int) or num_samples < 1:
+            raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
+        obs, act = self._broadcast(observation, action)
+        shape = (*obs.shape[:-1], num_samples)
+        obs = obs.unsqueeze(-2).expand(*shape, self.observation_dim)
+        act = act.unsqueeze(-2).expand(*shape, self.action_dim)
+        mode = "fresh" if masks is None else "fixed"
+        return self._step(obs, act, mode, masks, generator)
+
+    @staticmethod
+    def _gaussian_draw(samples: Tensor, generator: torch.Generator | None) -> Tensor:
+        mean = samples.mean(-2)
+        if samples.shape[-2] == 1:
+            return mean
+        std = samples.std(-2, correction=0)
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
+        return mean + std * noise
+
+    def _broadcast(self, observation: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
+        if observation.ndim == 0 or observation.shape[-1] != self.observation_dim:
+            raise ValueError(
+                f"observation must have shape (..., {self.observation_dim}), "
+                f"got {tuple(observation.shape)}"
+            )
+        if action.ndim == 0 or action.shape[-1] != self.action_dim:
+            raise ValueError(
+                f"action must have shape (..., {self.action_dim}), got {tuple(action.shape)}"
+            )
+        if observation.shape[:-1] != action.shape[:-1]:
+            try:
+                lead = torch.broadcast_shapes(observation.shape[:-1], action.shape[:-1])
+            except RuntimeError as err:
+                raise ValueError(
+                    f"observation {tuple(observation.shape)} and action {tuple(action.shape)} "
+                    "have leading dims that do not broadcast"
+                ) from err
+            observation = observation.expand(*lead, self.observation_dim)
+            action = action.expand(*lead, self.action_dim)
+        return observation.to(self.dtype), action.to(self.dtype)
+
+    def _step(
+        self,
+        observation: Tensor,
+        action: Tensor,
+        mode: Mode,
+        masks: Sequence[Tensor] | None,
+        generator: torch.Generator | None,
+    ) -> tuple[Tensor, Tensor | None]:
+        obs, act = self._broadcast(observation, action)
+        out = self.normalized_output(obs, act, mode=mode, masks=masks, generator=generator)
+        norm = self.normalizer
+        next_obs = obs + (out[..., : self.observation_dim] * norm.delta_std + norm.delta_mean)
+        if self.check_finite and not bool(torch.isfinite(next_obs).all()):
+            self._report_non_finite(next_obs, observation, action)
+        if not self.reward_head:
+            return next_obs, None
+        return next_obs, out[..., self.observation_dim :] * norm.reward_std + norm.reward_mean
+
+    def normalized_output(
+        self,
+        observation: Tensor,
+        action: Tensor,
+        *,
+        mode: Mode = "fresh",
+        masks: Sequence[Tensor] | None = None,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
+        """The raw network output: normalised delta (and normalised reward, if any).
+
+        This is what the loss of Eq. 5 compares with the normalised targets. Arguments as in
+        :meth:`forward`; returns ``(*batch, observation_dim + reward_head)``.
+        """
+        if mode not in _MODES:
+            raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
+        obs, act = self._broadcast(observation, action)
+        norm = self.normalizer
+        x = torch.cat(
+            [
+                (obs - norm.observation_mean) / norm.observation_std,
+                (act - norm.action_mean) / norm.action_std,
+            ],
+            dim=-1,
+        )
+        if mode == "fixed":
+            masks = self._check_masks(masks)
+        elif masks is not None:
+            raise ValueError(f"masks are only used with mode='fixed', got mode={mode!r}")
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            weight = layer.weight
+            if mode == "fixed":
+                x = x * masks[i]
+            elif mode == "fresh" and self._thresholds[i] < 2**_BITS:
+                # where() on bits, with 1/keep folded into the weight: no float mask tensor.
+                x = torch.where(self._keep_bits(x.shape, self._thresholds[i], generator), x, 0.0)
+                weight = weight * (1.0 / self.keep_probs[i])
+            x = F.linear(x, weight, layer.bias)
+            if i < last:
+                x = self._act(x)
+        return x
+
+    def _check_masks(self, masks: Sequence[Tensor] | None) -> Sequence[Tensor]:
+        if masks is None:
+            raise ValueError("mode='fixed' needs masks (see sample_masks)")
+        if len(masks) != len(self.layers):
+            raise ValueError(f"masks must hold {len(self.layers)} tensors, got {len(masks)}")
+        for i, (m, f) in enumerate(zip(masks, self.in_features)):
+            if m.ndim == 0 or m.shape[-1] != f:
+                raise ValueError(f"masks[{i}] must have shape (..., {f}), got {tuple(m.shape)}")
+        return masks
+
+    def _keep_bits(
+        self, shape: Sequence[int], threshold: int, generator: torch.Generator | None
+    ) -> Tensor:
+        """Bernoulli(threshold / 2**16) booleans of ``shape``, 16 random bits each."""
+        n = 1
+        for s in shape:
+            n *= int(s)
+        raw = torch.empty((n + 3) // 4, dtype=torch.int64, device=self.device)
+        raw.random_(-(2**63), None, generator=generator)
+        return (raw.view(torch.int16)[:n] < threshold - 2 ** (_BITS - 1)).view(tuple(shape))
+
+    def _report_non_finite(self, prediction: Tensor, observation: Tensor, action: Tensor) -> None:
+        for name, t in (("observation", observation), ("action", action)):
+            if not bool(torch.isfinite(t).all()):
+                raise ValueError(f"{name} contains non-finite values (nan or inf)")
+        bad = ~torch.isfinite(prediction).all(-1)
+        raise NonFinitePredictionError(
+            f"the world model predicted nan/inf for {int(bad.sum())} of {bad.numel()} rows from "
+            "finite inputs (diverged weights or normaliser?); set model.check_finite = False "
+            "to skip this check"
+        )
+
+    # persistence ---------------------------------------------------------------------------
+
+    def config(self) -> dict[str, Any]:
+        """Constructor arguments, enough to rebuild the model before ``load_state_dict``."""
+        return {
+            "observation_dim": self.observation_dim,
+            "action_dim": self.action_dim,
+            "hidden_sizes": self.hidden_sizes,
+            "dropout": self.dropout,
+            "activation": self.activation,
+            "reward_head": self.reward_head,
+            "dtype": self.dtype,
+        }
+
+    def save(self, path: str) -> None:
+        """Saves :meth:`config` and the ``state_dict`` (weights and normaliser) to ``path``."""
+        torch.save({"config": self.config(), "state_dict": self.state_dict()}, path)
+
+    @classmethod
+    def load(cls, path: str, map_location: torch.device | str | None = None) -> DropoutWorldModel:
+        """Rebuilds a model written by :meth:`save`."""
+        data = torch.load(path, map_location=map_location, weights_only=True)
+        model = cls(**data["config"], device=map_location)
+        model.load_state_dict(data["state_dict"])
+        return model
+
+    def extra_repr(self) -> str:
+        """Constructor arguments shown by ``repr``."""
+        return (
+            f"observation_dim={self.observation_dim}, action_dim={self.action_dim}, "
+            f"hidden_sizes={self.hidden_sizes}, dropout={self.dropout}, "
+            f"activation={self.activation!r}, reward_head={self.reward_head}"
+        )
