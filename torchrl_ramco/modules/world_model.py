@@ -243,7 +243,7 @@ class DropoutWorldModel(nn.Module):
         Returns:
             ``(mean, std)``, each ``(*batch, observation_dim)``.
         """
-        samples = self._samples(observation, action, num_samples, None, generator)[0]
+        samples = self.sample_next(observation, action, num_samples, generator=generator)[0]
         return samples.mean(-2), samples.std(-2, correction=0)
 
     def moment_matched_step(
@@ -269,19 +269,32 @@ class DropoutWorldModel(nn.Module):
         Returns:
             ``s' ~ N(mean_K, std_K^2)`` per dimension, shape ``(*batch, observation_dim)``.
         """
-        samples = self._samples(observation, action, num_samples, masks, generator)[0]
-        return self._gaussian_draw(samples, generator)
+        samples = self.sample_next(
+            observation, action, num_samples, masks=masks, generator=generator
+        )[0]
+        return self.moment_match(samples, generator)
 
-    # internals -----------------------------------------------------------------------------
-
-    def _samples(
+    def sample_next(
         self,
         observation: Tensor,
         action: Tensor,
         num_samples: int,
-        masks: Sequence[Tensor] | None,
-        generator: torch.Generator | None,
+        *,
+        masks: Sequence[Tensor] | None = None,
+        generator: torch.Generator | None = None,
     ) -> tuple[Tensor, Tensor | None]:
+        """``K`` dropout samples of the next observation (and reward), in one batched call.
+
+        Args:
+            observation: ``(*batch, observation_dim)``.
+            action: ``(*batch, action_dim)``.
+            num_samples: K.
+            masks: as in :meth:`moment_matched_step`; ``None`` draws fresh masks.
+            generator: randomness of the fresh masks.
+
+        Returns:
+            ``(next_observation (*batch, K, observation_dim), reward (*batch, K, 1) or None)``.
+        """
         if not isinstance(num_samples, int) or num_samples < 1:
             raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
         obs, act = self._broadcast(observation, action)
@@ -292,13 +305,19 @@ class DropoutWorldModel(nn.Module):
         return self._step(obs, act, mode, masks, generator)
 
     @staticmethod
-    def _gaussian_draw(samples: Tensor, generator: torch.Generator | None) -> Tensor:
+    def moment_match(samples: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """One draw from the per-dimension Gaussian fitted to ``samples (..., K, d)`` (Eq. 9).
+
+        Maximum-likelihood std (``correction=0``); ``K = 1`` returns the sample itself.
+        """
         mean = samples.mean(-2)
         if samples.shape[-2] == 1:
             return mean
         std = samples.std(-2, correction=0)
         noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
         return mean + std * noise
+
+    # internals -----------------------------------------------------------------------------
 
     def _broadcast(self, observation: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
         if observation.ndim == 0 or observation.shape[-1] != self.observation_dim:

@@ -1,0 +1,298 @@
+"""Imagined environment on a :class:`DropoutWorldModel` (paper Eq. 1 and 9)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Literal
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor
+from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
+from torchrl.envs import EnvBase
+from torchrl.envs.model_based import ModelBasedEnvBase
+
+from torchrl_ramco.modules.world_model import DropoutWorldModel
+
+RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
+_MODES = ("fixed", "fresh", "mean")
+_DONE_KEYS = ("done", "terminated", "truncated")
+
+
+class DropoutModelEnv(ModelBasedEnvBase):
+    """A batch-unlocked TorchRL env that steps a :class:`DropoutWorldModel` (Eq. 1, 9).
+
+    Each row of the input tensordict is one imagined particle. Rewards come from a known
+    ``reward_fn(observation, action, next_observation) -> (..., 1)`` (the real env's
+    ``reward_fn``) or, with ``reward_fn=None``, from the model's learned reward head.
+
+    Sampling (``mode``):
+
+    * ``"fixed"`` (default): each row carries its own dropout masks in the tensordict under
+      :attr:`mask_keys` (``("dropout_masks", "layer_<l>")``, shape ``(*batch, f_l)``, or
+      ``(*batch, num_samples, f_l)`` when ``num_samples > 1``), like TorchRL's
+      ``ConsistentDropoutModule``. They are declared in the state spec, so ``env.rollout``
+      carries them from step to step: one sampled dynamics model per particle for the whole
+      horizon. :meth:`reset` keeps masks found in its input (a planner plants per-particle
+      masks expanded over candidates: common random numbers) and samples missing ones with
+      ``generator``; a step that finds none (e.g. TorchRL's planners roll out without a
+      reset) samples them and writes them into the input tensordict, which ``step`` updates in
+      place anyway.
+    * ``"fresh"``: new masks per row per step; ``"mean"``: no dropout.
+
+    With ``num_samples = K > 1`` every step is the moment-matched step of Eq. 9 (K samples,
+    a Gaussian fit, one draw); a learned reward is then the mean of the K sampled rewards.
+
+    The model env never terminates or truncates: ``done`` is always ``False`` and
+    :meth:`any_done`/:meth:`maybe_reset` are no-ops (as ``DreamerEnv``), so a planner's
+    ``env.rollout`` never resets mid-horizon. :meth:`reset` needs an ``"observation"`` in its
+    input: imagination starts from a real state.
+
+    Args:
+        world_model: the dynamics model.
+        action_spec: unbatched action spec, e.g. ``Bounded(-1, 1, (action_dim,))``.
+        observation_spec: unbatched spec of ``"observation"`` (a leaf, or a ``Composite``
+            holding it).
+        reward_fn: known reward function, or ``None`` for the model's reward head.
+        mode: ``"fixed"``, ``"fresh"`` or ``"mean"``.
+        num_samples: dropout samples K per step (Eq. 9); ``1`` disables moment matching.
+        generator: randomness of masks and moment-matched draws.
+        device: device of the env (defaults to the model's).
+        batch_size: env batch size; ``()`` (the default) accepts any tensordict batch shape.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded, Unbounded
+        >>> model = DropoutWorldModel(3, 2, hidden_sizes=(16, 16))
+        >>> env = DropoutModelEnv(
+        ...     model,
+        ...     action_spec=Bounded(-1, 1, (2,)),
+        ...     observation_spec=Unbounded((3,)),
+        ...     reward_fn=lambda s, a, s2: -s2.pow(2).sum(-1, keepdim=True),
+        ...     generator=torch.Generator().manual_seed(0),
+        ... )
+        >>> td = env.reset(TensorDict(observation=torch.zeros(5, 3), batch_size=[5]))
+        >>> roll = env.rollout(4, auto_reset=False, tensordict=td)
+        >>> roll["next", "reward"].shape, roll[env.mask_keys[1]].shape
+        (torch.Size([5, 4, 1]), torch.Size([5, 4, 16]))
+        >>> bool((roll[env.mask_keys[1]] == roll[env.mask_keys[1]][:, :1]).all())  # fixed
+        True
+    """
+
+    def __init__(
+        self,
+        world_model: DropoutWorldModel,
+        *,
+        action_spec: TensorSpec,
+        observation_spec: TensorSpec,
+        reward_fn: RewardFn | None = None,
+        mode: Literal["fixed", "fresh", "mean"] = "fixed",
+        num_samples: int = 1,
+        generator: torch.Generator | None = None,
+        device: torch.device | str | None = None,
+        batch_size: Sequence[int] | torch.Size = (),
+    ) -> None:
+        if not isinstance(world_model, DropoutWorldModel):
+            raise ValueError(
+                f"world_model must be a DropoutWorldModel, got {type(world_model).__name__}"
+            )
+        if mode not in _MODES:
+            raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
+        if not isinstance(num_samples, int) or num_samples < 1:
+            raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
+        if mode == "mean" and num_samples > 1:
+            raise ValueError("mode='mean' is deterministic: num_samples must be 1")
+        if reward_fn is None and not world_model.reward_head:
+            raise ValueError(
+                "reward_fn is None and the world model has no reward head "
+                "(build it with reward_head=True or pass the env's reward_fn)"
+            )
+        device = torch.device(device) if device is not None else world_model.device
+        super().__init__(
+            world_model, device=device, batch_size=torch.Size(batch_size),
+            allow_done_after_reset=True,
+        )  # fmt: skip
+        self.reward_fn = reward_fn
+        self.mode = mode
+        self.num_samples = num_samples
+        self.generator = generator
+        batch = self.batch_size
+        if isinstance(observation_spec, Composite):
+            observation_spec = observation_spec["observation"]
+        obs_dim, act_dim = world_model.observation_dim, world_model.action_dim
+        if observation_spec.shape[-1:] != (obs_dim,):
+            raise ValueError(
+                f"observation_spec must have shape ({obs_dim},), "
+                f"got {tuple(observation_spec.shape)}"
+            )
+        if action_spec.shape[-1:] != (act_dim,):
+            raise ValueError(
+                f"action_spec must have shape ({act_dim},), got {tuple(action_spec.shape)}"
+            )
+        obs_spec = observation_spec.clone().to(device).expand(*batch, obs_dim)
+        self.observation_spec = Composite(observation=obs_spec, shape=batch, device=device)
+        self.action_spec = action_spec.clone().to(device).expand(*batch, act_dim)
+        self.reward_spec = Unbounded((*batch, 1), dtype=obs_spec.dtype, device=device)
+        self.full_done_spec = Composite(
+            {k: Categorical(2, (*batch, 1), dtype=torch.bool, device=device) for k in _DONE_KEYS},
+            shape=batch,
+            device=device,
+        )
+        self.mask_keys: tuple[tuple[str, str], ...] = ()
+        """Tensordict keys of the per-row dropout masks (``mode="fixed"`` only)."""
+        state = Composite(shape=batch, device=device)
+        if mode == "fixed":
+            self.mask_keys = tuple(
+                ("dropout_masks", f"layer_{i}") for i in range(len(world_model.in_features))
+            )
+            k_dims = (num_samples,) if num_samples > 1 else ()
+            masks = Composite(
+                {
+                    key[1]: Unbounded((*batch, *k_dims, f), dtype=world_model.dtype, device=device)
+                    for key, f in zip(self.mask_keys, world_model.in_features)
+                },
+                shape=batch,
+                device=device,
+            )
+            state["dropout_masks"] = masks
+        self.state_spec = state
+
+    @classmethod
+    def from_env(
+        cls,
+        env: EnvBase,
+        world_model: DropoutWorldModel,
+        reward_fn: RewardFn | None = None,
+        **kwargs,
+    ) -> DropoutModelEnv:
+        """Builds the model env with the (unbatched) specs of a real env.
+
+        Uses ``env.reward_fn`` when ``reward_fn`` is ``None`` and the env can compute its
+        reward from observations (its ``reward_fn`` does not raise ``NotImplementedError``);
+        otherwise the model's reward head. ``kwargs`` go to the constructor.
+        """
+        index = (0,) * len(env.batch_size)
+        action_spec = env.full_action_spec[env.action_key]
+        observation_spec = env.observation_spec["observation"]
+        if index:
+            action_spec, observation_spec = action_spec[index], observation_spec[index]
+        if reward_fn is None and callable(getattr(env, "reward_fn", None)):
+            probe = observation_spec.zero().to(world_model.dtype)
+            try:
+                env.reward_fn(probe, action_spec.zero().to(world_model.dtype), probe)
+                reward_fn = env.reward_fn
+            except NotImplementedError as err:
+                if not world_model.reward_head:
+                    raise ValueError(
+                        f"{type(env).__name__}.reward_fn is unavailable ({err}) and the world "
+                        "model has no reward head (build it with reward_head=True)"
+                    ) from err
+        return cls(
+            world_model,
+            action_spec=action_spec,
+            observation_spec=observation_spec,
+            reward_fn=reward_fn,
+            **kwargs,
+        )
+
+    # imagination never ends -------------------------------------------------------------
+
+    def any_done(self, tensordict: TensorDictBase) -> bool:
+        """Always ``False``: imagined rollouts never terminate (no reset mid-horizon)."""
+        return False
+
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """No-op: imagined rollouts need no partial resets."""
+        return tensordict
+
+    # reset / step -------------------------------------------------------------------------
+
+    def _mask_batch(self, batch_shape: torch.Size) -> tuple[int, ...]:
+        k = (self.num_samples,) if self.num_samples > 1 else ()
+        return (*batch_shape, *k)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        if tensordict is None or "observation" not in tensordict.keys():
+            raise ValueError(
+                "DropoutModelEnv.reset needs a tensordict with an 'observation' entry: "
+                "imagined rollouts start from a real state"
+            )
+        batch_shape = tensordict.batch_size
+        obs = tensordict.get("observation")
+        out = TensorDict(
+            {"observation": obs.to(self.observation_spec["observation"].dtype)},
+            batch_size=batch_shape,
+            device=self.device,
+        )
+        out.update(self._done_td(batch_shape))
+        if self.mask_keys:
+            out.update(self._masks_td(tensordict))
+        return out
+
+    def _masks_td(self, tensordict: TensorDictBase) -> TensorDictBase:
+        present = [key in tensordict.keys(True) for key in self.mask_keys]
+        if all(present):
+            return tensordict.select(*self.mask_keys)
+        if any(present):
+            raise ValueError(
+                f"tensordict holds only some of the dropout masks {self.mask_keys}: "
+                "give all or none"
+            )
+        masks = self.world_model.sample_masks(
+            self._mask_batch(tensordict.batch_size), generator=self.generator
+        )
+        return TensorDict(dict(zip(self.mask_keys, masks)), batch_size=tensordict.batch_size)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs = tensordict.get("observation")
+        action = tensordict.get("action")
+        model = self.world_model
+        batch_shape = tensordict.batch_size
+        if "done" not in tensordict.keys():
+            # First step without a reset (TorchRL's planners roll out from the real td): fill
+            # what a reset would have, in the input that ``step`` updates in place anyway, so
+            # that every step of the rollout has the same keys and step_mdp carries the masks.
+            tensordict.update(self._done_td(batch_shape))
+        masks = None
+        if self.mask_keys:
+            if self.mask_keys[0] not in tensordict.keys(True):
+                tensordict.update(self._masks_td(tensordict))
+            masks = tuple(tensordict.get(key) for key in self.mask_keys)
+        head = self.reward_fn is None
+        if self.num_samples > 1:
+            samples, rewards = model.sample_next(
+                obs, action, self.num_samples, masks=masks, generator=self.generator
+            )
+            next_obs = model.moment_match(samples, self.generator)
+            reward = rewards.mean(-2) if head else None
+        elif head:
+            next_obs, reward = model.step_with_reward(
+                obs, action, mode=self.mode, masks=masks, generator=self.generator
+            )
+        else:
+            next_obs = model(obs, action, mode=self.mode, masks=masks, generator=self.generator)
+        next_obs = next_obs.to(self.observation_spec["observation"].dtype)
+        if not head:
+            reward = self.reward_fn(obs, action, next_obs)
+        out = TensorDict(
+            {
+                "observation": next_obs,
+                "reward": reward.to(self.reward_spec.dtype).expand(*batch_shape, 1),
+            },
+            batch_size=batch_shape,
+            device=self.device,
+        )
+        return out.update(self._done_td(batch_shape))
+
+    def _done_td(self, batch_shape: torch.Size) -> TensorDictBase:
+        false = torch.zeros((*batch_shape, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(dict.fromkeys(_DONE_KEYS, false), batch_size=batch_shape)
+
+    def _set_seed(self, seed: int | None) -> None:
+        """Seeds :attr:`generator` (creating one if needed); the global RNG is left alone."""
+        if seed is None:
+            return
+        if self.generator is None:
+            self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(int(seed))
