@@ -1,0 +1,288 @@
+"""Eidos: an MDP/POMDP made of random, never-trained neural networks (paper sec. 5.2, Fig. 4)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from torchrl_ramco.envs._eidos_world import EidosWorld
+
+
+def _check_dim(name: str, value: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return value
+
+
+def _snr_factor(name: str, snr_db: float | None) -> float | None:
+    """``10^(-SNR/20)``: noise std per unit of signal RMS, or ``None`` for no noise."""
+    if snr_db is None:
+        return None
+    if isinstance(snr_db, bool) or not isinstance(snr_db, int | float) or not math.isfinite(snr_db):
+        raise ValueError(f"{name} must be a finite number of dB or None, got {snr_db!r}")
+    return 10.0 ** (-float(snr_db) / 20.0)
+
+
+def _check_device(device: torch.device | str | None) -> torch.device:
+    if device is None:
+        return torch.device("cpu")
+    try:
+        device = torch.device(device)
+        torch.empty(0, device=device)
+    except (RuntimeError, TypeError, AssertionError) as err:
+        raise ValueError(f"device {device!r} is not usable here: {err}") from err
+    return device
+
+
+def _check_batch_size(batch_size: Sequence[int] | torch.Size | int) -> torch.Size:
+    if isinstance(batch_size, int):
+        batch_size = (batch_size,)
+    try:
+        sizes = tuple(int(b) for b in batch_size)
+    except TypeError as err:
+        raise ValueError(f"batch_size must be a sequence of ints, got {batch_size!r}") from err
+    if any(b < 0 for b in sizes):
+        raise ValueError(f"batch_size must not be negative, got {batch_size!r}")
+    return torch.Size(sizes)
+
+
+class EidosEnv(EnvBase):
+    """Eidos, a pseudo-environment of two random neural networks (Yu & Rosendo 2021, sec. 5.2).
+
+    A seeded random dynamics network ``s' = f(s, a)`` (MLP[hidden tanh, hidden tanh, linear] on
+    ``concat(s, a)``, next state directly) and reward network ``r(s, a)`` (MLP[hidden tanh,
+    1 tanh], so ``r`` is in (-1, 1)), Glorot-uniform weights, zero biases, never trained (Fig. 4).
+    ``s0 = clip(N(0, I), -1, 1)``; actions in ``[-1, 1]^action_dim``; episodes are truncated after
+    ``max_steps`` steps and never terminate.
+
+    The observation is ``observation_dim`` state dims drawn at random without repetition from the
+    world's generator (a random permutation of all dims when ``observation_dim`` is ``None``, as in
+    the original code; a POMDP when smaller). Additive white Gaussian noise of std
+    ``RMS(signal) / 10^(SNR/20)``, the RMS taken per vector, is optional on the state (process
+    noise, added to ``f(s, a)`` and fed back), the observation and the reward (``RMS = |r|``).
+    The default puts 60 dB on the *observation*, as the original code did; the paper's text
+    (sec. 5.2) says state noise at 60 dB: ``state_snr_db=60.0, observation_snr_db=None``.
+
+    The world is drawn on CPU in float64 from ``world_seed`` and cast to float32 before moving to
+    ``device``: the same seed is the same world on every machine and device. The episode RNG
+    (initial states and noise) is a separate ``torch.Generator`` on ``device``, seeded by
+    :meth:`set_seed` (until then from one draw of torch's global RNG). The hidden state and the
+    per-episode step counts live in the env (see :attr:`true_state`), not in the tensordict.
+
+    Keys: ``"observation"`` ``(*batch, observation_dim)`` float32, ``"action"``
+    ``Bounded(-1, 1, (*batch, action_dim))``, ``("next", "reward")`` ``(*batch, 1)``,
+    ``"done"``/``"terminated"``/``"truncated"`` ``(*batch, 1)`` bool. ``batch_size=(B,)`` steps B
+    independent episodes of the same world in one batched forward; ``"_reset"`` masks reset a
+    subset of them.
+
+    Args:
+        state_dim: ``d_s``, state dimensions.
+        action_dim: ``d_a``, action dimensions (10 in the paper).
+        observation_dim: ``d_o <= d_s``; ``None`` observes every state dim.
+        hidden_dim: width of the hidden layers of both networks.
+        state_snr_db: SNR_s of the process noise, or ``None``.
+        observation_snr_db: SNR_o of the observation noise, or ``None``.
+        reward_snr_db: SNR_r of the reward noise, or ``None``.
+        max_steps: episode length; ``truncated`` is set at this step.
+        world_seed: seed of the random networks and of the observed subset.
+        batch_size: leading batch shape, e.g. ``(256,)``.
+        device: torch device of the env, default CPU.
+
+    Raises:
+        ValueError: naming the argument for dims or ``max_steps`` < 1, ``observation_dim >
+            state_dim``, negative batch sizes, an unusable device or a non-finite SNR.
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = EidosEnv(state_dim=6, action_dim=2, hidden_dim=16, batch_size=(4,))
+        >>> check_env_specs(env, seed=0)
+        >>> _ = env.set_seed(0)
+        >>> rollout = env.rollout(100)
+        >>> rollout.shape, rollout["next", "observation"].shape
+        (torch.Size([4, 100]), torch.Size([4, 100, 6]))
+        >>> done = rollout["next", "done"].squeeze(-1)
+        >>> done[:, -1].all().item(), done[:, :-1].any().item()
+        (True, False)
+        >>> exact = EidosEnv(state_dim=6, action_dim=2, hidden_dim=16, observation_snr_db=None)
+        >>> td = exact.rollout(3)
+        >>> r = exact.reward_fn(td["observation"], td["action"], td["next", "observation"])
+        >>> torch.allclose(r, td["next", "reward"], atol=1e-6)
+        True
+    """
+
+    def __init__(
+        self,
+        state_dim: int = 10,
+        action_dim: int = 10,
+        observation_dim: int | None = None,
+        hidden_dim: int = 512,
+        state_snr_db: float | None = None,
+        observation_snr_db: float | None = 60.0,
+        reward_snr_db: float | None = None,
+        max_steps: int = 100,
+        world_seed: int = 0,
+        batch_size: Sequence[int] | torch.Size = (),
+        device: torch.device | str | None = None,
+    ) -> None:
+        _check_dim("state_dim", state_dim)
+        _check_dim("action_dim", action_dim)
+        _check_dim("hidden_dim", hidden_dim)
+        _check_dim("max_steps", max_steps)
+        if observation_dim is None:
+            observation_dim = state_dim
+        _check_dim("observation_dim", observation_dim)
+        if observation_dim > state_dim:
+            raise ValueError(
+                f"observation_dim ({observation_dim}) must not exceed state_dim ({state_dim})"
+            )
+        if isinstance(world_seed, bool) or not isinstance(world_seed, int):
+            raise ValueError(f"world_seed must be an int, got {world_seed!r}")
+        self._state_noise = _snr_factor("state_snr_db", state_snr_db)
+        self._obs_noise = _snr_factor("observation_snr_db", observation_snr_db)
+        self._reward_noise = _snr_factor("reward_snr_db", reward_snr_db)
+        batch_size = _check_batch_size(batch_size)
+        device = _check_device(device)
+        super().__init__(device=device, batch_size=batch_size)
+
+        self.state_dim, self.action_dim = state_dim, action_dim
+        self.observation_dim, self.hidden_dim = observation_dim, hidden_dim
+        self.max_steps, self.world_seed = max_steps, world_seed
+        self.state_snr_db, self.observation_snr_db = state_snr_db, observation_snr_db
+        self.reward_snr_db = reward_snr_db
+        self.world = EidosWorld(state_dim, action_dim, observation_dim, hidden_dim, world_seed).to(
+            self.device
+        )
+
+        f32, bs = torch.float32, tuple(batch_size)
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=(*bs, observation_dim), dtype=f32, device=self.device),
+            shape=batch_size,
+        )
+        self.action_spec = Bounded(
+            -1.0, 1.0, shape=(*bs, action_dim), dtype=f32, device=self.device
+        )
+        self.reward_spec = Unbounded(shape=(*bs, 1), dtype=f32, device=self.device)
+        flag = Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=self.device)
+        self.done_spec = Composite(
+            done=flag.clone(), terminated=flag.clone(), truncated=flag, shape=batch_size
+        )
+
+        self._true_state = torch.zeros(*bs, state_dim, device=self.device)
+        self._step_count = torch.zeros(*bs, 1, dtype=torch.long, device=self.device)
+        self._generator = torch.Generator(device=self.device)
+        # Reads (does not seed) the global RNG, so torch.manual_seed alone makes runs repeatable.
+        self._generator.manual_seed(int(torch.randint(0, 2**62, ()).item()))
+
+    @property
+    def true_state(self) -> Tensor:
+        """A copy of the hidden MDP state ``(*batch, state_dim)`` behind the observation."""
+        return self._true_state.clone()
+
+    def _noisy(self, signal: Tensor, factor: float | None) -> Tensor:
+        if factor is None:
+            return signal
+        rms = signal.pow(2).mean(-1, keepdim=True).sqrt_()
+        noise = torch.randn(
+            signal.shape, generator=self._generator, device=signal.device, dtype=signal.dtype
+        )
+        return noise.mul_(rms.mul_(factor)).add_(signal)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        state = self._true_state
+        next_state, reward = self.world.step(state, tensordict.get("action"))
+        next_state = self._noisy(next_state, self._state_noise)
+        reward = self._noisy(reward, self._reward_noise)
+        count = self._step_count + 1
+        stepped = tensordict.get("_step", None)
+        if stepped is not None:
+            stepped = stepped.reshape(*self.batch_size, 1)
+            next_state = torch.where(stepped, next_state, state)
+            count = torch.where(stepped, count, self._step_count)
+        self._true_state, self._step_count = next_state, count
+        truncated = count >= self.max_steps
+        return TensorDict(
+            {
+                "observation": self._noisy(self.world.observe(next_state), self._obs_noise),
+                "reward": reward,
+                "done": truncated,
+                "terminated": torch.zeros_like(truncated),
+                "truncated": truncated.clone(),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        shape = (*self.batch_size, self.state_dim)
+        s0 = torch.randn(shape, generator=self._generator, device=self.device).clamp_(-1.0, 1.0)
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is None:
+            self._true_state = s0
+            self._step_count = torch.zeros_like(self._step_count)
+        else:
+            reset = reset.reshape(*self.batch_size, 1)
+            self._true_state = torch.where(reset, s0, self._true_state)
+            self._step_count = torch.where(reset, 0, self._step_count)
+        truncated = self._step_count >= self.max_steps
+        return TensorDict(
+            {
+                "observation": self._noisy(self.world.observe(self._true_state), self._obs_noise),
+                "done": truncated,
+                "terminated": torch.zeros_like(truncated),
+                "truncated": truncated.clone(),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            self._generator.seed()
+        else:
+            self._generator.manual_seed(int(seed) % 2**63)
+
+    def to(self, device: torch.device | str) -> EidosEnv:
+        """Moves the env, its world and its hidden state; reseeds the episode RNG from itself."""
+        device = _check_device(device)
+        seed = int(torch.randint(0, 2**62, (), generator=self._generator, device=self.device))
+        super().to(device)
+        self.world.to(self.device)
+        self._true_state = self._true_state.to(self.device)
+        self._step_count = self._step_count.to(self.device)
+        self._generator = torch.Generator(device=self.device)
+        self._generator.manual_seed(seed)
+        return self
+
+    def reward_fn(self, observation: Tensor, action: Tensor, next_observation: Tensor) -> Tensor:
+        """Reward ``r(s, a)`` computed from an observation, batched over any leading dims.
+
+        Undoes the observation permutation and evaluates the true reward network (the original
+        planner fed the permuted observation to it). Exact when the observation is noise-free;
+        under observation noise it is the reward of the observed (noisy) state.
+
+        Args:
+            observation: ``(..., observation_dim)``.
+            action: ``(..., action_dim)``.
+            next_observation: ``(..., observation_dim)``; unused (Eidos rewards ``(s, a)``).
+
+        Returns:
+            ``(..., 1)``, differentiable in ``observation`` and ``action``.
+
+        Raises:
+            NotImplementedError: for a POMDP (``observation_dim < state_dim``), where the reward
+                depends on unobserved state dims, and under reward noise, where it is random.
+        """
+        if self._reward_noise is not None:
+            raise NotImplementedError(
+                f"reward_snr_db={self.reward_snr_db}: the reward is noisy, not a function of "
+                "(observation, action, next_observation)"
+            )
+        del next_observation
+        state = self.world.unobserve(observation)
+        return self.world.reward(state, action.to(state.dtype))
