@@ -1,0 +1,224 @@
+"""Imagined rollouts for :class:`~torchrl_ramco.modules.planners.cvar.CVaRPlanner`.
+
+Two ways to turn candidate action sequences into particle returns ``V_{t,m}`` (paper sec. 4.3):
+
+* :func:`generic_returns` -- any batch-unlocked TorchRL env, through ``env.rollout`` on a
+  tensordict expanded to ``(b, num_candidates, num_particles)``, with rewards after the first
+  ``done`` masked exactly as TorchRL's own planners do (``_mask_post_done_reward``).
+* :func:`fast_returns` -- a :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv`: plain
+  tensors, one batched world-model forward per imagined step, per-particle dropout masks fixed
+  for the whole call (common random numbers across candidates).
+
+Both see the same masks and the same actions, so on a ``DropoutModelEnv`` they agree to
+floating-point accuracy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import Tensor
+from torchrl.envs import EnvBase
+from torchrl.modules.planners.common import _mask_post_done_reward, _planning_done_keys
+
+
+class _ReplayActions:
+    """Policy that writes step ``t`` of precomputed actions ``(b, N, H, A)`` over particles."""
+
+    def __init__(self, actions: Tensor, action_key: NestedKey, num_particles: int) -> None:
+        self.actions = actions
+        self.action_key = action_key
+        self.num_particles = num_particles
+        self.step = 0
+
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.step >= self.actions.shape[-2]:
+            raise ValueError("the precomputed action sequence is shorter than the rollout")
+        a = self.actions[..., self.step, :].unsqueeze(-2)
+        shape = (*a.shape[:-2], self.num_particles, a.shape[-1])
+        tensordict.set(self.action_key, a.expand(shape))
+        self.step += 1
+        return tensordict
+
+
+def discount_weights(horizon: int, discount: float, like: Tensor) -> Tensor:
+    """``discount ** t`` for ``t = 0..H-1``, shape ``(H,)``, on ``like``'s dtype and device."""
+    t = torch.arange(horizon, dtype=like.dtype, device=like.device)
+    return torch.as_tensor(discount, dtype=like.dtype, device=like.device) ** t
+
+
+def generic_returns(
+    env: EnvBase,
+    base: TensorDictBase,
+    actions: Tensor,
+    weights: Tensor,
+    reward_key: NestedKey,
+) -> Tensor:
+    """Discounted particle returns through ``env.rollout``.
+
+    Args:
+        env: a batch-unlocked env.
+        base: start tensordict of batch size ``(b, N, M)`` (cloned, never modified).
+        actions: ``(b, N, H, A)`` in env units.
+        weights: discount weights ``(H,)``.
+        reward_key: reward entry of the rollout, e.g. ``("next", "reward")``.
+
+    Returns:
+        returns ``(b, N, M)``: ``sum_t weights[t] * r_t`` with rewards after the first ``done``
+        set to zero (the reward of the ``done`` step itself is kept).
+    """
+    horizon = actions.shape[-2]
+    policy = _ReplayActions(actions, env.action_key, base.shape[-1])
+    rollout = env.rollout(
+        max_steps=horizon,
+        policy=policy,
+        auto_reset=False,
+        tensordict=base.clone(),
+        break_when_any_done=False,
+    )
+    if rollout.shape[-1] != horizon:
+        raise RuntimeError(
+            f"env.rollout returned {rollout.shape[-1]} steps instead of planning_horizon="
+            f"{horizon}; the env must not stop imagined rollouts early"
+        )
+    reward = _mask_post_done_reward(
+        rollout, reward_key=reward_key, done_key=_planning_done_keys(env), time_dim=base.ndim
+    )
+    reward = reward.reshape(*rollout.shape, -1).sum(-1)
+    return (reward * weights).sum(-1)
+
+
+def fast_returns(
+    env: EnvBase,
+    observation: Tensor,
+    actions: Tensor,
+    masks: Sequence[Tensor] | None,
+    weights: Tensor,
+    num_particles: int,
+) -> Tensor:
+    """Discounted particle returns through a ``DropoutModelEnv``'s world model (pure tensors).
+
+    Mirrors ``DropoutModelEnv._step`` operation for operation (same mode, ``num_samples``,
+    reward source and generator use), without building a tensordict per step.
+
+    Args:
+        env: a ``DropoutModelEnv``.
+        observation: ``(b, obs_dim)``, the current real state of every problem.
+        actions: ``(b, N, H, A)`` in env units.
+        masks: for ``env.mode == "fixed"`` one tensor per dropout layer, ``(b, 1, M, f)``
+            (``env.num_samples == 1``) or ``(b, 1, M, K, f)``, broadcast over the ``N``
+            candidates; else ``None``.
+        weights: discount weights ``(H,)``.
+        num_particles: ``M``.
+
+    Returns:
+        returns ``(b, N, M)``.
+    """
+    model, gen, k = env.world_model, env.generator, env.num_samples
+    mode, head = env.mode, env.reward_fn is None
+    obs_dtype = env.observation_spec["observation"].dtype
+    b, n, horizon, a_dim = actions.shape
+    m = num_particles
+    obs = observation[:, None, None, :].expand(b, n, m, observation.shape[-1])
+    returns = actions.new_zeros(b, n, m)
+    reward = None
+    for t in range(horizon):
+        act = actions[:, :, None, t, :].expand(b, n, m, a_dim)
+        if k > 1:
+            samples, rewards = model.sample_next(obs, act, k, masks=masks, generator=gen)
+            next_obs = model.moment_match(samples, gen)
+            reward = rewards.mean(-2) if head else None
+        elif head:
+            next_obs, reward = model.step_with_reward(
+                obs, act, mode=mode, masks=masks, generator=gen
+            )
+        else:
+            next_obs = model(obs, act, mode=mode, masks=masks, generator=gen)
+        next_obs = next_obs.to(obs_dtype)
+        if not head:
+            reward = env.reward_fn(obs, act, next_obs)
+        returns = returns + weights[t] * reward.squeeze(-1).to(returns.dtype)
+        obs = next_obs
+    return returns
+
+
+def policy_action(policy: Callable, observation: Tensor, action_key: NestedKey) -> Tensor:
+    """Apply a warm-start policy to ``observation (b, obs_dim)``, returning ``(b, A)``.
+
+    The policy is a TensorDictModule (``"observation"`` -> ``action_key``) or a plain callable
+    ``Tensor -> Tensor``.
+    """
+    if isinstance(policy, TensorDictModuleBase):
+        td = TensorDict({"observation": observation}, batch_size=observation.shape[:-1])
+        return policy(td).get(action_key)
+    return policy(observation)
+
+
+def model_warm_start(
+    world_model: torch.nn.Module,
+    policy: Callable,
+    observation: Tensor,
+    horizon: int,
+    num_samples: int,
+    advance_state: bool,
+    action_key: NestedKey,
+    generator: torch.Generator | None,
+) -> Tensor:
+    """Eq. 12 on a ``DropoutWorldModel``: ``a_i = pi(E(s_i))`` with ``E(s_i)`` from Eq. 9.
+
+    Args:
+        world_model: a ``DropoutWorldModel``.
+        policy: the warm-start policy.
+        observation: ``(b, obs_dim)``.
+        horizon: ``H``.
+        num_samples: ``K`` of the moment-matched step (the original used 5).
+        advance_state: ``False`` reproduces the original code, which repeats ``pi(s_t)``.
+        action_key: action entry written by a TensorDictModule policy.
+        generator: generator for the fresh dropout masks of the moment-matched steps.
+
+    Returns:
+        actions ``(b, H, A)`` in env units.
+    """
+    obs, out = observation, []
+    for t in range(horizon):
+        a = policy_action(policy, obs, action_key)
+        out.append(a)
+        if not advance_state:
+            return torch.stack([a] * horizon, dim=-2)
+        if t < horizon - 1:
+            obs = world_model.moment_matched_step(obs, a, num_samples, generator=generator)
+            obs = obs.to(observation.dtype)
+    return torch.stack(out, dim=-2)
+
+
+def env_warm_start(
+    env: EnvBase,
+    policy: Callable,
+    tensordict: TensorDictBase,
+    horizon: int,
+    advance_state: bool,
+    action_key: NestedKey,
+) -> Tensor:
+    """Eq. 12 on a generic env: roll the policy through ``env.rollout`` from ``tensordict``.
+
+    Returns:
+        actions ``(b, H, A)`` in env units (``b`` = ``tensordict.shape[0]``).
+    """
+    if not advance_state:
+        a = policy_action(policy, tensordict.get("observation"), action_key)
+        return torch.stack([a] * horizon, dim=-2)
+
+    def _policy(td: TensorDictBase) -> TensorDictBase:
+        return td.set(env.action_key, policy_action(policy, td.get("observation"), action_key))
+
+    rollout = env.rollout(
+        max_steps=horizon,
+        policy=_policy,
+        auto_reset=False,
+        tensordict=tensordict.clone(),
+        break_when_any_done=False,
+    )
+    return rollout.get(env.action_key)

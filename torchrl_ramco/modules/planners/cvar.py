@@ -1,0 +1,396 @@
+"""Risk-aware model-predictive control: ``CVaRPlanner`` (RAMCO, Yu & Rosendo 2021, sec. 4.3-4.5).
+
+For every real state the planner searches action sequences ``A_t = (a_t, ..., a_{t+H-1})`` with a
+batched black-box optimiser (CMA-ES, Eq. 11), scores each candidate by a risk measure of the
+returns of ``M`` imagined particle trajectories (Gaussian CVaR of the loss ``-V``, Eq. 2 and 10)
+and returns the first action of the best candidate (MPC, sec. 4.5). The optimiser's initial mean
+comes from a warm-start policy rolled through the model (Eq. 12) and/or the previous step's
+solution shifted by one step.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, Literal
+
+import torch
+from tensordict import NestedKey, TensorDictBase
+from torch import Tensor
+from torchrl.data import Bounded
+from torchrl.envs import EnvBase
+from torchrl.modules.planners.common import MPCPlannerBase
+
+from torchrl_ramco.envs.model_based import DropoutModelEnv
+from torchrl_ramco.modules.planners import _rollout
+from torchrl_ramco.modules.planners.cmaes import make_optimizer
+from torchrl_ramco.objectives.risk import get_risk_measure
+
+_SPREAD_KWARG = {"cmaes": "sigma", "sep_cmaes": "sigma", "cem": "std", "random_shooting": "std"}
+
+
+def _check_int(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+
+
+class CVaRPlanner(MPCPlannerBase):
+    """Risk-aware MPC planner of RAMCO: CMA-ES over action sequences scored by CVaR.
+
+    Reference: Yu & Rosendo, "Risk-Aware Model-Based Control", 2021, Eq. 2, 9-12.
+
+    For a tensordict of batch size ``(*B)`` the planner solves ``prod(B)`` independent problems
+    in one call (one optimiser state each). Per optimiser generation it asks for
+    ``num_candidates`` sequences ``(*B, N, H * A)``, rolls out ``num_particles`` trajectories of
+    each for ``planning_horizon`` steps, accumulates ``V_m = sum_t discount^t r_t`` (rewards after
+    the first ``done`` are ignored, as in TorchRL's planners), and tells the optimiser the loss
+    ``risk_measure(V_1..V_M)``. With the default ``"gaussian_cvar"`` the loss is the CVaR of
+    ``-V`` under the moment-matched Gaussian of the ``M`` returns (Eq. 2, 10):
+    ``alpha^-1 phi(Phi^-1(alpha)) sigma_V - mu_V``; ``alpha = 1`` is risk-neutral, ``alpha -> 0``
+    the worst case. The first action of the best candidate is returned;
+    :meth:`MPCPlannerBase.forward` projects it onto the action spec and writes ``action_key``.
+
+    The search runs in box-normalised coordinates ``u in [-1, 1]`` (``a = centre + half * u``)
+    with initial spread 0.5, i.e. ``0.5 * (high - low) / 2`` in action units; an unbounded
+    action spec uses ``a = u`` with unit initial spread (as TorchRL's ``CEMPlanner``).
+
+    Two rollout paths (see :mod:`~torchrl_ramco.modules.planners._rollout`): on a
+    :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv` a pure-tensor fast path (one
+    world-model forward per imagined step over ``(*B, N, M)``); on any other batch-unlocked env
+    ``env.rollout`` on the expanded tensordict. For a ``DropoutModelEnv`` the per-particle dropout
+    masks are sampled once per call, shape ``(*B, M, f)``, and shared by all candidates (common
+    random numbers); the generic path plants the same masks under ``env.mask_keys``, so both
+    paths give the same action for the same generator state.
+
+    Args:
+        env: batch-unlocked env with a 1-D continuous action spec (a model env).
+        planning_horizon: ``H``, imagined steps per candidate.
+        optim_steps: ``G``, optimiser generations per call.
+        num_candidates: ``N``, candidates per generation (the optimiser's population).
+        num_particles: ``M``, imagined trajectories per candidate.
+        alpha: CVaR level in ``(0, 1]`` (paper: 0.05).
+        optimizer: ``"cmaes"``, ``"sep_cmaes"``, ``"cem"``, ``"random_shooting"`` (see
+            :func:`~torchrl_ramco.modules.planners.cmaes.make_optimizer`), or a factory with
+            ``make_optimizer``'s signature minus the name.
+        risk_measure: a name known to :func:`~torchrl_ramco.objectives.risk.get_risk_measure`
+            or a callable ``returns (..., M) -> loss (...)`` to minimise.
+        discount: per-step discount of the imagined rewards (the original used 0.95).
+        num_samples: dropout samples ``K`` per imagined step on a ``DropoutModelEnv``; ``K > 1``
+            uses the moment-matched step of Eq. 9 (the original planned with ``K = 1``).
+        warm_start_policy: a TensorDictModule reading ``"observation"`` and writing
+            ``action_key``, or a callable ``Tensor -> Tensor``; initial mean by Eq. 12.
+        shift_warm_start: start from the previous call's solution shifted by one step (tail
+            filled with the policy's action, else the box centre). Call :meth:`reset` between
+            episodes; rows with ``"is_init"`` set in the input tensordict start fresh.
+        generator: generator for the optimiser and the dropout masks.
+        action_key: where the base class writes the action.
+        reward_key: reward entry of the generic path's rollouts.
+        warm_start_advance_state: advance the state through the moment-matched step while
+            rolling out the warm-start policy (Eq. 12); ``False`` repeats ``pi(s_t)`` ``H``
+            times, as the original code did.
+        warm_start_num_samples: ``K`` of the warm start's moment-matched step (original: 5).
+        initial_spread: initial ``sigma`` (CMA-ES) / ``std`` (CEM) in normalised coordinates;
+            default 0.5 for a box, 1.0 for an unbounded spec.
+        optimizer_kwargs: extra keyword arguments for the optimiser.
+        fast_path: ``None`` (use it on a ``DropoutModelEnv``), ``True`` or ``False``.
+
+    Attributes:
+        last_info: diagnostics of the last call: ``return_mean``, ``return_std`` and ``risk``
+            (loss) of the chosen plan, shape ``(*B,)``, ``num_nonfinite`` (candidates with a
+            non-finite score), ``fallback`` (bool ``(*B,)``), ``planning_ms`` (host time).
+        num_fallbacks: problems so far in which every candidate scored non-finite; the
+            warm-start action (or the box centre) was returned instead.
+
+    Examples:
+        >>> from torchrl.testing.mocking_classes import MockBatchedUnLockedEnv
+        >>> env = MockBatchedUnLockedEnv()
+        >>> planner = CVaRPlanner(env, planning_horizon=2, optim_steps=2, num_candidates=8,
+        ...                       num_particles=2, generator=torch.Generator().manual_seed(0))
+        >>> planner(env.reset())["action"].shape
+        torch.Size([1])
+    """
+
+    def __init__(
+        self,
+        env: EnvBase,
+        planning_horizon: int = 5,
+        optim_steps: int = 5,
+        num_candidates: int = 500,
+        num_particles: int = 10,
+        alpha: float = 0.05,
+        optimizer: Literal["cmaes", "sep_cmaes", "cem", "random_shooting"] | Callable = "cmaes",
+        risk_measure: str | Callable[[Tensor], Tensor] = "gaussian_cvar",
+        discount: float = 1.0,
+        num_samples: int | None = None,
+        warm_start_policy: Callable | None = None,
+        shift_warm_start: bool = True,
+        generator: torch.Generator | None = None,
+        action_key: NestedKey = "action",
+        reward_key: NestedKey = ("next", "reward"),
+        *,
+        warm_start_advance_state: bool = True,
+        warm_start_num_samples: int = 5,
+        initial_spread: float | None = None,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        fast_path: bool | None = None,
+    ) -> None:
+        for name, value in (
+            ("planning_horizon", planning_horizon),
+            ("optim_steps", optim_steps),
+            ("num_candidates", num_candidates),
+            ("num_particles", num_particles),
+            ("warm_start_num_samples", warm_start_num_samples),
+        ):
+            _check_int(name, value)
+        if num_samples is not None:
+            _check_int("num_samples", num_samples)
+        if not 0.0 < float(alpha) <= 1.0:
+            raise ValueError(f"alpha must lie in (0, 1], got {alpha!r}")
+        if not 0.0 < float(discount) <= 1.0:
+            raise ValueError(f"discount must lie in (0, 1], got {discount!r}")
+        if initial_spread is not None and not initial_spread > 0:
+            raise ValueError(f"initial_spread must be > 0, got {initial_spread!r}")
+        if env.batch_locked:
+            raise ValueError(
+                f"env must be batch-unlocked (got a batch-locked {type(env).__name__}): the "
+                "planner steps it on tensordicts of shape (*batch, num_candidates, num_particles)"
+            )
+        spec = env.action_spec
+        if spec.domain != "continuous":
+            raise ValueError(f"env's action spec must be continuous, got {type(spec).__name__}")
+        if len(spec.shape) - len(env.batch_size) != 1:
+            raise ValueError(
+                f"env's action spec must be 1-D (action_dim,), got shape {tuple(spec.shape)}"
+            )
+        is_dropout_env = isinstance(env, DropoutModelEnv)
+        if fast_path and not is_dropout_env:
+            raise ValueError("fast_path=True needs a DropoutModelEnv")
+        env_k = env.num_samples if is_dropout_env else 1
+        if num_samples is not None and num_samples != env_k:
+            raise ValueError(
+                f"num_samples={num_samples} differs from the env's {env_k}: the dropout samples "
+                "per step are a property of the model env (DropoutModelEnv(num_samples=...))"
+            )
+        if isinstance(optimizer, str) and optimizer not in _SPREAD_KWARG:
+            raise ValueError(
+                "optimizer must be 'cmaes', 'sep_cmaes', 'cem', 'random_shooting' or a callable, "
+                f"got {optimizer!r}"
+            )
+        super().__init__(env=env, action_key=action_key)
+        self.planning_horizon = planning_horizon
+        self.optim_steps = optim_steps
+        self.num_candidates = num_candidates
+        self.num_particles = num_particles
+        self.alpha = float(alpha)
+        self.discount = float(discount)
+        self.num_samples = env_k
+        self.optimizer = optimizer
+        self.optimizer_kwargs = dict(optimizer_kwargs or {})
+        self.risk_measure = risk_measure
+        self._risk = _make_risk(risk_measure, self.alpha)
+        self.warm_start_policy = warm_start_policy
+        self.shift_warm_start = shift_warm_start
+        self.warm_start_advance_state = warm_start_advance_state
+        self.warm_start_num_samples = warm_start_num_samples
+        self.generator = generator
+        self.reward_key = reward_key
+        self.action_dim = spec.shape[-1]
+        self.is_dropout_env = is_dropout_env
+        self.fast_path = is_dropout_env if fast_path is None else bool(fast_path)
+        low, high = _finite_box(spec)
+        self.bounded = low is not None
+        if self.bounded:
+            self._centre, self._half = (high + low) / 2, (high - low) / 2
+        else:
+            self._centre = self._half = None
+        self.initial_spread = initial_spread or (0.5 if self.bounded else 1.0)
+        self.num_fallbacks = 0
+        self.last_info: dict[str, Any] = {}
+        self._prev: tuple[tuple, Tensor] | None = None
+
+    def reset(self) -> None:
+        """Forget the stored solution used by ``shift_warm_start`` (call between episodes)."""
+        self._prev = None
+
+    # -- action <-> normalised coordinates -------------------------------------------------
+    def _to_action(self, u: Tensor) -> Tensor:
+        if not self.bounded:
+            return u
+        return self._centre.to(u) + self._half.to(u) * u.clamp(-1.0, 1.0)
+
+    def _to_unit(self, a: Tensor) -> Tensor:
+        if not self.bounded:
+            return a
+        return ((a - self._centre.to(a)) / self._half.to(a)).clamp(-1.0, 1.0)
+
+    # -- initial mean (Eq. 12 and shifted previous solution) -------------------------------
+    def _warm_start(self, td: TensorDictBase, obs: Tensor) -> Tensor | None:
+        """Warm-start sequence ``(b, H, A)`` in normalised coordinates, or ``None``."""
+        if self.warm_start_policy is None:
+            return None
+        h, adv = self.planning_horizon, self.warm_start_advance_state
+        if self.is_dropout_env:
+            a = _rollout.model_warm_start(
+                self.env.world_model,
+                self.warm_start_policy,
+                obs,
+                h,
+                self.warm_start_num_samples,
+                adv,
+                self.action_key,
+                self.generator,
+            )
+        else:
+            a = _rollout.env_warm_start(
+                self.env, self.warm_start_policy, td, h, adv, self.action_key
+            )
+        return self._to_unit(a.to(obs.dtype))
+
+    def _initial_mean(self, td: TensorDictBase, obs: Tensor, key: tuple) -> Tensor:
+        b, h, a_dim = obs.shape[0], self.planning_horizon, self.action_dim
+        warm = self._warm_start(td, obs)
+        fresh = warm if warm is not None else obs.new_zeros(b, h, a_dim)
+        if not self.shift_warm_start or self._prev is None or self._prev[0] != key:
+            return fresh
+        prev = self._prev[1]
+        shifted = torch.cat([prev[:, 1:], fresh[:, -1:]], dim=1)
+        if "is_init" in td.keys():
+            is_init = td.get("is_init").reshape(b, -1).any(-1)
+            shifted = torch.where(is_init[:, None, None], fresh, shifted)
+        return shifted
+
+    # -- planning -----------------------------------------------------------------------------
+    def planning(self, td: TensorDictBase) -> Tensor:
+        """Plan one action per problem in ``td``.
+
+        Args:
+            td: tensordict of batch size ``(*B)`` with the env's observation entries (at least
+                ``"observation"`` on a ``DropoutModelEnv``). Never modified.
+
+        Returns:
+            the first action of the best sequence, ``(*B, action_dim)``.
+        """
+        start = time.perf_counter()
+        model = self.env.world_model if self.is_dropout_env else None
+        check = getattr(model, "check_finite", False)
+        try:
+            # A diverging particle must score +inf, not raise: the model's check is off.
+            if model is not None:
+                model.check_finite = False
+            with torch.no_grad():
+                action = self._plan(td)
+        finally:
+            if model is not None:
+                model.check_finite = check
+        self.last_info["planning_ms"] = 1e3 * (time.perf_counter() - start)
+        return action
+
+    def _plan(self, td: TensorDictBase) -> Tensor:
+        batch_shape = td.batch_size
+        b, n, m, h, a_dim = (
+            batch_shape.numel(),
+            self.num_candidates,
+            self.num_particles,
+            self.planning_horizon,
+            self.action_dim,
+        )
+        flat = td.reshape(b)
+        obs = flat.get("observation") if "observation" in flat.keys() else None
+        if obs is None:
+            obs = torch.zeros(b, 0, dtype=self.action_spec.dtype, device=td.device)
+        dtype = obs.dtype if obs.is_floating_point() else self.action_spec.dtype
+        key = (tuple(batch_shape), obs.device, dtype)
+        mean0 = self._initial_mean(flat, obs, key).to(dtype)
+        weights = _rollout.discount_weights(h, self.discount, mean0)
+
+        masks = None
+        if self.is_dropout_env and self.env.mask_keys:
+            # One sampled model per particle for the whole call, shared by all candidates.
+            shape = (b, m) if self.num_samples == 1 else (b, m, self.num_samples)
+            masks = self.env.world_model.sample_masks(shape, generator=self.generator)
+        if self.fast_path:
+            bmasks = None if masks is None else tuple(mk.unsqueeze(1) for mk in masks)
+
+            def evaluate(actions: Tensor) -> Tensor:
+                return _rollout.fast_returns(self.env, obs, actions, bmasks, weights, m)
+        else:
+            base = flat.exclude("next", self.action_key)
+            base = base.unsqueeze(-1).unsqueeze(-1).expand(b, n, m).to_tensordict()
+            if masks is not None:
+                for mk_key, mk in zip(self.env.mask_keys, masks):
+                    base.set(mk_key, mk.unsqueeze(1).expand(b, n, *mk.shape[1:]))
+
+            def evaluate(actions: Tensor) -> Tensor:
+                return _rollout.generic_returns(self.env, base, actions, weights, self.reward_key)
+
+        opt = self._make_optimizer(mean0.reshape(b, h * a_dim))
+        inf = float("inf")
+        best_loss = mean0.new_full((b,), inf)
+        best_u = mean0.reshape(b, h * a_dim).clone()
+        best_mu, best_sd = mean0.new_full((b,), float("nan")), mean0.new_full((b,), float("nan"))
+        num_nonfinite = 0
+        for _ in range(self.optim_steps):
+            u = opt.ask()
+            returns = evaluate(self._to_action(u.reshape(b, n, h, a_dim))).to(dtype)
+            loss = self._risk(returns)
+            finite = torch.isfinite(returns).all(-1) & torch.isfinite(loss)
+            loss = torch.where(finite, loss, torch.full_like(loss, inf))
+            num_nonfinite += int((~finite).sum())
+            opt.tell(u, loss)
+            # Track the best candidate with its return statistics (opt.best_* lacks them).
+            g_loss, idx = loss.min(-1)
+            better = g_loss < best_loss
+            pick = idx[:, None, None]
+            cand = torch.take_along_dim(u, pick, dim=1).squeeze(1)
+            r_best = torch.take_along_dim(returns, pick, dim=1).squeeze(1)
+            best_loss = torch.where(better, g_loss, best_loss)
+            best_u = torch.where(better[:, None], cand, best_u)
+            best_mu = torch.where(better, r_best.mean(-1), best_mu)
+            best_sd = torch.where(better, r_best.std(-1) if m > 1 else 0 * best_mu, best_sd)
+
+        fallback = ~torch.isfinite(best_loss)
+        # Non-finite candidates never win; with no finite candidate fall back to the warm start.
+        best_u = torch.where(fallback[:, None], mean0.reshape(b, -1), best_u)
+        n_fb = int(fallback.sum())
+        self.num_fallbacks += n_fb
+        plan = best_u.reshape(b, h, a_dim)
+        self._prev = (key, plan) if self.shift_warm_start else None
+        self.last_info = {
+            "return_mean": best_mu.reshape(batch_shape),
+            "return_std": best_sd.reshape(batch_shape),
+            "risk": best_loss.reshape(batch_shape),
+            "num_nonfinite": num_nonfinite,
+            "fallback": fallback.reshape(batch_shape),
+        }
+        action = self._to_action(plan[:, 0])
+        return action.reshape(*batch_shape, a_dim).to(self.action_spec.dtype)
+
+    def _make_optimizer(self, mean: Tensor) -> Any:
+        dim = mean.shape[-1]
+        lower, upper = (-1.0, 1.0) if self.bounded else (None, None)
+        kwargs = dict(self.optimizer_kwargs)
+        if not callable(self.optimizer) and self.optimizer in _SPREAD_KWARG:
+            kwargs.setdefault(_SPREAD_KWARG[self.optimizer], self.initial_spread)
+        common = dict(mean=mean, lower=lower, upper=upper, generator=self.generator)
+        if callable(self.optimizer):
+            return self.optimizer(dim, self.num_candidates, **common, **kwargs)
+        return make_optimizer(self.optimizer, dim, self.num_candidates, **common, **kwargs)
+
+
+def _make_risk(risk_measure: str | Callable, alpha: float) -> Callable[[Tensor], Tensor]:
+    if callable(risk_measure):
+        return risk_measure
+    if "cvar" in risk_measure:
+        return get_risk_measure(risk_measure, alpha=alpha)
+    return get_risk_measure(risk_measure)
+
+
+def _finite_box(spec: Any) -> tuple[Tensor | None, Tensor | None]:
+    """``(low, high)`` of a bounded spec with finite bounds, else ``(None, None)``."""
+    if not isinstance(spec, Bounded):
+        return None, None
+    low, high = spec.space.low.flatten(), spec.space.high.flatten()
+    low, high = low[-spec.shape[-1] :], high[-spec.shape[-1] :]
+    if not (torch.isfinite(low).all() and torch.isfinite(high).all()):
+        return None, None
+    return low.clone(), high.clone()
