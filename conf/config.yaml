@@ -1,0 +1,44 @@
+# RAMCO (Yu & Rosendo 2021), Algorithm 1. `python recipes/ramco.py` runs these defaults: a small but
+# real run on Eidos-10 on CPU in a few minutes. The paper's values live in experiment/paper_*.yaml.
+# Every section maps to one factory in recipes/utils.py and its keys are that constructor's
+# argument names (a typo fails at once).
+defaults:
+  - env: eidos
+  - warmup: random
+  - world_model: default
+  - planner: cvar
+  - logger: csv
+  - override hydra/launcher: local
+  - _self_
+
+seed: 0
+device: cpu           # any torch device string: cpu, cuda, cuda:1, mps
+# false: start a new run; true: continue the checkpoint of this run's folder (same command line);
+# or the path of a run folder to continue.
+resume: false
+progress: true        # tqdm bars on warm-up, model fitting and controlled rollouts
+
+# RAMCOTrainer (torchrl_ramco/trainers/ramco.py) arguments.
+trainer:
+  warmup_frames: 2000          # paper: 2e4 (AntX); original code: 6e4 (Eidos)
+  num_iterations: 2            # I of Algorithm 1
+  rollouts_per_iteration: 1    # C: real controlled episodes per iteration (original: 2)
+  baseline_episodes: 2         # random-policy episodes measured for comparison (not added to D)
+  policy_updates: null         # gradient steps of the warm-up agent per iteration (null: its default)
+  max_episode_steps: null      # null: the env's own episode length (100)
+
+hydra:
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        kv_sep: "="
+        item_sep: ","
+        exclude_keys: [resume, progress]
+  # Folders are named by the command-line overrides, so re-running a command with resume=true
+  # finds its checkpoint: outputs/default, outputs/env=antx,warmup=sac, multirun/<time>/<overrides>.
+  run:
+    dir: outputs/${or_default:${hydra:job.override_dirname},default}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${or_default:${hydra:job.override_dirname},default}

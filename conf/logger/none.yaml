@@ -1,0 +1,2 @@
+# No logger (the summary table and results.json are still written).
+backend: none

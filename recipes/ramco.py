@@ -1,0 +1,81 @@
+"""RAMCO (Yu & Rosendo 2021), Algorithm 1, end to end.
+
+    python recipes/ramco.py                              # small real run on Eidos-10 (CPU, minutes)
+    python recipes/ramco.py env=antx warmup=sac          # AntX with a SAC warm-up
+    python recipes/ramco.py experiment=paper_antx        # the paper's setting
+    python recipes/ramco.py -m planner.alpha=0.05,0.25,1.0 planner.planning_horizon=5,10
+    python recipes/ramco.py resume=true                  # continue the run of this command line
+
+Reads top to bottom: config check, logger, seed, env, warm-up agent, world model, planner, loop.
+Every stage's factory is in recipes/utils.py, its config section in conf/.
+"""
+
+from __future__ import annotations
+
+import random
+import sys
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import utils  # noqa: E402  (recipes/utils.py, next to this file)
+
+# Folder names from the overrides: "" (no override) becomes "default".
+OmegaConf.register_new_resolver("or_default", lambda value, default: value or default, replace=True)
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="config")
+def main(cfg: DictConfig) -> float:
+    # Check every value before any work, and find the checkpoint to continue from.
+    try:
+        cfg, run_dir, state = utils.resolve_resume(cfg, HydraConfig.get().runtime.output_dir)
+        utils.validate_config(cfg)
+    except utils.ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    # Logger (TorchRL CSV / wandb offline / none), continuing its counters on resume.
+    logger = utils.make_logger(cfg.logger, run_dir, state)
+
+    # Seed once, here; every component samples from its own generator (all checkpointed).
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    random.seed(cfg.seed)
+    generators = utils.make_generators(cfg.seed, cfg.device)
+
+    # Real environment (shapes of everything below come from its specs).
+    env = utils.make_env(cfg.env, cfg.device)
+
+    # Warm-up agent: collects D, then warm-starts the planner (Eq. 12) and keeps learning.
+    agent = utils.make_warmup_agent(cfg.warmup, env, cfg.device, generators["warmup"], cfg.seed)
+
+    # MC-dropout world model and the imagined env built on it.
+    world_model = utils.make_world_model(cfg.world_model, env, cfg.device)
+    model_env = utils.make_model_env(cfg.world_model, env, world_model, generators["model_env"])
+
+    # Risk-aware planner (CVaR of the imagined returns, CMA-ES over action sequences).
+    planner = utils.make_planner(cfg.planner, model_env, agent, generators["planner"])
+
+    # Algorithm 1, resumable: checkpoint after the warm-up and after every iteration.
+    trainer = utils.make_trainer(cfg, env, world_model, planner, agent, generators, logger, run_dir)
+    if state is not None:
+        trainer.load_state_dict(state)
+        print(f"resuming {run_dir} after iteration {trainer.iteration}", file=sys.stderr)
+    trainer.train()
+
+    results = utils.write_outputs(trainer, cfg, run_dir)
+    print(utils.format_summary(results))
+    print(f"run folder: {run_dir}")
+    if logger is not None:
+        logger.close()
+    return results["iterations"][-1]["return_mean"]
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,316 @@
+"""Factories of the RAMCO recipe: one ``make_*`` per config section (``conf/<section>/``).
+
+Each factory takes its config section, pops the selector key (``name`` / ``backend``) and passes
+every other key to the constructor unchanged: YAML keys are constructor argument names, so a
+typo fails at construction, before any real step. Shapes come from the env specs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import EnvBase
+from torchrl.record.loggers import Logger, generate_exp_name, get_logger
+
+from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME, find_checkpoint, load_checkpoint
+from torchrl_ramco.trainers.plots import plot_learning_curve, plot_return_histogram
+from torchrl_ramco.trainers.ramco import RAMCOTrainer
+
+ENVS = ("eidos", "antx")
+WARMUPS = ("random", "sac", "ppo")
+PLANNERS = ("cvar",)
+LOGGERS = ("csv", "wandb", "none")
+GENERATORS = ("fit", "planner", "model_env", "warmup")
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message names the key."""
+
+
+# ------------------------------------------------------------------------------ validation
+def validate_config(cfg: DictConfig) -> None:
+    """Check the values that would otherwise fail late (or silently), before any work.
+
+    Raises:
+        ConfigError: one message listing every invalid key with its value.
+    """
+    errors: list[str] = []
+
+    def check(key: str, ok: bool, requirement: str) -> None:
+        if not ok:
+            errors.append(f"{key} {requirement}, got {OmegaConf.select(cfg, key)!r}")
+
+    def integer(key: str, minimum: int) -> None:
+        value = OmegaConf.select(cfg, key)
+        ok = isinstance(value, int) and not isinstance(value, bool) and value >= minimum
+        check(key, ok, f"must be an integer >= {minimum}")
+
+    alpha = cfg.planner.get("alpha")
+    check("planner.alpha", isinstance(alpha, (int, float)) and 0 < alpha <= 1, "must lie in (0, 1]")
+    for key in ("planning_horizon", "optim_steps", "num_candidates", "num_particles"):
+        integer(f"planner.{key}", 1)
+    integer("trainer.warmup_frames", 1)
+    integer("trainer.num_iterations", 1)
+    integer("trainer.rollouts_per_iteration", 1)
+    integer("trainer.baseline_episodes", 0)
+    integer("world_model.fit.epochs", 1)
+    check("env.name", cfg.env.get("name") in ENVS, f"must be one of {list(ENVS)}")
+    check("warmup.name", cfg.warmup.get("name") in WARMUPS, f"must be one of {list(WARMUPS)}")
+    check("planner.name", cfg.planner.get("name") in PLANNERS, f"must be one of {list(PLANNERS)}")
+    check("logger.backend", cfg.logger.get("backend") in LOGGERS, f"must be one of {list(LOGGERS)}")
+    device_error = _device_error(cfg.get("device"))
+    if device_error:
+        errors.append(f"device {device_error}, got {cfg.get('device')!r}")
+    if errors:
+        raise ConfigError("invalid configuration: " + "; ".join(errors))
+
+
+def _device_error(device: Any) -> str | None:
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        return "is not a torch device"
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        return "is CUDA but CUDA is not available"
+    if dev.type == "mps" and not torch.backends.mps.is_available():
+        return "is MPS but MPS is not available"
+    if dev.type not in ("cpu", "cuda", "mps"):
+        return "must be cpu, cuda[:i] or mps"
+    return None
+
+
+def resolve_resume(cfg: DictConfig, output_dir: str) -> tuple[DictConfig, Path, dict | None]:
+    """Pick the run folder and the checkpoint to continue from.
+
+    ``resume=false``: a new run in Hydra's output folder. ``resume=true``: the checkpoint of the
+    output folder (the same command line names the same folder), or a new run if it has none.
+    ``resume=<run folder>``: that folder's checkpoint and saved config (``.hydra/config.yaml``).
+
+    Returns:
+        ``(config, run_dir, checkpoint state or None)``.
+    """
+    resume = cfg.get("resume", False)
+    if resume is False or resume is None:
+        run_dir = Path(output_dir)
+        if find_checkpoint(run_dir) is not None:
+            warnings.warn(
+                f"{run_dir} holds a checkpoint; starting over (resume=true continues)",
+                stacklevel=2,
+            )
+        return cfg, run_dir, None
+    if resume is True:
+        run_dir = Path(output_dir)
+        ckpt = find_checkpoint(run_dir)
+        return cfg, run_dir, None if ckpt is None else load_checkpoint(ckpt)
+    run_dir = Path(str(resume))
+    ckpt = find_checkpoint(run_dir)
+    if ckpt is None:
+        raise ConfigError(f"resume: no {CHECKPOINT_NAME} in {run_dir}")
+    saved = run_dir / ".hydra" / "config.yaml"
+    if saved.is_file():
+        cfg = OmegaConf.merge(OmegaConf.load(saved), {"resume": str(run_dir)})
+    return cfg, run_dir, load_checkpoint(ckpt)
+
+
+# ------------------------------------------------------------------------------- factories
+def make_logger(cfg: DictConfig, run_dir: Path, state: dict | None = None) -> Logger | None:
+    """TorchRL logger in ``run_dir``: ``csv`` (default), ``wandb`` (offline by default), none."""
+    kwargs = dict(cfg)
+    backend = kwargs.pop("backend")
+    if backend == "none":
+        return None
+    exp_name = generate_exp_name("RAMCO", kwargs.pop("exp_name", "ramco"))
+    logger_state = None if state is None else state.get("logger")
+    extra = {"wandb_kwargs": kwargs} if backend == "wandb" else {}
+    if backend == "csv" and kwargs:
+        raise ConfigError(f"logger: unknown keys {sorted(kwargs)} for the csv backend")
+    return get_logger(backend, str(run_dir), exp_name, state_dict=logger_state, **extra)
+
+
+def make_generators(seed: int, device: str) -> dict[str, torch.Generator]:
+    """One generator per sampling component, seeded from ``seed``; all are checkpointed.
+
+    The warm-up agent's generator is on the CPU (TorchRL collectors need it there).
+    """
+    out = {}
+    for k, name in enumerate(GENERATORS):
+        where = "cpu" if name == "warmup" else device
+        out[name] = torch.Generator(device=where).manual_seed(1000 * int(seed) + k)
+    return out
+
+
+def make_env(cfg: DictConfig, device: str) -> EnvBase:
+    """The real env: ``EidosEnv`` or ``AntXEnv`` with the section's keys as arguments."""
+    kwargs = _container(cfg)
+    name = kwargs.pop("name")
+    if "batch_size" in kwargs:
+        kwargs["batch_size"] = tuple(kwargs["batch_size"])
+    if name == "eidos":
+        from torchrl_ramco.envs.eidos import EidosEnv
+
+        return EidosEnv(device=device, **kwargs)
+    from torchrl_ramco.envs.antx import AntXEnv
+
+    return AntXEnv(device=device, **kwargs)
+
+
+def make_warmup_agent(
+    cfg: DictConfig, env: EnvBase, device: str, generator: torch.Generator, seed: int
+) -> Any:
+    """The warm-up agent (random / SAC / PPO) with the section's keys as hyperparameters."""
+    from torchrl_ramco.warmup.base import make_warmup_agent as _make
+
+    kwargs = _container(cfg)
+    name = kwargs.pop("name")
+    return _make(name, env, device=device, generator=generator, seed=int(seed), **kwargs)
+
+
+def make_world_model(cfg: DictConfig, env: EnvBase, device: str) -> torch.nn.Module:
+    """``DropoutWorldModel`` sized from the env specs; ``reward_head: null`` picks it for you."""
+    from torchrl_ramco.modules.world_model import DropoutWorldModel
+
+    kwargs = _container(cfg)
+    for section in ("fit", "validation", "model_env"):
+        kwargs.pop(section, None)
+    if kwargs.get("reward_head") is None:
+        kwargs["reward_head"] = not has_reward_fn(env)
+    kwargs["dtype"] = _dtype(kwargs.get("dtype", "float32"))
+    return DropoutWorldModel(
+        observation_dim=env.observation_spec["observation"].shape[-1],
+        action_dim=env.action_spec.shape[-1],
+        device=device,
+        **kwargs,
+    )
+
+
+def make_model_env(
+    cfg: DictConfig, env: EnvBase, world_model: torch.nn.Module, generator: torch.Generator
+) -> EnvBase:
+    """The imagined env the planner rolls out on, with the real env's specs and ``reward_fn``."""
+    from torchrl_ramco.envs.model_based import DropoutModelEnv
+
+    kwargs = _container(cfg.get("model_env") or {})
+    reward_fn = env.reward_fn if not world_model.reward_head else None
+    return DropoutModelEnv.from_env(
+        env, world_model, reward_fn=reward_fn, generator=generator, **kwargs
+    )
+
+
+def make_planner(
+    cfg: DictConfig, model_env: EnvBase, agent: Any, generator: torch.Generator
+) -> torch.nn.Module:
+    """``CVaRPlanner`` warm-started by the warm-up agent's policy when it has one (Eq. 12)."""
+    from torchrl_ramco.modules.planners.cvar import CVaRPlanner
+
+    kwargs = _container(cfg)
+    kwargs.pop("name")
+    policy = agent.policy if agent.has_policy else None
+    return CVaRPlanner(model_env, warm_start_policy=policy, generator=generator, **kwargs)
+
+
+def make_trainer(cfg: DictConfig, env, world_model, planner, agent, generators, logger, run_dir):
+    """``RAMCOTrainer`` with the ``trainer`` section and the model's fit/validation sections."""
+    return RAMCOTrainer(
+        env,
+        world_model,
+        planner,
+        agent,
+        fit_kwargs=_container(cfg.world_model.fit),
+        validation_kwargs=_container(cfg.world_model.validation),
+        generator=generators["fit"],
+        generators=generators,
+        logger=logger,
+        checkpoint_path=Path(run_dir) / CHECKPOINT_NAME,
+        progress=bool(cfg.progress),
+        **_container(cfg.trainer),
+    )
+
+
+# --------------------------------------------------------------------------------- outputs
+def write_outputs(trainer: RAMCOTrainer, cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    """Plots and ``results.json`` in the run folder; returns the results."""
+    from torchrl_ramco.modules.world_model_validation import plot_multi_step_error
+
+    summary = trainer.summary()
+    episodes = [e for e in trainer.episodes if e["phase"] != "baseline"]
+    plot_learning_curve(
+        [e["steps"] for e in episodes],
+        [e["return"] for e in episodes],
+        run_dir / "learning_curve.png",
+        warmup_steps=trainer.warmup_frames,
+        baseline_return=None
+        if math.isnan(summary["baseline_return"])
+        else summary["baseline_return"],
+        title=f"RAMCO on {cfg.env.name}, {cfg.warmup.name} warm-up",
+    )
+    ramco = [e["return"] for e in trainer.episodes if e["phase"] == "ramco"]
+    plot_return_histogram(ramco, run_dir / "return_histogram.png")
+    if trainer.validation is not None:
+        plot_multi_step_error(trainer.validation, run_dir / "multi_step_error.png")
+    results = {
+        **summary,
+        "ramco_returns": ramco,
+        "env": cfg.env.name,
+        "warmup": cfg.warmup.name,
+        "alpha": float(cfg.planner.alpha),
+        "planning_horizon": int(cfg.planner.planning_horizon),
+        "seed": int(cfg.seed),
+        "validation": None if trainer.validation is None else trainer.validation.to_dict(),
+    }
+    (run_dir / "results.json").write_text(json.dumps(results, indent=2))
+    return results
+
+
+def format_summary(results: dict[str, Any]) -> str:
+    """The summary table printed at the end of a run (Markdown)."""
+    lines = [
+        f"RAMCO on {results['env']} with {results['warmup']} warm-up: "
+        f"{results['real_steps']} real steps, {results['wall_seconds']:.0f} s, "
+        f"{results['fallbacks']} planner fallbacks",
+        "| phase | return mean | return std | planner ms/step |",
+        "|---|--:|--:|--:|",
+        f"| random policy (measured) | {results['baseline_return']:.3f} | | |",
+        f"| warm-up, all episodes | {results['warmup_return']:.3f} | | |",
+        f"| warm-up, last episodes | {results['warmup_return_last']:.3f} | | |",
+    ]
+    for row in results["iterations"]:
+        lines.append(
+            f"| RAMCO iteration {int(row['iteration'])} | {row['return_mean']:.3f} | "
+            f"{row['return_std']:.3f} | {row['planner_ms_per_step']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------- helpers
+def has_reward_fn(env: EnvBase) -> bool:
+    """Whether ``env.reward_fn`` computes the reward from observations (contract of the envs)."""
+    fn = getattr(env, "reward_fn", None)
+    if fn is None:
+        return False
+    obs = env.observation_spec["observation"].zero()
+    try:
+        fn(obs, env.action_spec.zero(), obs)
+    except NotImplementedError:
+        return False
+    return True
+
+
+def _container(cfg: Any) -> dict[str, Any]:
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)
+    return dict(cfg)
+
+
+def _dtype(name: str | torch.dtype) -> torch.dtype:
+    if isinstance(name, torch.dtype):
+        return name
+    dtype = getattr(torch, str(name), None)
+    if not isinstance(dtype, torch.dtype):
+        raise ConfigError(f"world_model.dtype must name a torch dtype, got {name!r}")
+    return dtype

@@ -1,0 +1,425 @@
+"""Algorithm 1 of RAMCO (Yu & Rosendo 2021) as a resumable library loop.
+
+``RAMCOTrainer`` composes the pieces of this package, each built and configured by its caller:
+
+1. *Baseline*: a few real episodes under uniformly random actions, for comparison only (they
+   are not added to D).
+2. *Warm-up* (sec. 4.2.1): the warm-up agent collects ``warmup_frames`` real transitions; all
+   of them initialise the dataset D.
+3. *For each iteration* ``i < num_iterations``:
+   fit the dropout world model on D (Eq. 5) → C controlled rollouts of the real env with the
+   planner choosing every action (Eq. 9-12, MPC) → multi-step validation of the model on those
+   rollouts (Eq. 7-8; they were not in its training data) → merge them into D → update the
+   warm-up policy from them (Alg. 1, last line) → checkpoint.
+
+A checkpoint (see :mod:`~torchrl_ramco.trainers.checkpoint`) is written atomically after the
+warm-up and after every iteration; :meth:`RAMCOTrainer.load_state_dict` continues from it.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.record.loggers import CSVLogger, Logger
+
+from torchrl_ramco.modules.world_model_fit import fit_world_model
+from torchrl_ramco.modules.world_model_validation import multi_step_validation
+from torchrl_ramco.trainers.checkpoint import (
+    capture_object_rngs,
+    capture_rng_state,
+    restore_object_rngs,
+    restore_rng_state,
+    save_checkpoint,
+)
+from torchrl_ramco.trainers.rollout import controlled_rollouts, random_rollouts
+
+__all__ = ["RAMCOTrainer", "TRANSITION_KEYS"]
+
+#: Keys of a transition kept in the dataset D (everything the model and the agents read).
+TRANSITION_KEYS: tuple = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
+_FIT_RESERVED = ("model", "data", "optimizer", "generator", "progress")
+_VALIDATION_RESERVED = ("model", "trajectories", "generator")
+
+
+class RAMCOTrainer:
+    """The RAMCO loop (Algorithm 1): warm-up, then fit / plan / merge / update per iteration.
+
+    Args:
+        env: the real env, batch size ``()`` or ``(B,)``; with ``B > 1`` every real step plans
+            all ``B`` rows in one planner call.
+        world_model: the ``DropoutWorldModel`` (trained in place).
+        planner: an MPC planner on a model env of ``world_model`` (e.g. ``CVaRPlanner``),
+            called as ``planner(td)`` on ``td["observation"]`` of shape ``(*batch, obs_dim)``.
+        warmup_agent: an agent of :func:`torchrl_ramco.warmup.base.make_warmup_agent`
+            (``collect``, ``update``, ``policy``, ``has_policy``, ``episode_returns``,
+            ``last_losses``, ``state_dict``, ``load_state_dict``).
+        warmup_frames: real transitions collected by the warm-up agent (paper: 2e4 on AntX, the
+            original code 6e4 on Eidos).
+        num_iterations: iterations I of Algorithm 1.
+        rollouts_per_iteration: C, real controlled episodes per iteration (original: 2).
+        baseline_episodes: real random-action episodes for the comparison (0 to skip).
+        policy_updates: ``num_updates`` passed to ``warmup_agent.update`` after each iteration
+            (``None``: the agent's default; ``0``: the warm-up policy is frozen).
+        fit_kwargs: keyword arguments of :func:`~torchrl_ramco.modules.world_model_fit.
+            fit_world_model` (``epochs`` is required; unknown names raise at once).
+        validation_kwargs: keyword arguments of :func:`~torchrl_ramco.modules.
+            world_model_validation.multi_step_validation` (``horizons``, ``num_samples``).
+        generator: the generator of model fitting and validation.
+        generators: every other generator the run's components sample from (planner, model
+            env, warm-up agent, ...), by name: their states are checkpointed.
+        logger: a TorchRL logger, or ``None``.
+        checkpoint_path: where to write checkpoints, or ``None`` for none.
+        progress: show tqdm bars (warm-up, model fitting, controlled rollouts).
+        max_episode_steps: cap of a real episode; default ``env.max_steps`` (100 for AntX and
+            Eidos, which truncate themselves).
+
+    Examples:
+        See ``recipes/ramco.py`` for a complete run; ``tests/test_trainer.py`` builds a tiny one.
+    """
+
+    def __init__(
+        self,
+        env: EnvBase,
+        world_model: torch.nn.Module,
+        planner: Any,
+        warmup_agent: Any,
+        *,
+        warmup_frames: int,
+        num_iterations: int,
+        rollouts_per_iteration: int = 2,
+        baseline_episodes: int = 2,
+        policy_updates: int | None = None,
+        fit_kwargs: Mapping[str, Any] | None = None,
+        validation_kwargs: Mapping[str, Any] | None = None,
+        generator: torch.Generator | None = None,
+        generators: Mapping[str, torch.Generator] | None = None,
+        logger: Logger | None = None,
+        checkpoint_path: str | os.PathLike | None = None,
+        progress: bool = True,
+        max_episode_steps: int | None = None,
+    ) -> None:
+        _check_int("warmup_frames", warmup_frames, 1)
+        _check_int("num_iterations", num_iterations, 1)
+        _check_int("rollouts_per_iteration", rollouts_per_iteration, 1)
+        _check_int("baseline_episodes", baseline_episodes, 0)
+        if policy_updates is not None:
+            _check_int("policy_updates", policy_updates, 0)
+        self.fit_kwargs = _check_kwargs("fit_kwargs", fit_kwargs, fit_world_model, _FIT_RESERVED)
+        if "epochs" not in self.fit_kwargs:
+            raise ValueError("fit_kwargs must set 'epochs' (model epochs per iteration)")
+        self.validation_kwargs = _check_kwargs(
+            "validation_kwargs", validation_kwargs, multi_step_validation, _VALIDATION_RESERVED
+        )
+        self.max_episode_steps = int(max_episode_steps or getattr(env, "max_steps", 1000))
+        _check_int("max_episode_steps", self.max_episode_steps, 1)
+
+        self.env, self.world_model, self.planner, self.agent = (
+            env,
+            world_model,
+            planner,
+            warmup_agent,
+        )
+        self.warmup_frames, self.num_iterations = warmup_frames, num_iterations
+        self.rollouts_per_iteration, self.baseline_episodes = (
+            rollouts_per_iteration,
+            baseline_episodes,
+        )
+        self.policy_updates = policy_updates
+        self.generator = generator
+        self.generators = dict(generators or {})
+        if generator is not None:
+            self.generators.setdefault("fit", generator)
+        self.logger, self.progress = logger, progress
+        self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
+        # The optimiser lives across iterations (and in the checkpoint): Alg. 1 retrains the
+        # same model on the growing D rather than starting over.
+        self.model_optimizer = torch.optim.Adam(
+            world_model.parameters(), lr=float(self.fit_kwargs.get("lr", 1e-3))
+        )
+
+        self.phase = "start"  # "start" -> "iterating"
+        self.iteration = 0  # completed iterations
+        self.real_steps = 0  # transitions in D
+        self.num_fallbacks = 0
+        self.wall_time = 0.0
+        self.dataset: TensorDictBase | None = None
+        self.episodes: list[dict[str, Any]] = []
+        self.iterations: list[dict[str, float]] = []
+        self.validation = None
+
+    # ----------------------------------------------------------------------------- the loop
+    def train(self) -> dict[str, Any]:
+        """Run (or continue) Algorithm 1 to the end; returns :meth:`summary`."""
+        self._t0, self._wall0 = time.perf_counter(), self.wall_time
+        if self.phase == "start":
+            if self.baseline_episodes:
+                self._baseline()
+            self._warmup()
+            self.phase = "iterating"
+            self.save()
+        while self.iteration < self.num_iterations:
+            self._iterate(self.iteration)
+            self.iteration += 1
+            self.save()
+        return self.summary()
+
+    def _baseline(self) -> None:
+        with torch.no_grad():
+            td = random_rollouts(self.env, self.baseline_episodes, max_steps=self.max_episode_steps)
+        for ret in _returns(td):
+            self.episodes.append({"phase": "baseline", "iteration": -1, "steps": 0, "return": ret})
+            self._log({"baseline/episode_return": ret}, step=0)
+
+    def _warmup(self) -> None:
+        data = self.agent.collect(self.warmup_frames, progress=self.progress)
+        self.dataset = data.select(*TRANSITION_KEYS).reshape(-1).clone()
+        self.real_steps = self.dataset.shape[0]
+        returns = [float(r) for r in self.agent.episode_returns]
+        ends = _episode_ends(data, len(returns), self.real_steps)
+        for ret, end in zip(returns, ends):
+            self.episodes.append({"phase": "warmup", "iteration": -1, "steps": end, "return": ret})
+            self._log({"warmup/episode_return": ret}, step=end)
+        self._log(_prefixed("warmup/", getattr(self.agent, "last_losses", {}) or {}))
+        self._log({"steps/real": self.real_steps, "time/wall_seconds": self._elapsed()})
+
+    def _iterate(self, iteration: int) -> None:
+        fit = fit_world_model(
+            self.world_model,
+            self.dataset,
+            optimizer=self.model_optimizer,
+            generator=self.generator,
+            progress=self.progress,
+            **self.fit_kwargs,
+        )
+        self._log(_prefixed("model/", fit.to_dict()))
+
+        fallback = self.agent.policy if getattr(self.agent, "has_policy", False) else None
+        before = int(getattr(self.planner, "num_fallbacks", 0))
+        rollouts, policy = controlled_rollouts(
+            self.env,
+            self.planner,
+            self.rollouts_per_iteration,
+            max_steps=self.max_episode_steps,
+            fallback_policy=fallback,
+            progress=self.progress,
+            description=f"RAMCO iteration {iteration}",
+        )
+        fallbacks = int(getattr(self.planner, "num_fallbacks", 0)) - before + policy.num_fallbacks
+        self.num_fallbacks += fallbacks
+
+        returns = _returns(rollouts)
+        batch = max(1, math.prod(self.env.batch_size))
+        for k, ret in enumerate(returns):
+            end = self.real_steps + (k // batch + 1) * batch * rollouts.shape[-1]
+            self.episodes.append(
+                {"phase": "ramco", "iteration": iteration, "steps": end, "return": ret}
+            )
+            self._log({"rollout/episode_return": ret}, step=end)
+
+        self.validation = multi_step_validation(
+            self.world_model, rollouts, generator=self.generator, **self.validation_kwargs
+        )
+        new = rollouts.select(*TRANSITION_KEYS).reshape(-1)
+        self.dataset = torch.cat([self.dataset, new], 0)
+        self.real_steps = self.dataset.shape[0]
+
+        losses = self.agent.update(new, num_updates=self.policy_updates, progress=self.progress)
+        info = _mean_infos(policy.infos)
+        row = {
+            "iteration": float(iteration),
+            "return_mean": sum(returns) / len(returns),
+            "return_std": float(torch.tensor(returns).std(unbiased=False)),
+            "planner_ms_per_step": sum(policy.planning_ms) / len(policy.planning_ms),
+            "fallbacks": float(fallbacks),
+            "model_train_loss": fit.to_dict()["train_loss"],
+        }
+        self.iterations.append(row)
+        metrics = {
+            "rollout/return_mean": row["return_mean"],
+            "rollout/return_std": row["return_std"],
+            "planner/ms_per_step": row["planner_ms_per_step"],
+            "planner/fallbacks": float(fallbacks),
+            "planner/fallbacks_total": float(self.num_fallbacks),
+            "steps/real": float(self.real_steps),
+            "steps/iteration": float(iteration),
+            "time/wall_seconds": self._elapsed(),
+        }
+        metrics.update(_prefixed("planner/", info))
+        metrics.update(_prefixed("validation/", self.validation.to_dict()))
+        metrics.update(_prefixed("policy/", losses or {}))
+        self._log(metrics)
+
+    # ------------------------------------------------------------------------------ results
+    def summary(self) -> dict[str, Any]:
+        """Returns of each phase: random baseline, warm-up, and RAMCO per iteration.
+
+        Returns:
+            ``{"baseline_return", "warmup_return", "warmup_return_last", "iterations",
+            "real_steps", "fallbacks", "wall_seconds"}``; ``warmup_return_last`` is the mean of
+            the last ``rollouts_per_iteration`` warm-up episodes (the trained end of warm-up),
+            ``iterations`` one row per iteration (return mean / std, planner ms per step, ...).
+        """
+
+        def mean(phase: str, last: int | None = None) -> float:
+            values = [e["return"] for e in self.episodes if e["phase"] == phase]
+            values = values[-last:] if last else values
+            return sum(values) / len(values) if values else math.nan
+
+        return {
+            "baseline_return": mean("baseline"),
+            "warmup_return": mean("warmup"),
+            "warmup_return_last": mean("warmup", self.rollouts_per_iteration),
+            "iterations": [dict(row) for row in self.iterations],
+            "real_steps": self.real_steps,
+            "fallbacks": self.num_fallbacks,
+            "wall_seconds": self.wall_time,
+        }
+
+    # --------------------------------------------------------------------------- checkpoint
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue the run exactly (see the module docstring)."""
+        self.wall_time = self._elapsed()
+        return {
+            "counters": {
+                "phase": self.phase,
+                "iteration": self.iteration,
+                "real_steps": self.real_steps,
+                "num_fallbacks": self.num_fallbacks,
+                "wall_time": self.wall_time,
+            },
+            "dataset": self.dataset,
+            "episodes": [dict(e) for e in self.episodes],
+            "iterations": [dict(r) for r in self.iterations],
+            "validation": self.validation,
+            "world_model": self.world_model.state_dict(),
+            "model_optimizer": self.model_optimizer.state_dict(),
+            "agent": self.agent.state_dict(),
+            "planner": self.planner.state_dict() if hasattr(self.planner, "state_dict") else {},
+            "rng": capture_rng_state(self.generators),
+            "env_rng": capture_object_rngs(self.env),
+            "logger": self.logger.state_dict() if self.logger is not None else None,
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a :meth:`state_dict` into a trainer built the same way."""
+        counters = state["counters"]
+        self.phase, self.iteration = counters["phase"], counters["iteration"]
+        self.real_steps, self.num_fallbacks = counters["real_steps"], counters["num_fallbacks"]
+        self.wall_time = counters["wall_time"]
+        self.dataset = state["dataset"]
+        self.episodes = [dict(e) for e in state["episodes"]]
+        self.iterations = [dict(r) for r in state["iterations"]]
+        self.validation = state["validation"]
+        self.world_model.load_state_dict(state["world_model"])
+        self.model_optimizer.load_state_dict(state["model_optimizer"])
+        self.agent.load_state_dict(state["agent"])
+        if state["planner"]:
+            self.planner.load_state_dict(state["planner"])
+        restore_rng_state(state["rng"], self.generators)
+        restore_object_rngs(self.env, state["env_rng"])
+        if self.logger is not None and state.get("logger") is not None:
+            self.logger.load_state_dict(state["logger"])
+            _rewrite_csv(self.logger)
+
+    def save(self) -> Path | None:
+        """Write the checkpoint atomically (no-op without ``checkpoint_path``)."""
+        if self.checkpoint_path is None:
+            return None
+        return save_checkpoint(self.checkpoint_path, self.state_dict())
+
+    # ------------------------------------------------------------------------------ helpers
+    def _elapsed(self) -> float:
+        t0 = getattr(self, "_t0", None)
+        return self.wall_time if t0 is None else self._wall0 + time.perf_counter() - t0
+
+    def _log(self, metrics: Mapping[str, float], step: int | None = None) -> None:
+        if self.logger is None:
+            return
+        step = self.real_steps if step is None else step
+        for name, value in metrics.items():
+            self.logger.log_scalar(name, float(value), step=int(step))
+
+
+def _check_int(name: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_kwargs(
+    name: str, kwargs: Mapping[str, Any] | None, fn: Any, reserved: tuple[str, ...]
+) -> dict[str, Any]:
+    kwargs = dict(kwargs or {})
+    allowed = set(inspect.signature(fn).parameters) - set(reserved)
+    unknown = sorted(set(kwargs) - allowed)
+    if unknown:
+        raise ValueError(f"{name}: unknown keys {unknown}; allowed: {sorted(allowed)}")
+    return kwargs
+
+
+def _returns(rollouts: TensorDictBase) -> list[float]:
+    """Undiscounted return of every episode of ``(num_episodes, T)`` rollouts."""
+    return [float(r) for r in rollouts.get(("next", "reward")).sum(dim=(-2, -1))]
+
+
+def _episode_ends(data: TensorDictBase, num_episodes: int, total: int) -> list[int]:
+    """Real step (index in D, 1-based) at which each finished warm-up episode ended."""
+    flat = data.reshape(-1)
+    done = flat.get(("next", "done")).reshape(-1)
+    ends = (torch.nonzero(done).reshape(-1) + 1).tolist()
+    if len(ends) == num_episodes:
+        return ends
+    # Agents that report returns differently from the done flags: spread them evenly.
+    return [round(total * (k + 1) / max(num_episodes, 1)) for k in range(num_episodes)]
+
+
+def _prefixed(prefix: str, metrics: Mapping[str, Any]) -> dict[str, float]:
+    out = {}
+    for key, value in metrics.items():
+        if isinstance(value, torch.Tensor):
+            value = value.float().mean().item()
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            out[f"{prefix}{key}"] = float(value)
+    return out
+
+
+def _mean_infos(infos: list[dict[str, float]]) -> dict[str, float]:
+    keys = {k for info in infos for k in info}
+    return {k: sum(i[k] for i in infos if k in i) / sum(k in i for i in infos) for k in keys}
+
+
+def _rewrite_csv(logger: Logger) -> None:
+    """Make TorchRL's append-only CSV files agree with the restored (checkpointed) scalars.
+
+    A run killed after its last checkpoint has appended rows that the resumed run logs again;
+    rewriting each file from the restored in-memory history removes those duplicates.
+    """
+    if not isinstance(logger, CSVLogger):
+        return
+    experiment = logger.experiment
+    for handle in experiment.files.values():
+        handle.close()
+    experiment.files.clear()
+    folder = Path(experiment.log_dir) / "scalars"
+    for path in folder.glob("**/*.csv"):
+        path.unlink()
+    for name, rows in experiment.scalars.items():
+        path = folder / f"{name}.csv"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("".join(f"{step},{value}\n" for step, value in rows))

@@ -1,0 +1,190 @@
+"""Controlled rollouts of a real env with an MPC planner as the policy (Algorithm 1, inner loops).
+
+:class:`PlannerPolicy` turns any TorchRL :class:`~torchrl.modules.planners.MPCPlannerBase`
+into a policy for :meth:`EnvBase.rollout` that also guarantees what a real robot needs:
+every executed action is finite and inside the action spec, and a planner failure falls back
+to the warm-up policy's action (and is counted): a non-finite planned action, or a
+:class:`~torchrl_ramco.modules.world_model.NonFinitePredictionError` raised while planning.
+It times every planning call and keeps the planner's per-step diagnostics
+(``planner.last_info``) for logging.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from tqdm.auto import tqdm
+
+from torchrl_ramco.modules.world_model import NonFinitePredictionError
+
+__all__ = ["PlannerPolicy", "controlled_rollouts", "random_rollouts"]
+
+
+class PlannerPolicy:
+    """A planner as a real-env policy: one planner call per real step for the whole env batch.
+
+    Args:
+        planner: a TorchRL MPC planner (e.g. ``CVaRPlanner``) called as ``planner(td)`` on a
+            tensordict of batch ``(*batch,)`` holding ``"observation"``; it writes
+            ``"action"`` of shape ``(*batch, action_dim)``.
+        action_spec: the *real* env's action spec; executed actions are projected onto it.
+        fallback_policy: a deterministic TensorDict policy (the warm-up agent's) used for the
+            rows whose planned action is not finite; ``None`` falls back to the centre of the
+            action box (zero for ``Bounded(-1, 1)``).
+        progress: an optional tqdm bar advanced once per real step.
+
+    Attributes:
+        planning_ms: wall-clock milliseconds of every planning call.
+        infos: the planner's ``last_info`` after every call (empty dicts if it has none).
+        num_fallbacks: rows whose action came from the fallback policy instead of the planner.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> spec = Bounded(-1.0, 1.0, shape=(2,))
+        >>> def broken_planner(td):
+        ...     return td.set("action", torch.full((*td.batch_size, 2), float("nan")))
+        >>> policy = PlannerPolicy(broken_planner, spec)
+        >>> td = policy(TensorDict({"observation": torch.zeros(3, 4)}, batch_size=[3]))
+        >>> td["action"].abs().max().item(), policy.num_fallbacks
+        (0.0, 3)
+    """
+
+    def __init__(
+        self,
+        planner: Callable[[TensorDictBase], TensorDictBase],
+        action_spec: Any,
+        *,
+        fallback_policy: Callable[[TensorDictBase], TensorDictBase] | None = None,
+        progress: tqdm | None = None,
+    ) -> None:
+        self.planner = planner
+        self.action_spec = action_spec
+        self.fallback_policy = fallback_policy
+        self.progress = progress
+        self.planning_ms: list[float] = []
+        self.infos: list[dict[str, float]] = []
+        self.num_fallbacks = 0
+
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Plan one action per batch row and write it to ``tensordict["action"]``."""
+        start = time.perf_counter()
+        try:
+            action = self.planner(tensordict.select("observation").clone()).get("action")
+        except NonFinitePredictionError:
+            # The world model diverged on this state: no plan can be trusted, all rows fall back.
+            action = torch.full(
+                (*tensordict.batch_size, self.action_spec.shape[-1]),
+                float("nan"),
+                device=tensordict.device,
+            )
+        self.planning_ms.append(1e3 * (time.perf_counter() - start))
+        bad = ~torch.isfinite(action).all(dim=-1)
+        if bad.any():
+            self.num_fallbacks += int(bad.sum())
+            action = torch.where(bad.unsqueeze(-1), self._fallback(tensordict), action)
+        # The planner already projects, but a real actuator must never see an action outside
+        # the box whatever planner is plugged in, so project again against the real spec.
+        tensordict.set("action", self.action_spec.project(action))
+        self.infos.append(_scalar_info(getattr(self.planner, "last_info", None)))
+        if self.progress is not None:
+            self.progress.update(1)
+        return tensordict
+
+    def _fallback(self, tensordict: TensorDictBase) -> torch.Tensor:
+        if self.fallback_policy is not None:
+            with torch.no_grad():
+                out = self.fallback_policy(tensordict.select("observation").clone())
+            action = out.get("action")
+            if torch.isfinite(action).all():
+                return action
+        low, high = self.action_spec.space.low, self.action_spec.space.high
+        centre = torch.where(torch.isfinite(low + high), (low + high) / 2, torch.zeros_like(low))
+        return centre.expand(*tensordict.batch_size, *self.action_spec.shape[-1:])
+
+
+def controlled_rollouts(
+    env: EnvBase,
+    planner: Callable[[TensorDictBase], TensorDictBase],
+    num_episodes: int,
+    *,
+    max_steps: int,
+    fallback_policy: Callable[[TensorDictBase], TensorDictBase] | None = None,
+    progress: bool = True,
+    description: str = "controlled rollouts",
+) -> tuple[TensorDictBase, PlannerPolicy]:
+    """Run ``num_episodes`` real episodes with the planner choosing every action (MPC).
+
+    A real env of batch size ``(B,)`` runs ``ceil(num_episodes / B)`` batched rollouts; each
+    real step is *one* planner call for all ``B`` rows. The planner's warm-start memory is
+    cleared (``planner.reset()``) at the start of every rollout.
+
+    Args:
+        env: the real env, batch size ``()`` or ``(B,)``.
+        planner: the MPC planner.
+        num_episodes: episodes wanted (C of Algorithm 1); rounded up to a multiple of ``B``.
+        max_steps: episode length cap (the envs truncate at 100 steps themselves).
+        fallback_policy: see :class:`PlannerPolicy`.
+        progress: show a tqdm bar of real steps.
+        description: the bar's label.
+
+    Returns:
+        ``(rollouts, policy)``: ``rollouts`` of batch ``(num_rollouts * B, T)`` with the env's
+        keys, and the :class:`PlannerPolicy` holding per-step timings and planner diagnostics.
+    """
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    batch = max(1, math.prod(env.batch_size))
+    num_rollouts = math.ceil(num_episodes / batch)
+    bar = tqdm(total=num_rollouts * max_steps, desc=description, disable=not progress)
+    policy = PlannerPolicy(planner, env.action_spec, fallback_policy=fallback_policy, progress=bar)
+    episodes = []
+    for _ in range(num_rollouts):
+        if hasattr(planner, "reset"):
+            planner.reset()
+        with torch.no_grad():
+            td = env.rollout(max_steps, policy=policy, break_when_any_done=True)
+        episodes.append(td.reshape(-1, td.shape[-1]) if td.ndim > 1 else td.unsqueeze(0))
+    bar.close()
+    return torch.cat(episodes, 0), policy
+
+
+def random_rollouts(env: EnvBase, num_episodes: int, *, max_steps: int) -> TensorDictBase:
+    """Real episodes under uniformly random actions (the paper's random baseline).
+
+    Args:
+        env: the real env, batch size ``()`` or ``(B,)``.
+        num_episodes: episodes wanted, rounded up to a multiple of ``B``.
+        max_steps: episode length cap.
+
+    Returns:
+        Rollouts of batch ``(num_rollouts * B, T)``.
+    """
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    batch = max(1, math.prod(env.batch_size))
+    episodes = []
+    for _ in range(math.ceil(num_episodes / batch)):
+        td = env.rollout(max_steps, break_when_any_done=True)
+        episodes.append(td.reshape(-1, td.shape[-1]) if td.ndim > 1 else td.unsqueeze(0))
+    return torch.cat(episodes, 0)
+
+
+def _scalar_info(info: Any) -> dict[str, float]:
+    """Reduce a planner's ``last_info`` to floats (batch entries are averaged)."""
+    out: dict[str, float] = {}
+    for key, value in (info or {}).items():
+        if isinstance(value, torch.Tensor):
+            if value.numel() == 0 or not (value.is_floating_point() or value.dtype == torch.long):
+                continue
+            out[key] = float(value.float().mean())
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            out[key] = float(value)
+    return out
