@@ -1,0 +1,207 @@
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Unbounded
+from torchrl.envs.utils import check_env_specs
+from torchrl.modules import ValueOperator
+from torchrl.modules.planners import CEMPlanner, MPPIPlanner
+from torchrl.objectives.value import TDLambdaEstimator
+
+from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.envs.model_based import DropoutModelEnv
+from torchrl_ramco.modules.world_model import DropoutWorldModel
+
+OBS, ACT = 3, 2
+
+
+def gen(seed=0):
+    return torch.Generator().manual_seed(seed)
+
+
+def reward_fn(obs, act, next_obs):
+    return -next_obs.pow(2).sum(-1, keepdim=True) - 0.1 * act.pow(2).sum(-1, keepdim=True)
+
+
+def make_env(mode="fixed", num_samples=1, seed=0, reward_head=False, model=None):
+    if model is None:
+        model = DropoutWorldModel(OBS, ACT, hidden_sizes=(16, 16), reward_head=reward_head)
+    return DropoutModelEnv(
+        model,
+        action_spec=Bounded(-1, 1, (ACT,)),
+        observation_spec=Unbounded((OBS,)),
+        reward_fn=None if reward_head else reward_fn,
+        mode=mode,
+        num_samples=num_samples,
+        generator=gen(seed),
+    )
+
+
+def start(*batch, seed=1):
+    obs = torch.randn(*batch, OBS, generator=gen(seed))
+    return TensorDict(observation=obs, batch_size=batch)
+
+
+@pytest.mark.parametrize(
+    "mode,num_samples", [("fixed", 1), ("fixed", 3), ("fresh", 1), ("fresh", 3), ("mean", 1)]
+)
+def test_check_env_specs(mode, num_samples):
+    env = make_env(mode, num_samples)
+    assert not env.batch_locked and env.batch_size == ()
+    check_env_specs(env, tensordict=env.reset(start(4)))
+    check_env_specs(env, tensordict=start(2, 3))  # no reset: the first step fills the state
+
+
+def test_reward_head_env_specs_and_reward():
+    env = make_env(reward_head=True)
+    roll = env.rollout(3, auto_reset=False, tensordict=env.reset(start(5)))
+    assert roll["next", "reward"].shape == (5, 3, 1)
+    check_env_specs(env, tensordict=env.reset(start(2)))
+
+
+def test_reset_needs_an_observation():
+    env = make_env()
+    with pytest.raises(ValueError, match="observation"):
+        env.reset()
+    with pytest.raises(ValueError, match="observation"):
+        env.reset(TensorDict(batch_size=[3]))
+
+
+def test_fixed_masks_stay_fixed_and_differ_across_particles():
+    env = make_env("fixed")
+    roll = env.rollout(6, auto_reset=False, tensordict=env.reset(start(8)))
+    for key in env.mask_keys:
+        masks = roll[key]  # (particles, time, f)
+        assert torch.equal(masks, masks[:, :1].expand_as(masks))
+    per_particle = torch.cat([roll[key][:, 0] for key in env.mask_keys], -1)
+    assert len({tuple(m.tolist()) for m in per_particle}) == 8
+
+
+def test_planted_masks_are_kept_and_shared_across_candidates():
+    """Per-particle masks planted and expanded over candidates: common random numbers."""
+    env = make_env("fixed")
+    n, m = 5, 4
+    masks = env.world_model.sample_masks((m,), generator=gen(3))
+    td = start(1, m).expand(n, m).clone()
+    for key, mk in zip(env.mask_keys, masks):
+        td.set(key, mk.expand(n, m, mk.shape[-1]))
+    td = env.reset(td)
+    for key, mk in zip(env.mask_keys, masks):
+        assert torch.equal(td[key], mk.expand(n, m, mk.shape[-1]))
+    actions = torch.rand(1, m, ACT, generator=gen(4)).expand(n, m, ACT)
+    td.set("action", actions)
+    out = env.step(td)["next", "observation"]
+    assert torch.equal(out, out[:1].expand_as(out))  # same actions -> same result per particle
+    expected = env.world_model(td["observation"], actions, mode="fixed", masks=masks)
+    torch.testing.assert_close(out, expected)
+
+
+def test_partial_masks_are_an_error():
+    env = make_env("fixed")
+    td = start(3)
+    td.set(env.mask_keys[0], torch.ones(3, OBS + ACT))
+    with pytest.raises(ValueError, match="some of the dropout masks"):
+        env.reset(td)
+
+
+def test_no_done_and_no_reset_mid_horizon():
+    env = make_env("fresh")
+    td = env.reset(start(4))
+    roll = env.rollout(20, auto_reset=False, tensordict=td, break_when_any_done=True)
+    assert roll.shape == (4, 20)
+    for key in ("done", "terminated", "truncated"):
+        assert not roll["next", key].any()
+    # the imagined trajectory is continuous: each step starts where the previous one ended
+    torch.testing.assert_close(roll["observation"][:, 1:], roll["next", "observation"][:, :-1])
+    assert env.any_done(roll[:, -1]) is False
+
+
+def test_moment_matched_env_step_matches_model():
+    env = make_env("fixed", num_samples=4, seed=5)
+    td = env.reset(start(6))
+    masks = tuple(td[key] for key in env.mask_keys)
+    assert masks[0].shape == (6, 4, OBS + ACT)
+    td.set("action", torch.rand(6, ACT, generator=gen(2)))
+    state = env.generator.get_state()
+    out = env.step(td.clone())
+    g = torch.Generator()
+    g.set_state(state)
+    expected = env.world_model.moment_matched_step(
+        td["observation"], td["action"], 4, masks=masks, generator=g
+    )
+    torch.testing.assert_close(out["next", "observation"], expected)
+    torch.testing.assert_close(
+        out["next", "reward"], reward_fn(td["observation"], td["action"], expected)
+    )
+
+
+def test_determinism_with_seeded_generator():
+    model = make_env().world_model
+
+    def run(seed):
+        env = make_env("fixed", seed=seed, model=model)
+        td = env.reset(start(4))
+        td.set("action", torch.zeros(4, ACT))
+        return env.rollout(5, auto_reset=False, tensordict=td)["next", "observation"]
+
+    torch.testing.assert_close(run(3), run(3), rtol=0, atol=0)
+    assert not torch.equal(run(3), run(4))
+
+
+def test_cem_planner_runs_within_spec():
+    env = make_env("fixed")
+    planner = CEMPlanner(env, planning_horizon=4, optim_steps=3, num_candidates=16, top_k=4)
+    td = planner(start(3))
+    action = td["action"]
+    assert action.shape == (3, ACT)
+    assert env.action_spec.is_in(action)
+    assert (action.abs() <= 1).all()
+
+
+def test_mppi_planner_runs_within_spec():
+    env = make_env("fresh")
+    value_net = ValueOperator(torch.nn.Linear(OBS, 1), in_keys=["observation"])
+    advantage = TDLambdaEstimator(gamma=0.99, lmbda=0.95, value_network=value_net)
+    planner = MPPIPlanner(
+        env,
+        advantage_module=advantage,
+        temperature=1.0,
+        planning_horizon=3,
+        optim_steps=2,
+        num_candidates=16,
+        top_k=4,
+    )
+    action = planner(start(2))["action"]
+    assert action.shape == (2, ACT) and (action.abs() <= 1).all()
+
+
+def test_from_env_uses_real_specs_and_reward_fn():
+    real = EidosEnv(state_dim=4, action_dim=3, hidden_dim=16, batch_size=(2,))
+    model = DropoutWorldModel(4, 3, hidden_sizes=(16, 16))
+    env = DropoutModelEnv.from_env(real, model, generator=gen())
+    assert env.action_spec.shape == (3,)
+    assert env.observation_spec["observation"].shape == (4,)
+    assert env.reward_fn == real.reward_fn
+    obs = real.reset()["observation"]
+    td = env.reset(TensorDict(observation=obs, batch_size=[2]))
+    td.set("action", torch.rand(2, 3, generator=gen()) * 2 - 1)
+    nxt = env.step(td)["next"]
+    torch.testing.assert_close(nxt["reward"], real.reward_fn(obs, td["action"], nxt["observation"]))
+    check_env_specs(env, tensordict=env.reset(TensorDict(observation=obs, batch_size=[2])))
+
+
+def test_bad_arguments():
+    model = DropoutWorldModel(OBS, ACT, hidden_sizes=(8, 8))
+    specs = {"action_spec": Bounded(-1, 1, (ACT,)), "observation_spec": Unbounded((OBS,))}
+    with pytest.raises(ValueError, match="reward head"):
+        DropoutModelEnv(model, **specs)
+    with pytest.raises(ValueError, match="mode"):
+        DropoutModelEnv(model, reward_fn=reward_fn, mode="sample", **specs)
+    with pytest.raises(ValueError, match="num_samples"):
+        DropoutModelEnv(model, reward_fn=reward_fn, num_samples=0, **specs)
+    with pytest.raises(ValueError, match="observation_spec"):
+        DropoutModelEnv(
+            model,
+            reward_fn=reward_fn,
+            action_spec=specs["action_spec"],
+            observation_spec=Unbounded((OBS + 1,)),
+        )
