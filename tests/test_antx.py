@@ -180,6 +180,7 @@ def test_reward_fn_equals_env_reward_and_is_differentiable():
         ({"reset_noise_scale": float("nan")}, "reset_noise_scale"),
         ({"dtype": torch.int64}, "dtype"),
         ({"device": "not_a_device"}, "device"),
+        ({"batch_size": ("a",)}, "batch_size"),
     ],
 )
 def test_bad_arguments(kwargs, name):

@@ -119,7 +119,7 @@ class AntXEnv(EnvBase):
 
     def __init__(
         self,
-        batch_size: Sequence[int] | torch.Size = (),
+        batch_size: Sequence[int] | torch.Size | int = (),
         num_threads: int | None = None,
         device: torch.device | str | None = None,
         *,
@@ -127,7 +127,12 @@ class AntXEnv(EnvBase):
         reset_noise_scale: float = 0.1,
         dtype: torch.dtype = torch.float32,
     ) -> None:
-        batch_size = torch.Size(batch_size)
+        if isinstance(batch_size, int):
+            batch_size = (batch_size,)
+        try:
+            batch_size = torch.Size([int(b) for b in batch_size])
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"batch_size must be a sequence of ints, got {batch_size!r}") from err
         if any(b < 1 for b in batch_size):
             raise ValueError(f"batch_size must hold positive sizes, got {tuple(batch_size)}")
         if num_threads is not None and num_threads < 1:
@@ -140,8 +145,9 @@ class AntXEnv(EnvBase):
             raise ValueError(f"dtype must be a floating dtype, got {dtype}")
         try:
             device = torch.device("cpu" if device is None else device)
-        except RuntimeError as err:
-            raise ValueError(f"device {device!r} is not a torch device") from err
+            torch.empty(0, device=device)
+        except (RuntimeError, TypeError, AssertionError) as err:
+            raise ValueError(f"device {device!r} is not usable here: {err}") from err
         super().__init__(device=device, batch_size=batch_size)
         self.max_steps = int(max_steps)
         self.reset_noise_scale = float(reset_noise_scale)
@@ -150,7 +156,8 @@ class AntXEnv(EnvBase):
         self.mujoco_version = mujoco.__version__
         self.num_envs = math.prod(batch_size)
         if num_threads is None:
-            num_threads = min(self.num_envs, len(os.sched_getaffinity(0)))
+            cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+            num_threads = min(self.num_envs, cpus or os.cpu_count() or 1)
         self.num_threads = int(num_threads)
 
         self._model = antx_model()
