@@ -139,9 +139,9 @@ def test_determinism_with_seeded_generator():
 
     def run(seed):
         env = make_env("fixed", seed=seed, model=model)
-        td = env.reset(start(4))
-        td.set("action", torch.zeros(4, ACT))
-        return env.rollout(5, auto_reset=False, tensordict=td)["next", "observation"]
+        policy = lambda td: td.set("action", torch.full((4, ACT), 0.5))  # noqa: E731
+        roll = env.rollout(5, policy, auto_reset=False, tensordict=env.reset(start(4)))
+        return roll["next", "observation"]
 
     torch.testing.assert_close(run(3), run(3), rtol=0, atol=0)
     assert not torch.equal(run(3), run(4))
