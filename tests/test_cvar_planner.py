@@ -340,3 +340,16 @@ def test_diverging_model_scores_inf_instead_of_raising():
 def test_num_samples_must_match_env():
     with pytest.raises(ValueError, match="num_samples"):
         CVaRPlanner(_dropout_env(num_samples=1), num_samples=3)
+
+
+# -- docs ----------------------------------------------------------------------------------------
+def test_docs_example_runs():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "docs" / "planner.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 1 and "CVaRPlanner(" in blocks[0]
+    namespace: dict = {}
+    exec(compile(blocks[0], "docs/planner.md", "exec"), namespace)
+    assert torch.isfinite(namespace["info"]["risk"]).all()

@@ -346,7 +346,7 @@ class CVaRPlanner(MPCPlannerBase):
             best_loss = torch.where(better, g_loss, best_loss)
             best_u = torch.where(better[:, None], cand, best_u)
             best_mu = torch.where(better, r_best.mean(-1), best_mu)
-            best_sd = torch.where(better, r_best.std(-1) if m > 1 else 0 * best_mu, best_sd)
+            best_sd = torch.where(better, r_best.std(-1, correction=0), best_sd)
 
         fallback = ~torch.isfinite(best_loss)
         # Non-finite candidates never win; with no finite candidate fall back to the warm start.
