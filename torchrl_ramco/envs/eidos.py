@@ -187,25 +187,28 @@ class EidosEnv(EnvBase):
     def _noisy(self, signal: Tensor, factor: float | None) -> Tensor:
         if factor is None:
             return signal
-        rms = signal.pow(2).mean(-1, keepdim=True).sqrt_()
+        # factor * RMS = factor / sqrt(n) * ||signal||_2, per vector.
+        std = torch.linalg.vector_norm(signal, dim=-1, keepdim=True)
         noise = torch.randn(
             signal.shape, generator=self._generator, device=signal.device, dtype=signal.dtype
         )
-        return noise.mul_(rms.mul_(factor)).add_(signal)
+        return torch.addcmul(signal, noise, std, value=factor / math.sqrt(signal.shape[-1]))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state = self._true_state
         next_state, reward = self.world.step(state, tensordict.get("action"))
         next_state = self._noisy(next_state, self._state_noise)
         reward = self._noisy(reward, self._reward_noise)
-        count = self._step_count + 1
         stepped = tensordict.get("_step", None)
-        if stepped is not None:
+        # In-place updates: assigning attributes of an nn.Module costs more than the copy.
+        if stepped is None:
+            self._step_count.add_(1)
+        else:
             stepped = stepped.reshape(*self.batch_size, 1)
             next_state = torch.where(stepped, next_state, state)
-            count = torch.where(stepped, count, self._step_count)
-        self._true_state, self._step_count = next_state, count
-        truncated = count >= self.max_steps
+            self._step_count.add_(stepped)
+        self._true_state.copy_(next_state)
+        truncated = self._step_count >= self.max_steps
         return TensorDict(
             {
                 "observation": self._noisy(self.world.observe(next_state), self._obs_noise),
@@ -223,12 +226,12 @@ class EidosEnv(EnvBase):
         s0 = torch.randn(shape, generator=self._generator, device=self.device).clamp_(-1.0, 1.0)
         reset = None if tensordict is None else tensordict.get("_reset", None)
         if reset is None:
-            self._true_state = s0
-            self._step_count = torch.zeros_like(self._step_count)
+            self._true_state.copy_(s0)
+            self._step_count.zero_()
         else:
             reset = reset.reshape(*self.batch_size, 1)
-            self._true_state = torch.where(reset, s0, self._true_state)
-            self._step_count = torch.where(reset, 0, self._step_count)
+            self._true_state.copy_(torch.where(reset, s0, self._true_state))
+            self._step_count.masked_fill_(reset, 0)
         truncated = self._step_count >= self.max_steps
         return TensorDict(
             {
