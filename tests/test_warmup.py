@@ -1,0 +1,239 @@
+import io
+
+import pytest
+import torch
+from torchrl.envs import GymEnv
+
+from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.warmup.base import WarmupAgent, make_warmup_agent
+
+TINY = {
+    "random": {"frames_per_batch": 40},
+    "sac": {
+        "hidden_sizes": [16],
+        "batch_size": 16,
+        "init_random_frames": 40,
+        "frames_per_batch": 40,
+        "utd_ratio": 0.25,
+    },
+    "ppo": {"hidden_sizes": [16], "frames_per_batch": 40, "num_epochs": 2, "minibatch_size": 20},
+}
+KEYS = [
+    "observation",
+    "action",
+    "done",
+    "terminated",
+    "truncated",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    # Tiny networks on a shared 2-core machine: intra-op threads only add contention.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def pendulum():
+    return GymEnv("Pendulum-v1")
+
+
+def eidos(batch_size=()):
+    return EidosEnv(state_dim=4, action_dim=2, hidden_dim=16, batch_size=batch_size)
+
+
+def agent(name, env=None, seed=0, **overrides):
+    return make_warmup_agent(name, env or pendulum(), seed=seed, **{**TINY[name], **overrides})
+
+
+def params(a):
+    return torch.cat([p.detach().flatten().clone() for p in a.loss_module.parameters()])
+
+
+@pytest.mark.parametrize("name", ["random", "sac", "ppo"])
+@pytest.mark.parametrize(
+    "make_env", [pendulum, eidos, lambda: eidos((2,))], ids=["pend", "eidos", "eidos2"]
+)
+def test_collect_returns_every_transition(name, make_env):
+    env = make_env()
+    a = agent(name, env)
+    data = a.collect(100, progress=False)  # 2 full batches of 40 and a remainder of 20
+    assert data.batch_size == torch.Size([100])
+    assert a.frames == 100
+    for key in KEYS:
+        assert key in data.keys(True, True), key
+    assert not {"loc", "scale", "sample_log_prob", "action_log_prob", "collector"} & set(
+        data.keys()
+    )
+    assert env.action_spec_unbatched.is_in(data["action"])
+    assert torch.isfinite(data["next", "reward"]).all()
+    # the shared env is still usable: the collector must not close it
+    assert env.rollout(3).batch_size[-1] == 3
+
+
+def test_episode_returns_match_rewards():
+    a = agent("random", eidos((2,)))
+    data = a.collect(400, progress=False)  # 2 envs x 200 steps: 4 episodes of 100 steps
+    assert len(a.episode_returns) == 4
+    # batches are (env, time) blocks of frames_per_batch frames; rebuild each env's reward stream
+    reward = data["next", "reward"].reshape(-1, 2, 20)  # (batch, env, time)
+    per_env = reward.permute(1, 0, 2).reshape(2, 200).double()
+    expected = sorted(per_env.reshape(2, 2, 100).sum(-1).flatten().tolist())
+    assert sorted(a.episode_returns) == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["sac", "ppo"])
+def test_deterministic_policy_in_spec_and_repeatable(name):
+    env = eidos()
+    a = agent(name, env)
+    a.collect(80, progress=False)
+    from tensordict import TensorDict
+
+    obs = 100 * torch.randn(5, 3, 4, generator=torch.Generator().manual_seed(0))
+    td = TensorDict({"observation": obs}, [5, 3])
+    first = a.policy(td.clone())["action"]
+    assert first.shape == (5, 3, 2)
+    assert env.action_spec_unbatched.is_in(first)
+    torch.testing.assert_close(a.policy(td.clone())["action"], first, rtol=0, atol=0)
+    assert not first.requires_grad
+    assert a.has_policy
+
+
+def test_random_policy_is_uniform_and_flagged():
+    a = agent("random", eidos())
+    assert not a.has_policy
+    from tensordict import TensorDict
+
+    actions = a.policy(TensorDict({"observation": torch.zeros(4000, 4)}, [4000]))["action"]
+    assert actions.abs().max() <= 1
+    assert actions.mean().abs() < 0.05 and (actions.var() - 1 / 3).abs() < 0.03  # U(-1, 1)
+    assert a.update(None) == {"real_frames": 0.0}
+
+
+@pytest.mark.parametrize("name", ["sac", "ppo"])
+def test_losses_finite_and_parameters_updated(name):
+    a = agent(name)
+    before = params(a)
+    policy_before = a.policy(pendulum().reset())["action"]
+    a.collect(120, progress=False)
+    assert a.last_losses and all(torch.isfinite(torch.tensor(v)) for v in a.last_losses.values())
+    expected = {"sac": {"loss_actor", "loss_qvalue", "loss_alpha"}, "ppo": {"loss_objective"}}
+    assert expected[name] <= set(a.last_losses)
+    assert not torch.equal(params(a), before)
+    assert a.num_updates > 0
+    # the deterministic policy shares the trained actor's weights
+    assert not torch.equal(a.policy(pendulum().reset())["action"], policy_before)
+
+
+def test_sac_update_extends_buffer_and_trains():
+    a = agent("sac")
+    a.collect(80, progress=False)
+    planner_data = agent("random", seed=1).collect(30, progress=False)
+    before, n_updates = params(a), a.num_updates
+    out = a.update(planner_data, num_updates=5, progress=False)
+    assert len(a.replay_buffer) == 110
+    assert a.num_updates == n_updates + 5 and out["num_updates"] == 5
+    assert out["real_frames"] == 0 and a.last_update_transitions is None
+    assert not torch.equal(params(a), before)
+    assert a.update(planner_data, num_updates=0, progress=False)["num_updates"] == 0
+    assert len(a.replay_buffer) == 140
+
+
+def test_ppo_update_uses_own_rollouts_only_when_allowed():
+    a = agent("ppo")
+    a.collect(40, progress=False)
+    planner_data = agent("random", seed=1).collect(30, progress=False)
+    before = params(a)
+    assert a.update(planner_data, progress=False) == {"real_frames": 0.0}
+    assert torch.equal(params(a), before) and a.frames == 40
+    b = agent("ppo", update_frames=40)
+    b.collect(40, progress=False)
+    assert b.update(planner_data, num_updates=0, progress=False) == {"real_frames": 0.0}
+    out = b.update(planner_data, progress=False)
+    assert out["real_frames"] == 40 and b.frames == 80
+    assert b.last_update_transitions.batch_size == torch.Size([40])
+    with pytest.raises(ValueError, match="num_updates"):
+        b.update(planner_data, num_updates=3)
+
+
+@pytest.mark.parametrize("name", ["random", "sac", "ppo"])
+def test_state_dict_round_trip_continues_identically(name):
+    a = agent(name, eidos())
+    a.collect(80, progress=False)
+    buffer = io.BytesIO()
+    torch.save(a.state_dict(), buffer)
+    buffer.seek(0)
+    b = agent(name, eidos(), seed=123)  # different seed: everything must come from the state
+    b.load_state_dict(torch.load(buffer, weights_only=False))
+    obs = torch.randn(7, 4, generator=torch.Generator().manual_seed(1))
+    from tensordict import TensorDict
+
+    if a.has_policy:
+        td = TensorDict({"observation": obs}, [7])
+        assert torch.equal(a.policy(td.clone())["action"], b.policy(td.clone())["action"])
+    if name == "sac":
+        assert len(b.replay_buffer) == len(a.replay_buffer) == 80
+    assert (b.frames, b.episode_returns) == (a.frames, a.episode_returns)
+    next_a, next_b = a.collect(80, progress=False), b.collect(80, progress=False)
+    assert (next_a == next_b).all()
+    if name != "random":
+        assert torch.equal(params(a), params(b))
+
+
+@pytest.mark.parametrize("name", ["random", "sac", "ppo"])
+def test_same_seed_same_data_and_global_rng_untouched(name):
+    env = eidos()  # (EidosEnv's constructor itself draws from the global RNG)
+    state = torch.get_rng_state()
+    a = agent(name, env, seed=7)
+    first = a.collect(80, progress=False)
+    a.update(first, progress=False)
+    assert torch.equal(torch.get_rng_state(), state)
+    torch.rand(3)  # moving the global RNG must not matter either
+    second = agent(name, eidos(), seed=7).collect(80, progress=False)
+    assert (first == second).all()
+    other = agent(name, eidos(), seed=8).collect(80, progress=False)
+    assert not torch.equal(first["action"], other["action"])
+
+
+def test_unknown_and_invalid_hyperparameters():
+    with pytest.raises(TypeError, match="learning_rate"):
+        make_warmup_agent("sac", pendulum(), learning_rate=1e-3)
+    with pytest.raises(TypeError, match="utd_ratio"):
+        make_warmup_agent("ppo", pendulum(), utd_ratio=1.0)
+    with pytest.raises(ValueError, match="name"):
+        make_warmup_agent("td3", pendulum())
+    with pytest.raises(ValueError, match="lr"):
+        make_warmup_agent("sac", pendulum(), lr=-1.0)
+    with pytest.raises(ValueError, match="gamma"):
+        make_warmup_agent("ppo", pendulum(), gamma=1.5)
+    with pytest.raises(ValueError, match="hidden_sizes"):
+        make_warmup_agent("ppo", pendulum(), hidden_sizes=[])
+    with pytest.raises(ValueError, match="frames_per_batch"):
+        make_warmup_agent("random", eidos((2,)), frames_per_batch=3)
+    with pytest.raises(ValueError, match="num_frames"):
+        make_warmup_agent("random", eidos((2,)), frames_per_batch=4).collect(5)
+    assert isinstance(make_warmup_agent("random", pendulum()), WarmupAgent)
+
+
+@pytest.mark.slow
+def test_sac_beats_random_on_pendulum():
+    # Pendulum-v1 returns per 200-step episode: a uniform-random policy averages about -1200
+    # (std about 250 over episodes); SAC typically reaches -150 to -400 within 5-10k steps.
+    # Requiring the mean of the last 5 SAC episodes to exceed -800 is > 3 standard errors of
+    # a 5-episode random mean above -1200, yet far below what a working SAC reaches.
+    a = make_warmup_agent(
+        "sac", pendulum(), seed=0, init_random_frames=1000, frames_per_batch=200, batch_size=128
+    )
+    a.collect(8000, progress=False)
+    r = agent("random", pendulum(), frames_per_batch=1000)
+    r.collect(2000, progress=False)
+    sac_last = sum(a.episode_returns[-5:]) / 5
+    random_mean = sum(r.episode_returns) / len(r.episode_returns)
+    assert sac_last > -800 and sac_last > random_mean + 300, (sac_last, random_mean)

@@ -1,0 +1,377 @@
+"""Common machinery of the warm-up agents (paper sec. 4.2.1, Algorithm 1 first and last lines).
+
+A warm-up agent produces the world model's first data set D by acting in the real environment
+through a TorchRL :class:`~torchrl.collectors.Collector`, learning as it goes, and afterwards
+offers a deterministic policy for the planner's warm start (Eq. 12) and an ``update`` method for
+Algorithm 1's last line ("update the warm-up policy with D").
+"""
+
+from __future__ import annotations
+
+import abc
+import contextlib
+import copy
+import inspect
+import math
+from collections.abc import Iterator
+from typing import Any, Literal
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase
+from tqdm.auto import tqdm
+
+__all__ = ["WarmupAgent", "make_warmup_agent"]
+
+
+class _TanhMedianHead(nn.Module):
+    """Deterministic action of a ``TanhNormal`` policy: ``low + (high - low) (tanh(loc) + 1) / 2``.
+
+    ``tanh`` is monotone, so this is the *median* of the TanhNormal whose ``loc`` the wrapped
+    network outputs (its mode has no closed form). Shares parameters with the stochastic actor.
+    """
+
+    def __init__(self, net: nn.Module, low: torch.Tensor, high: torch.Tensor) -> None:
+        super().__init__()
+        self.net = net
+        self.register_buffer("low", low.clone())
+        self.register_buffer("high", high.clone())
+
+    @torch.no_grad()
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        # No graph: the planner (MPCPlannerBase has no no_grad) calls this at every step.
+        loc, _ = self.net(observation)
+        return self.low + (self.high - self.low) * (torch.tanh(loc) + 1) / 2
+
+
+def _deterministic_policy(net: nn.Module, env: EnvBase, device: torch.device) -> TensorDictModule:
+    """``observation -> action`` module taking the TanhNormal median of ``net``'s ``loc``."""
+    space = env.action_spec_unbatched.space
+    head = _TanhMedianHead(net, space.low.to(device), space.high.to(device))
+    return TensorDictModule(head, in_keys=["observation"], out_keys=["action"])
+
+
+@contextlib.contextmanager
+def _global_rng_from(generator: torch.Generator, device: torch.device) -> Iterator[None]:
+    """Run TorchRL code that draws from the global RNG on the agent's ``generator``.
+
+    TorchRL's collectors (random frames), samplers and distributions draw from the global torch
+    RNG. Inside this scope that RNG is forked: its state is *temporarily* replaced by the state of
+    ``generator`` (and, on CUDA, the device RNG by a seed drawn from it); on exit the global state
+    is restored and ``generator`` advanced to where the scope left off. The caller's global
+    stream is never changed, and the agent's randomness is checkpointable through ``generator``.
+    """
+    cuda = [device] if device.type == "cuda" else []
+    cuda_seed = int(torch.randint(0, 2**62, (), generator=generator)) if cuda else None
+    with torch.random.fork_rng(devices=cuda, device_type="cuda"):
+        torch.set_rng_state(generator.get_state())
+        if cuda_seed is not None:
+            torch.cuda.manual_seed(cuda_seed)
+        try:
+            yield
+        finally:
+            generator.set_state(torch.get_rng_state())
+
+
+class WarmupAgent(abc.ABC):
+    """Base class of the random / SAC / PPO warm-up agents (paper sec. 4.2.1).
+
+    Subclasses provide the exploration policy used while collecting, the per-batch learning step
+    and the deterministic policy; this class drives the TorchRL collector, keeps counters,
+    episode returns and the RNG, and (de)serialises the common state.
+
+    Args:
+        env: the real environment, a TorchRL ``EnvBase`` with an ``"observation"`` key, a
+            ``Bounded`` ``"action"`` and batch size ``()`` or ``(B,)``. It is shared, not copied:
+            ``collect`` reseeds and resets it.
+        frames_per_batch: frames per collector batch (all envs of the batch together); must be a
+            multiple of the env's batch numel.
+        device: device of the networks and of the returned data; defaults to the env's device
+            (or CPU).
+        generator: CPU ``torch.Generator`` of all the agent's randomness. Defaults to one seeded
+            with ``seed`` (or a random seed when ``seed`` is None too).
+        seed: seeds ``env`` once here (``env.set_seed``) and the default ``generator``.
+
+    Attributes:
+        frames: real env steps collected so far (all ``collect`` calls).
+        episode_returns: undiscounted returns of the episodes completed while collecting.
+        last_losses: mean loss terms of the latest learning step (``{}`` before any).
+        last_update_transitions: real transitions collected by the latest ``update`` call
+            (PPO with ``update_frames > 0``), to be merged into D by the caller; else None.
+    """
+
+    #: Whether :attr:`policy` is a real policy (False: random; the planner ignores it, Eq. 12).
+    has_policy: bool = True
+
+    def __init__(
+        self,
+        env: EnvBase,
+        *,
+        frames_per_batch: int,
+        device: torch.device | str | None = None,
+        generator: torch.Generator | None = None,
+        seed: int | None = None,
+    ) -> None:
+        if not isinstance(env, EnvBase):
+            raise ValueError(f"env must be a torchrl EnvBase, got {type(env).__name__}.")
+        if "observation" not in env.observation_spec.keys():
+            raise ValueError("env must have an 'observation' key in its observation_spec.")
+        self.env = env
+        self.n_env = max(1, env.batch_size.numel())
+        _check_positive_int("frames_per_batch", frames_per_batch)
+        if frames_per_batch % self.n_env:
+            raise ValueError(
+                f"frames_per_batch ({frames_per_batch}) must be a multiple of the env batch "
+                f"numel ({self.n_env})."
+            )
+        self.frames_per_batch = int(frames_per_batch)
+        if device is None:
+            device = env.device if env.device is not None else "cpu"
+        self.device = torch.device(device)
+        if generator is None:
+            generator = torch.Generator()
+            if seed is None:
+                generator.seed()
+            else:
+                generator.manual_seed(seed)
+        if generator.device.type != "cpu":
+            raise ValueError(f"generator must be a CPU torch.Generator, got {generator.device}.")
+        self.generator = generator
+        if seed is not None:
+            env.set_seed(seed)
+        self.frames = 0
+        self.episode_returns: list[float] = []
+        self.last_losses: dict[str, float] = {}
+        self.last_update_transitions: TensorDictBase | None = None
+
+    # ----------------------------------------------------------------- subclass interface
+    @property
+    @abc.abstractmethod
+    def policy(self) -> TensorDictModule:
+        """``observation -> action`` module, within the action spec (planner warm start)."""
+
+    @abc.abstractmethod
+    def _collector_policy(self) -> TensorDictModule | None:
+        """Exploration policy given to the collector (None: TorchRL's uniform RandomPolicy)."""
+
+    def _init_random_frames_left(self) -> int:
+        """Frames the collector should still take uniformly at random (SAC's warm-up)."""
+        return 0
+
+    def _learn(self, batch: TensorDictBase) -> None:  # noqa: B027 - optional hook
+        """Learn from one collected batch of shape ``(n_env, T)``; sets ``last_losses``."""
+
+    @abc.abstractmethod
+    def update(
+        self, data: TensorDictBase, *, num_updates: int | None = None, progress: bool = True
+    ) -> dict[str, float]:
+        """Algorithm 1's last line: update the warm-up policy with the new data of D."""
+
+    def _extra_state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def _load_extra_state_dict(self, state: dict[str, Any]) -> None:  # noqa: B027 - optional
+        """Restore what :meth:`_extra_state_dict` returned."""
+
+    # ----------------------------------------------------------------- collection
+    def collect(self, num_frames: int, *, progress: bool = True) -> TensorDict:
+        """Act for ``num_frames`` real env steps, learning as it goes (Algorithm 1, line 1).
+
+        The env is reseeded from the agent's generator and reset at the start of each call, so
+        a call's data depend only on the agent's state (exact resume from ``state_dict``). Full
+        batches of ``frames_per_batch`` come from one ``Collector``; a remainder from a second
+        one (its reset ends the running episode early, without a done flag). Every frame is
+        returned: none is dropped.
+
+        Args:
+            num_frames: real env steps in total (all envs together); a positive multiple of the
+                env batch numel.
+            progress: show a tqdm bar.
+
+        Returns:
+            All collected transitions, batch ``(num_frames,)`` ordered by collector batch, then
+            env, then time, with the env's keys only: ``"observation"``, ``"action"``,
+            ``"done"``, ``"terminated"``, ``"truncated"`` and ``("next", ...)``
+            ``"observation"``, ``"reward"``, ``"done"``, ``"terminated"``, ``"truncated"``
+            (plus any other observation keys of the env). Policy-internal keys (``loc``,
+            ``scale``, log-probs) and collector keys are dropped.
+        """
+        _check_positive_int("num_frames", num_frames)
+        if num_frames % self.n_env:
+            raise ValueError(
+                f"num_frames ({num_frames}) must be a multiple of the env batch numel "
+                f"({self.n_env})."
+            )
+        env_seed = int(torch.randint(0, 2**31 - 1, (), generator=self.generator))
+        self.env.set_seed(env_seed)
+        n_full, remainder = divmod(num_frames, self.frames_per_batch)
+        plan = [(self.frames_per_batch, n_full)] if n_full else []
+        if remainder:
+            plan.append((remainder, 1))
+        running = torch.zeros(self.n_env, dtype=torch.float64)
+        batches = []
+        bar = tqdm(total=num_frames, desc=f"warm-up {type(self).__name__}", disable=not progress)
+        with _global_rng_from(self.generator, self.device):
+            for fpb, n_batches in plan:
+                collector = Collector(
+                    self.env,
+                    self._collector_policy(),
+                    frames_per_batch=fpb,
+                    total_frames=-1,  # endless: a finished Collector would close the shared env
+                    init_random_frames=self._init_random_frames_left(),
+                    policy_device=self.device,
+                    storing_device=self.device,
+                    auto_register_policy_transforms=False,
+                )
+                try:
+                    iterator = iter(collector)
+                    for _ in range(n_batches):
+                        batch = next(iterator).reshape(self.n_env, -1)
+                        self.frames += batch.numel()
+                        running = self._record_returns(batch, running)
+                        self._learn(batch)
+                        batches.append(self._env_keys(batch).reshape(-1))
+                        bar.update(batch.numel())
+                        bar.set_postfix(self.last_losses, refresh=False)
+                finally:
+                    collector.shutdown(close_env=False)
+        bar.close()
+        return torch.cat(batches, 0)
+
+    def _env_keys(self, data: TensorDictBase, *, strict: bool = True) -> TensorDictBase:
+        env = self.env
+        root = [*env.observation_spec.keys(True, True), *env.action_keys, *env.done_keys]
+        nxt = [*env.observation_spec.keys(True, True), *env.reward_keys, *env.done_keys]
+        keys = root + [("next", *((k,) if isinstance(k, str) else k)) for k in nxt]
+        selected = data.select(*keys, strict=strict)
+        selected.names = None  # the collector's "time" dim name would block reshape / cat
+        return selected
+
+    def _record_returns(self, batch: TensorDictBase, running: torch.Tensor) -> torch.Tensor:
+        """Append returns of episodes that end in ``batch`` (n_env, T); carry the rest."""
+        reward = batch["next", "reward"].reshape(self.n_env, -1).to("cpu", torch.float64)
+        done = batch["next", "done"].reshape(self.n_env, -1).to("cpu")
+        cum = reward.cumsum(-1) + running[:, None]
+        out = running.clone()
+        for b in range(self.n_env):
+            ends = cum[b][done[b]]
+            if ends.numel():
+                starts = torch.cat([ends.new_zeros(1), ends[:-1]])
+                self.episode_returns.extend((ends - starts).tolist())
+                out[b] = cum[b, -1] - ends[-1]
+            else:
+                out[b] = cum[b, -1]
+        return out
+
+    # ----------------------------------------------------------------- checkpointing
+    def state_dict(self) -> dict[str, Any]:
+        """Networks, optimisers, buffers, counters, returns and the generator state.
+
+        Like ``nn.Module.state_dict``, tensors may share memory with the live agent: save it
+        (``torch.save``) or deep-copy it before the agent trains further.
+        """
+        return {
+            "frames": self.frames,
+            "episode_returns": list(self.episode_returns),
+            "last_losses": dict(self.last_losses),
+            "generator": self.generator.get_state(),
+            **self._extra_state_dict(),
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned (same agent type and hyperparameters).
+
+        The state is deep-copied first, so the agent never aliases the source's tensors (an
+        optimiser's ``load_state_dict`` would otherwise keep them).
+        """
+        state_dict = copy.deepcopy(state_dict)
+        self.frames = int(state_dict["frames"])
+        self.episode_returns = list(state_dict["episode_returns"])
+        self.last_losses = dict(state_dict["last_losses"])
+        self.generator.set_state(state_dict["generator"])
+        self._load_extra_state_dict(state_dict)
+
+
+def _check_positive_int(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}.")
+
+
+def _check_positive(name: str, value: Any) -> None:
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}.")
+
+
+def _check_unit(name: str, value: Any, *, closed: bool = True) -> None:
+    ok = isinstance(value, (int, float)) and (0 <= value <= 1 if closed else 0 < value < 1)
+    if not ok:
+        raise ValueError(f"{name} must be in {'[0, 1]' if closed else '(0, 1)'}, got {value!r}.")
+
+
+def _check_hidden_sizes(value: Any) -> list[int]:
+    sizes = list(value) if isinstance(value, (list, tuple)) else None
+    if not sizes or not all(
+        isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in sizes
+    ):
+        raise ValueError(f"hidden_sizes must be a non-empty list of positive ints, got {value!r}.")
+    return sizes
+
+
+def make_warmup_agent(
+    name: Literal["random", "sac", "ppo"],
+    env: EnvBase,
+    *,
+    device: torch.device | str | None = None,
+    generator: torch.Generator | None = None,
+    seed: int | None = None,
+    **hyperparameters: Any,
+) -> WarmupAgent:
+    """Build a warm-up agent by name; ``hyperparameters`` are its constructor's arguments.
+
+    Args:
+        name: ``"random"``, ``"sac"`` or ``"ppo"``.
+        env: the real environment (see :class:`WarmupAgent`).
+        device: device of the networks and returned data.
+        generator: CPU generator of the agent's randomness.
+        seed: seeds the env and the default generator.
+        **hyperparameters: keyword arguments of the agent class (YAML keys of
+            ``conf/warmup/<name>.yaml``); unknown names raise ``TypeError``.
+
+    Returns:
+        The agent, untrained.
+
+    Examples:
+        >>> from torchrl.envs import GymEnv
+        >>> agent = make_warmup_agent("random", GymEnv("Pendulum-v1"), seed=0)
+        >>> agent.collect(20, progress=False).batch_size
+        torch.Size([20])
+        >>> env = GymEnv("Pendulum-v1")
+        >>> make_warmup_agent("sac", env, learning_rate=1e-3)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        TypeError: unknown hyperparameter(s) for warm-up agent 'sac': ['learning_rate'] ...
+    """
+    from torchrl_ramco.warmup.ppo import PPOWarmup
+    from torchrl_ramco.warmup.random_agent import RandomWarmup
+    from torchrl_ramco.warmup.sac import SACWarmup
+
+    classes: dict[str, type[WarmupAgent]] = {
+        "random": RandomWarmup,
+        "sac": SACWarmup,
+        "ppo": PPOWarmup,
+    }
+    if name not in classes:
+        raise ValueError(f"name must be one of {sorted(classes)}, got {name!r}.")
+    cls = classes[name]
+    params = inspect.signature(cls.__init__).parameters
+    allowed = {k for k in params if k not in ("self", "env", "device", "generator", "seed")}
+    unknown = sorted(set(hyperparameters) - allowed)
+    if unknown:
+        raise TypeError(
+            f"unknown hyperparameter(s) for warm-up agent {name!r}: {unknown} "
+            f"(accepted: {sorted(allowed)})."
+        )
+    return cls(env, device=device, generator=generator, seed=seed, **hyperparameters)
