@@ -257,6 +257,14 @@ def test_bad_arguments_raise_value_error(kwargs, name):
         EidosEnv(**kwargs)
 
 
+def test_to_keeps_hidden_state_and_specs():
+    env = EidosEnv(**SMALL, batch_size=(2,))
+    env.reset()
+    state = env.true_state
+    assert env.to("cpu") is env and torch.equal(env.true_state, state)
+    check_env_specs(env, seed=0)
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_cuda_world_matches_cpu_world():
     cpu, cuda = EidosEnv(**SMALL), EidosEnv(**SMALL, device="cuda", batch_size=(8,))
