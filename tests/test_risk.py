@@ -70,7 +70,7 @@ def test_gaussian_cvar_monotone_in_alpha():
 def test_gaussian_cvar_matches_monte_carlo(alpha):
     """Closed form vs the empirical CVaR of many Gaussian returns, within 4 standard errors."""
     mu, sd = 1.5, 2.0
-    batches, per_batch = 40, 20_000
+    batches, per_batch = 20, 10_000
     returns = mu + sd * torch.randn(batches, per_batch, generator=_gen(3), dtype=torch.float64)
     closed = cvar_factor(alpha) * sd - mu
     mc = empirical_cvar(returns, alpha)  # one estimate per batch

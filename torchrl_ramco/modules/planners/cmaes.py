@@ -1,8 +1,9 @@
 """Batched CMA-ES in pure torch (paper Eq. 11), full-covariance and separable (diagonal).
 
 Reference: N. Hansen, "The CMA Evolution Strategy: A Tutorial" (arXiv:1604.00772), whose
-default parameters and update equations are used unchanged (equation numbers below refer to
-its Table 1 / Fig. 6). The separable variant is sep-CMA-ES (Ros & Hansen, PPSN 2008).
+default parameters (Table 1) and update equations (Appendix A, non-active variant) are used
+unchanged; ``paper Eq. N`` in comments means the RAMCO paper. The separable variant is
+sep-CMA-ES (Ros & Hansen, PPSN 2008).
 
 The paper samples action sequences as ``A ~ N(m, sigma^2 C)`` (Eq. 11) and says it "simplifies
 the evolution path" following VkD-CMA (Akimoto & Hansen 2016) for large dimensions. Our reading
@@ -10,6 +11,13 @@ of that sentence is the separable variant ``covariance="diagonal"``: the same ev
 but a diagonal ``C`` with learning rates ``c_1, c_mu`` scaled by ``(n + 2) / 3``, which costs
 ``O(n)`` instead of ``O(n^2)`` per candidate. The authors' code defaults to neither: its
 "simplified CMA-ES" is a diagonal cross-entropy method (see :class:`CEM`).
+
+Numerical safeguards, none of which changes the algorithm in exact arithmetic on an
+unconstrained problem: after every update ``C`` is rescaled to a largest diagonal entry of 1
+and the scale moved into ``sigma`` (``sigma^2 C``, the paths and ``C^-1/2 y`` are invariant);
+the condition number of ``C`` used for sampling is capped (1e14 as pycma, or ``1/eps`` in
+float32); a problem whose ``sigma`` falls below the float resolution of its mean stops
+updating (it has converged).
 
 Bounds (when ``lower``/``upper`` are given) are handled by projection: :meth:`CMAES.ask`
 samples ``x ~ N(m, sigma^2 C)`` and clips ``x`` onto the box, and :meth:`CMAES.tell` updates
@@ -149,6 +157,9 @@ class CMAES(_BaseOptimizer):
         if eigen_interval is None:
             eigen_interval = max(1, int(1 / (10 * n * (self.c_1 + self.c_mu))))
         self.eigen_interval = eigen_interval
+        # Largest condition number of C used for sampling: pycma's 1e14, or 1/eps in float32
+        # (smaller eigenvalues are rounding noise of eigh there).
+        self.condition_limit = min(1e14, 1 / torch.finfo(mean.dtype).eps)
 
         m = self._init_common["mean"]
         sigma = torch.as_tensor(sigma, dtype=m.dtype, device=m.device)
@@ -173,8 +184,13 @@ class CMAES(_BaseOptimizer):
             eigen_generation=0,
         )
 
+    @property
+    def sigma(self) -> Tensor:
+        """Step size ``sigma``, ``(*batch,)``; the covariance is ``sigma^2 C``."""
+        return self.state.sigma
+
     def ask(self, noise: Tensor | None = None) -> Tensor:
-        """Sample ``x_k = m + sigma y_k``, ``y_k = B D z_k ~ N(0, C)`` (Eq. 11), projected.
+        """Sample ``x_k = m + sigma y_k``, ``y_k = B D z_k ~ N(0, C)`` (paper Eq. 11), projected.
 
         Args:
             noise: optional standard-normal draws ``z`` of shape ``(*batch, population, dim)``;
@@ -228,11 +244,10 @@ class CMAES(_BaseOptimizer):
         y = (x_elite - s.mean.unsqueeze(-2)) / sigma.unsqueeze(-1)  # y_i = (x_i:lambda - m) / sigma
         y_w = (w.unsqueeze(-1) * y).sum(-2)
 
-        # Mean: m <- m + c_m sigma y_w, with c_m = 1 (Eq. 41).
+        # Mean: m <- m + c_m sigma y_w, with c_m = 1.
         mean = s.mean + sigma * y_w
 
-        # Conjugate path: p_sigma <- (1 - c_s) p_sigma + sqrt(c_s (2 - c_s) mu_eff) C^-1/2 y_w
-        # (Eq. 43).
+        # Conjugate path: p_sigma <- (1 - c_s) p_sigma + sqrt(c_s (2 - c_s) mu_eff) C^-1/2 y_w.
         cs = self.c_sigma
         p_sigma = (1 - cs) * s.p_sigma + math.sqrt(cs * (2 - cs) * self.mu_eff) * (
             self._inv_sqrt_cov(y_w)
@@ -244,12 +259,12 @@ class CMAES(_BaseOptimizer):
         threshold = (1.4 + 2 / (n + 1)) * self.chi_n * math.sqrt(1 - (1 - cs) ** (2 * g))
         h_sigma = (ps_norm < threshold).to(x.dtype)[..., None]
 
-        # Path: p_c <- (1 - c_c) p_c + h_sigma sqrt(c_c (2 - c_c) mu_eff) y_w (Eq. 45).
+        # Path: p_c <- (1 - c_c) p_c + h_sigma sqrt(c_c (2 - c_c) mu_eff) y_w.
         cc = self.c_c
         p_c = (1 - cc) * s.p_c + h_sigma * math.sqrt(cc * (2 - cc) * self.mu_eff) * y_w
 
         # Covariance: C <- (1 + c_1 delta(h) - c_1 - c_mu sum w) C + c_1 p_c p_c^T
-        #                  + c_mu sum_i w_i y_i y_i^T, delta(h) = (1 - h) c_c (2 - c_c) (Eq. 47).
+        #                  + c_mu sum_i w_i y_i y_i^T, delta(h) = (1 - h) c_c (2 - c_c).
         c1, cmu = self.c_1, self.c_mu
         decay = 1 + c1 * (1 - h_sigma) * cc * (2 - cc) - c1 - cmu  # sum w = 1
         if self.covariance == "full":
@@ -259,21 +274,41 @@ class CMAES(_BaseOptimizer):
         else:
             cov = decay * s.cov + c1 * p_c**2 + cmu * (w.unsqueeze(-1) * y**2).sum(-2)
 
-        # Step size: sigma <- sigma exp((c_s / d_s) (||p_sigma|| / chi_n - 1)) (Eq. 44).
+        # Step size: sigma <- sigma exp((c_s / d_s) (||p_sigma|| / chi_n - 1)).
         new_sigma = s.sigma * torch.exp((cs / self.d_sigma) * (ps_norm / self.chi_n - 1))
 
-        keep = valid[..., None]
+        # Keep C's largest diagonal entry at 1 by moving its scale into sigma: an exact
+        # reparametrisation (sigma^2 C, p_sigma and C^-1/2 y are unchanged), so a distribution
+        # that collapses onto a bound (where clipped steps vanish) cannot underflow C.
+        diag = torch.diagonal(cov, dim1=-2, dim2=-1) if cov.ndim > p_c.ndim else cov
+        scale = diag.amax(-1).clamp_min(torch.finfo(x.dtype).tiny)
+        root = scale.sqrt()
+        cov = cov / (scale[..., None, None] if cov.ndim > p_c.ndim else scale[..., None])
+        p_c = p_c / root[..., None]
+        new_sigma = new_sigma * root
+
+        # Problems without a finite elite, or whose step is below the float resolution of
+        # the mean (converged; y would be 0/0 next), keep their state.
+        eps = torch.finfo(x.dtype).eps
+        active = valid & (s.sigma > eps * (1 + s.mean.abs().amax(-1)))
+        keep = active[..., None]
         s.mean = torch.where(keep, mean, s.mean)
         s.p_sigma = torch.where(keep, p_sigma, s.p_sigma)
         s.p_c = torch.where(keep, p_c, s.p_c)
-        s.sigma = torch.where(valid, new_sigma, s.sigma)
-        s.cov = torch.where(keep.unsqueeze(-1) if cov.ndim > keep.ndim else keep, cov, s.cov)
+        s.sigma = torch.where(active, new_sigma, s.sigma)
+        if self.covariance == "diagonal":
+            s.cov = torch.where(keep, cov.clamp_min(1 / self.condition_limit), s.cov)
+            return
+        s.cov = torch.where(keep[..., None], cov, s.cov)
+        s.eig_scale = torch.where(keep, s.eig_scale / root[..., None], s.eig_scale)
 
-        # Lazy eigendecomposition C = B diag(D^2) B^T (O(n^3), amortised as in purecma).
-        if self.covariance == "full" and g - s.eigen_generation >= self.eigen_interval:
+        # Lazy eigendecomposition C = B diag(D^2) B^T (O(n^3), amortised as in purecma), with
+        # the condition number of the sampling distribution capped as pycma does.
+        if g - s.eigen_generation >= self.eigen_interval:
             s.cov = 0.5 * (s.cov + s.cov.transpose(-1, -2))
             eigvals, s.eig_basis = torch.linalg.eigh(s.cov)
-            s.eig_scale = eigvals.clamp_min(torch.finfo(eigvals.dtype).tiny).sqrt()
+            floor = eigvals.amax(-1, keepdim=True) / self.condition_limit
+            s.eig_scale = torch.maximum(eigvals, floor).sqrt()
             s.eigen_generation = g
 
 
