@@ -245,6 +245,7 @@ def test_reward_fn_refuses_where_not_computable():
         ({"observation_dim": 11}, "observation_dim"),
         ({"max_steps": 0}, "max_steps"),
         ({"batch_size": (-1,)}, "batch_size"),
+        ({"batch_size": (4, 0)}, "batch_size"),
         ({"device": "no_such_device"}, "device"),
         ({"state_snr_db": float("inf")}, "state_snr_db"),
         ({"observation_snr_db": float("nan")}, "observation_snr_db"),

@@ -47,8 +47,8 @@ def _check_batch_size(batch_size: Sequence[int] | torch.Size | int) -> torch.Siz
         sizes = tuple(int(b) for b in batch_size)
     except TypeError as err:
         raise ValueError(f"batch_size must be a sequence of ints, got {batch_size!r}") from err
-    if any(b < 0 for b in sizes):
-        raise ValueError(f"batch_size must not be negative, got {batch_size!r}")
+    if any(b < 1 for b in sizes):
+        raise ValueError(f"batch_size must hold positive sizes, got {batch_size!r}")
     return torch.Size(sizes)
 
 
@@ -96,7 +96,7 @@ class EidosEnv(EnvBase):
 
     Raises:
         ValueError: naming the argument for dims or ``max_steps`` < 1, ``observation_dim >
-            state_dim``, negative batch sizes, an unusable device or a non-finite SNR.
+            state_dim``, batch sizes < 1, an unusable device or a non-finite SNR.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
