@@ -353,3 +353,22 @@ def test_docs_example_runs():
     namespace: dict = {}
     exec(compile(blocks[0], "docs/planner.md", "exec"), namespace)
     assert torch.isfinite(namespace["info"]["risk"]).all()
+
+
+@pytest.mark.parametrize("reward_head", [False, True])
+def test_particle_network_equals_world_model_forward(reward_head):
+    from torchrl_ramco.modules.planners._rollout import _ParticleNetwork
+
+    model = _dropout_env(reward_head=reward_head).world_model
+    g = _gen(3)
+    obs, act = torch.randn(2, 4, 5, 3, generator=g), torch.rand(2, 4, 5, 2, generator=g)
+    masks = model.sample_masks((2, 4), generator=g)  # (b=2, M=4, f), shared by N=5 rows
+    fixed = {"mode": "fixed", "masks": tuple(mk.unsqueeze(2) for mk in masks)}
+    if reward_head:
+        expected = model.step_with_reward(obs, act, **fixed)
+    else:
+        expected = (model(obs, act, **fixed),)
+    got = _ParticleNetwork(model, masks)(obs.reshape(8, 5, 3), act.reshape(8, 5, 2))
+    torch.testing.assert_close(got[0], expected[0].reshape(8, 5, 3))
+    if reward_head:
+        torch.testing.assert_close(got[1], expected[1].reshape(8, 5, 1))

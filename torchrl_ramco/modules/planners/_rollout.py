@@ -91,6 +91,71 @@ def generic_returns(
     return (reward * weights).sum(-1)
 
 
+# In-place activations of the world model's activation names (the fused path's buffers are ours).
+_ACTIVATIONS_ = {
+    "relu": torch.relu_,
+    "tanh": torch.tanh_,
+    "elu": torch.nn.functional.elu_,
+    "silu": lambda x: torch.nn.functional.silu(x, inplace=True),
+}
+# Above this many weight elements the per-particle weights of the fused path are not built.
+_MAX_FUSED_WEIGHTS = 64 * 2**20
+
+
+class _ParticleNetwork:
+    """The ``DropoutWorldModel`` network with each particle's fixed masks folded into weights.
+
+    ``(x * mask_m) @ W^T == x @ (mask_m[:, None] * W^T)``: for masks fixed over a planning call
+    the ``M`` masked weight matrices are built once, and every imagined step is one batched
+    matmul per layer (``baddbmm`` over ``b * M`` particles of ``N`` rows each) with in-place
+    activations -- no mask multiplication over the activations. Same maths as
+    ``DropoutWorldModel.forward(mode="fixed")`` (equal up to float rounding).
+
+    Args:
+        model: the ``DropoutWorldModel``.
+        masks: its masks, one tensor per layer, ``(b, M, f)``.
+    """
+
+    def __init__(self, model: torch.nn.Module, masks: Sequence[Tensor]) -> None:
+        b, m = masks[0].shape[:2]
+        self.model = model
+        self.weights = [
+            layer.weight.t().unsqueeze(0) * mk.reshape(b * m, -1, 1)
+            for layer, mk in zip(model.layers, masks)
+        ]
+        self.biases = [layer.bias for layer in model.layers]
+        self.activation = _ACTIVATIONS_[model.activation]
+
+    @staticmethod
+    def supported(model: torch.nn.Module, masks: Sequence[Tensor] | None, k: int) -> bool:
+        if masks is None or k != 1 or model.activation not in _ACTIVATIONS_:
+            return False
+        n_weights = masks[0].shape[:2].numel() * sum(lay.weight.numel() for lay in model.layers)
+        return n_weights <= _MAX_FUSED_WEIGHTS
+
+    def __call__(self, obs: Tensor, act: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``obs (b * M, N, obs_dim)``, ``act (b * M, N, A)`` -> next obs (and learned reward)."""
+        model, norm = self.model, self.model.normalizer
+        obs, act = obs.to(model.dtype), act.to(model.dtype)
+        x = torch.cat(
+            [
+                (obs - norm.observation_mean) / norm.observation_std,
+                (act - norm.action_mean) / norm.action_std,
+            ],
+            dim=-1,
+        )
+        last = len(self.weights) - 1
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(bias, x, weight)
+            if i < last:
+                self.activation(x)
+        d = model.observation_dim
+        next_obs = obs + (x[..., :d] * norm.delta_std + norm.delta_mean)
+        if not model.reward_head:
+            return next_obs, None
+        return next_obs, x[..., d:] * norm.reward_std + norm.reward_mean
+
+
 def fast_returns(
     env: EnvBase,
     observation: Tensor,
@@ -98,21 +163,26 @@ def fast_returns(
     masks: Sequence[Tensor] | None,
     weights: Tensor,
     num_particles: int,
+    network: _ParticleNetwork | None = None,
 ) -> Tensor:
     """Discounted particle returns through a ``DropoutModelEnv``'s world model (pure tensors).
 
-    Mirrors ``DropoutModelEnv._step`` operation for operation (same mode, ``num_samples``,
-    reward source and generator use), without building a tensordict per step.
+    Mirrors ``DropoutModelEnv._step`` (same mode, ``num_samples``, reward source and generator
+    use) without building a tensordict per step. With fixed masks and ``K = 1`` (the planning
+    default) it runs :class:`_ParticleNetwork` on a particle-major layout ``(b * M, N, .)``;
+    otherwise it calls the world model on ``(b, N, M, .)``.
 
     Args:
         env: a ``DropoutModelEnv``.
         observation: ``(b, obs_dim)``, the current real state of every problem.
         actions: ``(b, N, H, A)`` in env units.
-        masks: for ``env.mode == "fixed"`` one tensor per dropout layer, ``(b, 1, M, f)``
-            (``env.num_samples == 1``) or ``(b, 1, M, K, f)``, broadcast over the ``N``
-            candidates; else ``None``.
+        masks: for ``env.mode == "fixed"`` one tensor per dropout layer, ``(b, M, f)``
+            (``env.num_samples == 1``) or ``(b, M, K, f)``, shared by the ``N`` candidates;
+            else ``None``.
         weights: discount weights ``(H,)``.
         num_particles: ``M``.
+        network: a :class:`_ParticleNetwork` built from ``masks`` once per planning call
+            (built here when ``None`` and supported).
 
     Returns:
         returns ``(b, N, M)``.
@@ -122,6 +192,22 @@ def fast_returns(
     obs_dtype = env.observation_spec["observation"].dtype
     b, n, horizon, a_dim = actions.shape
     m = num_particles
+    if network is not None or _ParticleNetwork.supported(model, masks, k):
+        net = network if network is not None else _ParticleNetwork(model, masks)
+        obs = observation[:, None, None, :].expand(b, m, n, observation.shape[-1])
+        obs = obs.reshape(b * m, n, -1)
+        returns = actions.new_zeros(b * m, n)
+        for t in range(horizon):
+            act = actions[:, None, :, t, :].expand(b, m, n, a_dim).reshape(b * m, n, a_dim)
+            next_obs, reward = net(obs, act)
+            next_obs = next_obs.to(obs_dtype)
+            if not head:
+                reward = env.reward_fn(obs, act, next_obs)
+            returns = returns + weights[t] * reward.squeeze(-1).to(returns.dtype)
+            obs = next_obs
+        return returns.view(b, m, n).transpose(1, 2)
+
+    masks = None if masks is None else tuple(mk.unsqueeze(1) for mk in masks)
     obs = observation[:, None, None, :].expand(b, n, m, observation.shape[-1])
     returns = actions.new_zeros(b, n, m)
     reward = None

@@ -309,10 +309,12 @@ class CVaRPlanner(MPCPlannerBase):
             shape = (b, m) if self.num_samples == 1 else (b, m, self.num_samples)
             masks = self.env.world_model.sample_masks(shape, generator=self.generator)
         if self.fast_path:
-            bmasks = None if masks is None else tuple(mk.unsqueeze(1) for mk in masks)
+            net = None
+            if _rollout._ParticleNetwork.supported(self.env.world_model, masks, self.num_samples):
+                net = _rollout._ParticleNetwork(self.env.world_model, masks)
 
             def evaluate(actions: Tensor) -> Tensor:
-                return _rollout.fast_returns(self.env, obs, actions, bmasks, weights, m)
+                return _rollout.fast_returns(self.env, obs, actions, masks, weights, m, net)
         else:
             base = flat.exclude("next", self.action_key)
             base = base.unsqueeze(-1).unsqueeze(-1).expand(b, n, m).to_tensordict()
