@@ -1,0 +1,352 @@
+"""Fitting a :class:`~torchrl_ramco.modules.world_model.DropoutWorldModel` on transitions.
+
+The routine of paper sec. 4.2: Adam on minibatches of the Eq. 5 loss (SSE on normalised state
+deltas plus the keep-probability-scaled L2 term), optional Gaussian input noise (sec. 4.2.1),
+early stopping on a held-out split of the data.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import ReplayBuffer
+from tqdm.auto import tqdm
+
+from torchrl_ramco.modules.world_model import DropoutWorldModel
+from torchrl_ramco.objectives.world_model_loss import DropoutWorldModelLoss
+
+_KEYS: tuple = ("observation", "action", ("next", "observation"))
+_REWARD = ("next", "reward")
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit_world_model` did.
+
+    Losses are per-row means of the squared error on *normalised* state deltas (the SSE of
+    Eq. 5 divided by the number of rows, without the L2 term), so that train and holdout values
+    and values of different batch sizes are comparable.
+
+    Attributes:
+        train_loss: per epoch, the mean over the epoch's minibatches, dropout on (fresh masks).
+        holdout_loss: per epoch, on the held-out split with ``mode="mean"`` (no dropout: the
+            deterministic approximation of the predictive mean, so the early-stopping signal is
+            not Monte Carlo noise). Empty when ``holdout_fraction == 0``.
+        best_epoch: index (0-based) of the epoch with the lowest holdout loss (the last epoch
+            when there is no holdout split).
+        stopped_early: whether early stopping ended the fit before ``epochs``.
+        num_train: rows used for the gradient steps.
+        num_holdout: rows held out.
+        samples_per_second: training rows processed per second of gradient steps.
+        optimizer: the optimiser used; pass it back in to continue training.
+    """
+
+    train_loss: list[float]
+    holdout_loss: list[float]
+    best_epoch: int
+    stopped_early: bool
+    num_train: int
+    num_holdout: int
+    samples_per_second: float
+    optimizer: torch.optim.Optimizer = field(repr=False)
+
+    @property
+    def epochs_run(self) -> int:
+        """Number of epochs actually run."""
+        return len(self.train_loss)
+
+    def to_dict(self) -> dict[str, float]:
+        """Scalars of the final state for a logger."""
+        out = {
+            "train_loss": self.train_loss[-1] if self.train_loss else math.nan,
+            "best_epoch": float(self.best_epoch),
+            "epochs_run": float(self.epochs_run),
+            "samples_per_second": self.samples_per_second,
+        }
+        if self.holdout_loss:
+            out["holdout_loss"] = self.holdout_loss[-1]
+            out["best_holdout_loss"] = self.holdout_loss[self.best_epoch]
+        return out
+
+
+def fit_world_model(
+    model: DropoutWorldModel,
+    data: ReplayBuffer | TensorDictBase,
+    *,
+    epochs: int,
+    batch_size: int = 512,
+    lr: float = 1e-3,
+    weight_decay_l2: float = 1e-4,
+    input_noise: float = 0.0,
+    input_noise_scale: Literal["std", "mean"] = "std",
+    holdout_fraction: float = 0.1,
+    early_stopping_patience: int | None = None,
+    optimizer: torch.optim.Optimizer | None = None,
+    update_normalizer: bool | None = None,
+    restore_best: bool = True,
+    generator: torch.Generator | None = None,
+    progress: bool = True,
+    device: torch.device | str | None = None,
+) -> FitResult:
+    """Train a dropout world model on transitions with Adam (paper sec. 4.2, Eq. 5).
+
+    Each epoch shuffles the training rows with ``generator`` and takes one Adam step per
+    minibatch on ``loss_model + loss_l2`` of
+    :class:`~torchrl_ramco.objectives.world_model_loss.DropoutWorldModelLoss`.
+
+    Args:
+        model: the ``DropoutWorldModel`` to train, in place.
+        data: a TorchRL ``ReplayBuffer`` (e.g. on a ``LazyTensorStorage``) or a tensordict of
+            transitions of any batch shape with the keys ``"observation"``
+            ``(*batch, observation_dim)``, ``"action"`` ``(*batch, action_dim)`` and
+            ``("next", "observation")`` ``(*batch, observation_dim)``. All of it is read once
+            per call and flattened to rows.
+        epochs: maximal number of passes over the training split.
+        batch_size: rows per Adam step (the original used 512).
+        lr: Adam learning rate, used only when ``optimizer`` is ``None``.
+        weight_decay_l2: lambda of the L2 term of Eq. 5, ``loss_l2`` of the loss module, whose
+            default it shares (the original code left the term out: pass 0 to reproduce it).
+        input_noise: std of zero-mean Gaussian noise added to the inputs ``(s, a)`` of every
+            minibatch (paper sec. 4.2.1), in the unit chosen by ``input_noise_scale``. The noise
+            is added to ``s`` and ``s'`` alike, so the regression target ``s' - s`` stays clean.
+        input_noise_scale: ``"std"``: noise std = ``input_noise`` x the column's std
+            (``input_noise`` is in normalised units); ``"mean"``: noise std = ``input_noise`` x
+            ``|column mean|``, the original code's rule (``input_noise=0.01``). Column statistics
+            are taken on the training split.
+        holdout_fraction: fraction of rows, drawn with ``generator``, held out for the holdout
+            loss and early stopping; in ``[0, 1)``.
+        early_stopping_patience: stop after this many epochs without a new best holdout loss;
+            ``None`` trains all ``epochs``.
+        optimizer: an optimiser over ``model.parameters()`` to continue with (the RAMCO loop
+            retrains each iteration, Alg. 1); a new Adam when ``None``.
+        update_normalizer: refit the model's normaliser on all of ``data`` before training.
+            ``None`` (default) fits it only if it was never fitted, which reproduces the
+            original code (statistics of the warm-up data, never updated).
+        restore_best: with a holdout split, load the weights of the best holdout epoch at the
+            end.
+        generator: drives the split, the shuffling, the input noise and the dropout masks.
+        progress: show a tqdm bar over epochs.
+        device: where to train (the model is moved there); default the model's device.
+
+    Returns:
+        A :class:`FitResult`.
+
+    Raises:
+        ValueError: empty data, a missing key, shapes that do not match the model, non-finite
+            values (the key is named), bad arguments, or a non-finite loss during training.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_ramco.modules.world_model import DropoutWorldModel
+        >>> g = torch.Generator().manual_seed(0)
+        >>> obs, act = torch.randn(256, 3, generator=g), torch.rand(256, 2, generator=g) * 2 - 1
+        >>> td = TensorDict(
+        ...     {"observation": obs, "action": act, ("next", "observation"): 0.9 * obs},
+        ...     batch_size=[256],
+        ... )
+        >>> model = DropoutWorldModel(3, 2, hidden_sizes=(32, 32))
+        >>> result = fit_world_model(model, td, epochs=3, batch_size=64, generator=g,
+        ...                          progress=False)
+        >>> result.epochs_run, result.num_train, result.num_holdout
+        (3, 230, 26)
+        >>> result.holdout_loss[-1] < result.holdout_loss[0]
+        True
+    """
+    _check_args(epochs, batch_size, holdout_fraction, early_stopping_patience, input_noise)
+    if input_noise_scale not in ("std", "mean"):
+        raise ValueError(f"input_noise_scale must be 'std' or 'mean', got {input_noise_scale!r}")
+    device = model.device if device is None else torch.device(device)
+    model.to(device)
+    gen_device = generator.device if generator is not None else torch.device("cpu")
+
+    rows = _read_transitions(data, model).to(device)
+    if update_normalizer or (update_normalizer is None and not model.normalizer.fitted):
+        reward = rows.get(_REWARD) if model.reward_head else None
+        model.fit_normalizer(
+            rows.get("observation"), rows.get("action"), rows.get(("next", "observation")), reward
+        )
+
+    n = rows.shape[0]
+    num_holdout = int(round(n * holdout_fraction))
+    if holdout_fraction > 0:
+        num_holdout = max(num_holdout, 1)
+    if n - num_holdout < 1:
+        raise ValueError(
+            f"data: {n} rows leave no training rows with holdout_fraction={holdout_fraction}"
+        )
+    if early_stopping_patience is not None and num_holdout == 0:
+        raise ValueError("early_stopping_patience needs holdout_fraction > 0")
+    perm = torch.randperm(n, generator=generator, device=gen_device).to(device)
+    train, holdout = rows[perm[num_holdout:]], rows[perm[:num_holdout]]
+    noise_std = _noise_std(train, input_noise, input_noise_scale)
+
+    loss_module = DropoutWorldModelLoss(model, lambda_l2=weight_decay_l2, generator=generator)
+    holdout_module = DropoutWorldModelLoss(model, lambda_l2=0.0, mode="mean")
+    if optimizer is None:
+        optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+
+    train_losses: list[float] = []
+    holdout_losses: list[float] = []
+    best, best_epoch, best_state, since_best = math.inf, 0, None, 0
+    stopped_early = False
+    rows_done, step_time = 0, 0.0
+    bar = tqdm(range(epochs), desc="world model", disable=not progress, leave=False)
+    for epoch in bar:
+        t0 = time.perf_counter()
+        order = torch.randperm(train.shape[0], generator=generator, device=gen_device)
+        total, count = 0.0, 0
+        for idx in order.split(batch_size):
+            batch = train[idx.to(device)]
+            if noise_std is not None:
+                batch = _add_input_noise(batch, noise_std, generator)
+            losses = loss_module(batch)
+            loss = sum(losses.values())
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            # The loss term is a sum over rows (Eq. 5); the log is per row.
+            total += losses["loss_model"].detach().item()
+            count += batch.shape[0]
+        step_time += time.perf_counter() - t0
+        rows_done += count
+        train_losses.append(total / count)
+        if not math.isfinite(train_losses[-1]):
+            raise ValueError(f"the training loss became non-finite at epoch {epoch}; lower lr")
+        postfix = {"train": f"{train_losses[-1]:.4g}"}
+        if num_holdout:
+            holdout_losses.append(_holdout_loss(holdout_module, holdout, batch_size))
+            postfix["holdout"] = f"{holdout_losses[-1]:.4g}"
+            if holdout_losses[-1] < best:
+                best, best_epoch, since_best = holdout_losses[-1], epoch, 0
+                if restore_best:
+                    best_state = copy.deepcopy(model.state_dict())
+            else:
+                since_best += 1
+        else:
+            best_epoch = epoch
+        bar.set_postfix(postfix)
+        if early_stopping_patience is not None and since_best >= early_stopping_patience:
+            stopped_early = epoch < epochs - 1
+            break
+    bar.close()
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    return FitResult(
+        train_loss=train_losses,
+        holdout_loss=holdout_losses,
+        best_epoch=best_epoch,
+        stopped_early=stopped_early,
+        num_train=train.shape[0],
+        num_holdout=num_holdout,
+        samples_per_second=rows_done / max(step_time, 1e-12),
+        optimizer=optimizer,
+    )
+
+
+def _check_args(
+    epochs: int,
+    batch_size: int,
+    holdout_fraction: float,
+    patience: int | None,
+    input_noise: float,
+) -> None:
+    if epochs < 1:
+        raise ValueError(f"epochs must be >= 1, got {epochs}")
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    if not 0.0 <= holdout_fraction < 1.0:
+        raise ValueError(f"holdout_fraction must be in [0, 1), got {holdout_fraction}")
+    if patience is not None and patience < 1:
+        raise ValueError(f"early_stopping_patience must be >= 1 or None, got {patience}")
+    if not (input_noise >= 0.0 and math.isfinite(input_noise)):
+        raise ValueError(f"input_noise must be a finite number >= 0, got {input_noise}")
+
+
+def _read_transitions(data: ReplayBuffer | TensorDictBase, model: DropoutWorldModel) -> TensorDict:
+    """All transitions of ``data`` as a flat ``(N,)`` tensordict, checked."""
+    if isinstance(data, ReplayBuffer):
+        if len(data) == 0:
+            raise ValueError("data: the replay buffer is empty; collect transitions first")
+        td = data[:]
+    elif isinstance(data, TensorDictBase):
+        td = data
+    else:
+        raise ValueError(
+            f"data must be a torchrl ReplayBuffer or a TensorDict, got {type(data).__name__}"
+        )
+    if td.numel() == 0:
+        raise ValueError("data: no transitions (empty tensordict)")
+    needed = (*_KEYS, _REWARD) if model.reward_head else _KEYS
+    keys = td.keys(include_nested=True)
+    for key in needed:
+        if key not in keys:
+            raise ValueError(f"data: missing key {key!r}; expected keys {list(needed)}")
+    td = td.select(*needed).reshape(-1)
+    expected = {
+        "observation": model.observation_dim,
+        "action": model.action_dim,
+        ("next", "observation"): model.observation_dim,
+    }
+    if model.reward_head:
+        expected[_REWARD] = 1
+    for key, dim in expected.items():
+        value = td.get(key)
+        if value.ndim != 2 or value.shape[-1] != dim:
+            raise ValueError(
+                f"data: {key!r} has shape {tuple(value.shape)} after flattening the batch "
+                f"dims; the model expects (N, {dim})"
+            )
+        bad = ~torch.isfinite(value).all(-1)
+        if bad.any():
+            raise ValueError(
+                f"data: {int(bad.sum())} of {bad.numel()} rows of {key!r} hold non-finite "
+                f"values (first at row {int(bad.nonzero()[0])})"
+            )
+    return td.to_tensordict() if not isinstance(td, TensorDict) else td
+
+
+def _noise_std(train: TensorDict, input_noise: float, scale: str) -> dict | None:
+    """Per-column noise std of the inputs ``(s, a)`` computed on the training split."""
+    if input_noise == 0.0:
+        return None
+    out = {}
+    for key in ("observation", "action"):
+        x = train.get(key)
+        ref = x.std(0) if scale == "std" else x.mean(0).abs()
+        out[key] = input_noise * ref.nan_to_num(0.0)
+    return out
+
+
+def _add_input_noise(batch: TensorDict, std: dict, generator: torch.Generator | None) -> TensorDict:
+    """Perturb ``s`` and ``a``; ``s'`` moves with ``s`` so the target ``s' - s`` is unchanged."""
+    obs, act = batch.get("observation"), batch.get("action")
+    gen_device = generator.device if generator is not None else torch.device("cpu")
+    e_obs = torch.randn(obs.shape, generator=generator, device=gen_device, dtype=obs.dtype)
+    e_act = torch.randn(act.shape, generator=generator, device=gen_device, dtype=act.dtype)
+    e_obs = e_obs.to(obs.device) * std["observation"]
+    e_act = e_act.to(act.device) * std["action"]
+    noisy = batch.clone()
+    noisy.set("observation", obs + e_obs)
+    noisy.set("action", act + e_act)
+    noisy.set(("next", "observation"), batch.get(("next", "observation")) + e_obs)
+    return noisy
+
+
+@torch.no_grad()
+def _holdout_loss(loss_module: torch.nn.Module, holdout: TensorDict, batch_size: int) -> float:
+    total = 0.0
+    for idx in _chunks(holdout.shape[0], max(batch_size, 4096)):
+        total += loss_module(holdout[idx])["loss_model"].item()
+    return total / holdout.shape[0]
+
+
+def _chunks(n: int, size: int) -> Sequence[slice]:
+    return [slice(i, min(i + size, n)) for i in range(0, n, size)]
