@@ -62,12 +62,34 @@ def test_fixed_masks_broadcast_over_candidates(model):
     assert not torch.allclose(out[0, 0], out[0, 1])  # particles are different models
 
 
-def test_fresh_equals_fixed_with_same_draws(model):
+@pytest.mark.parametrize("grad", [True, False])  # no_grad takes the in-place path
+def test_fresh_equals_fixed_with_same_draws(model, grad):
     """'fresh' consumes the generator exactly as sample_masks does for the same batch shape."""
     obs, act = data(10, 3)
-    fresh = model(obs, act, mode="fresh", generator=gen(7))
-    fixed = model(obs, act, mode="fixed", masks=model.sample_masks((10, 3), generator=gen(7)))
-    torch.testing.assert_close(fresh, fixed)
+    before = obs.clone(), act.clone()
+    with torch.set_grad_enabled(grad):
+        fresh = model(obs, act, mode="fresh", generator=gen(7))
+        masks = model.sample_masks((3,), generator=gen(8))
+        kept = tuple(m.clone() for m in masks)
+        fixed = model(obs, act, mode="fixed", masks=masks)
+        ref = model(obs, act, mode="fixed", masks=model.sample_masks((10, 3), generator=gen(7)))
+    torch.testing.assert_close(fresh, ref)
+    with torch.enable_grad():
+        torch.testing.assert_close(fixed, model(obs, act, mode="fixed", masks=masks))
+    assert all(torch.equal(a, b) for a, b in zip(masks, kept))  # inputs are never modified
+    assert torch.equal(obs, before[0]) and torch.equal(act, before[1])
+
+
+def test_masks_with_extra_leading_dims_grow_the_batch(model):
+    obs, act = data()
+    masks = model.sample_masks((7,), generator=gen())
+    with torch.no_grad():
+        out = model(obs, act, mode="fixed", masks=masks)
+    assert out.shape == (7, OBS)
+    expected = torch.stack(
+        [model(obs, act, mode="fixed", masks=[m[i] for m in masks]) for i in range(7)]
+    )
+    torch.testing.assert_close(out, expected)
 
 
 def test_fresh_masks_differ_per_row_and_call(model):

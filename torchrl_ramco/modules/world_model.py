@@ -13,7 +13,12 @@ from torchrl_ramco.modules.normalizer import Normalizer
 
 Mode = Literal["fresh", "fixed", "mean"]
 _MODES = ("fresh", "fixed", "mean")
-_ACTIVATIONS = {"relu": F.relu, "tanh": torch.tanh, "elu": F.elu, "silu": F.silu}
+_ACTIVATIONS = {
+    "relu": F.relu,
+    "tanh": lambda x, inplace: x.tanh_() if inplace else torch.tanh(x),
+    "elu": F.elu,
+    "silu": F.silu,
+}
 # Bernoulli masks are drawn from 16 random bits each, four per int64 draw: about 4x cheaper on
 # CPU than ``torch.rand(...) < keep`` and 2x cheaper than it per call of ``nn.Dropout``.
 # Keep probabilities are therefore rounded to a multiple of 2**-16 (error < 8e-6).
@@ -186,8 +191,8 @@ class DropoutWorldModel(nn.Module):
             if thr == 2**_BITS:
                 masks.append(torch.ones(shape, dtype=self.dtype, device=self.device))
                 continue
-            bits = self._keep_bits(shape, thr, generator)
-            masks.append(torch.where(bits, 1.0 / keep, 0.0).to(self.dtype))
+            keep_bits = self._random_bits(shape, generator) < thr - 2 ** (_BITS - 1)  # signed
+            masks.append(torch.where(keep_bits, 1.0 / keep, 0.0).to(self.dtype))
         return tuple(masks)
 
     def forward(
@@ -350,7 +355,7 @@ class DropoutWorldModel(nn.Module):
         generator: torch.Generator | None,
     ) -> tuple[Tensor, Tensor | None]:
         obs, act = self._broadcast(observation, action)
-        out = self.normalized_output(obs, act, mode=mode, masks=masks, generator=generator)
+        out = self._network(obs, act, mode, masks, generator)
         norm = self.normalizer
         next_obs = obs + (out[..., : self.observation_dim] * norm.delta_std + norm.delta_mean)
         if self.check_finite and not bool(torch.isfinite(next_obs).all()):
@@ -373,9 +378,23 @@ class DropoutWorldModel(nn.Module):
         This is what the loss of Eq. 5 compares with the normalised targets. Arguments as in
         :meth:`forward`; returns ``(*batch, observation_dim + reward_head)``.
         """
+        obs, act = self._broadcast(observation, action)
+        return self._network(obs, act, mode, masks, generator)
+
+    def _network(
+        self,
+        obs: Tensor,
+        act: Tensor,
+        mode: Mode,
+        masks: Sequence[Tensor] | None,
+        generator: torch.Generator | None,
+    ) -> Tensor:
         if mode not in _MODES:
             raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
-        obs, act = self._broadcast(observation, action)
+        if mode == "fixed":
+            masks = self._check_masks(masks)
+        elif masks is not None:
+            raise ValueError(f"masks are only used with mode='fixed', got mode={mode!r}")
         norm = self.normalizer
         x = torch.cat(
             [
@@ -384,22 +403,25 @@ class DropoutWorldModel(nn.Module):
             ],
             dim=-1,
         )
-        if mode == "fixed":
-            masks = self._check_masks(masks)
-        elif masks is not None:
-            raise ValueError(f"masks are only used with mode='fixed', got mode={mode!r}")
+        # Without autograd every intermediate is ours: mask and activate in place (no new
+        # (rows, 500) tensors per layer). Masks may add leading dims only on the first layer.
+        inplace = not torch.is_grad_enabled()
         last = len(self.layers) - 1
         for i, layer in enumerate(self.layers):
             weight = layer.weight
             if mode == "fixed":
-                x = x * masks[i]
+                grows = i == 0 and torch.broadcast_shapes(x.shape, masks[0].shape) != x.shape
+                x = x.mul_(masks[i]) if inplace and not grows else x * masks[i]
             elif mode == "fresh" and self._thresholds[i] < 2**_BITS:
-                # where() on bits, with 1/keep folded into the weight: no float mask tensor.
-                x = torch.where(self._keep_bits(x.shape, self._thresholds[i], generator), x, 0.0)
+                # Zero the dropped inputs from the raw bits and fold 1/keep into the weight:
+                # no float mask tensor is ever built.
+                thr = self._thresholds[i] - 2 ** (_BITS - 1)  # bits are signed
+                drop = self._random_bits(x.shape, generator) >= thr
+                x = x.masked_fill_(drop, 0.0) if inplace else x.masked_fill(drop, 0.0)
                 weight = weight * (1.0 / self.keep_probs[i])
             x = F.linear(x, weight, layer.bias)
             if i < last:
-                x = self._act(x)
+                x = self._act(x, inplace)
         return x
 
     def _check_masks(self, masks: Sequence[Tensor] | None) -> Sequence[Tensor]:
@@ -412,16 +434,17 @@ class DropoutWorldModel(nn.Module):
                 raise ValueError(f"masks[{i}] must have shape (..., {f}), got {tuple(m.shape)}")
         return masks
 
-    def _keep_bits(
-        self, shape: Sequence[int], threshold: int, generator: torch.Generator | None
-    ) -> Tensor:
-        """Bernoulli(threshold / 2**16) booleans of ``shape``, 16 random bits each."""
+    def _random_bits(self, shape: Sequence[int], generator: torch.Generator | None) -> Tensor:
+        """Uniform int16 of ``shape`` (16 random bits each, four per int64 draw).
+
+        ``bits < threshold - 2**15`` is Bernoulli(``threshold / 2**16``).
+        """
         n = 1
         for s in shape:
             n *= int(s)
         raw = torch.empty((n + 3) // 4, dtype=torch.int64, device=self.device)
         raw.random_(-(2**63), None, generator=generator)
-        return (raw.view(torch.int16)[:n] < threshold - 2 ** (_BITS - 1)).view(tuple(shape))
+        return raw.view(torch.int16)[:n].view(tuple(shape))
 
     def _report_non_finite(self, prediction: Tensor, observation: Tensor, action: Tensor) -> None:
         for name, t in (("observation", observation), ("action", action)):
