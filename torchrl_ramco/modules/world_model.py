@@ -9,7 +9,16 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from torchrl_ramco.modules import _dropout_bits as bits
+from torchrl_ramco.modules._world_model_checks import (
+    NonFinitePredictionError,
+    broadcast_inputs,
+    check_masks,
+    raise_non_finite,
+)
 from torchrl_ramco.modules.normalizer import Normalizer
+
+__all__ = ["DropoutWorldModel", "NonFinitePredictionError"]
 
 Mode = Literal["fresh", "fixed", "mean"]
 _MODES = ("fresh", "fixed", "mean")
@@ -19,14 +28,6 @@ _ACTIVATIONS = {
     "elu": F.elu,
     "silu": F.silu,
 }
-# Bernoulli masks are drawn from 16 random bits each, four per int64 draw: about 4x cheaper on
-# CPU than ``torch.rand(...) < keep`` and 2x cheaper than it per call of ``nn.Dropout``.
-# Keep probabilities are therefore rounded to a multiple of 2**-16 (error < 8e-6).
-_BITS = 16
-
-
-class NonFinitePredictionError(RuntimeError):
-    """A prediction from finite inputs contained nan or inf (a diverged or broken model)."""
 
 
 class DropoutWorldModel(nn.Module):
@@ -140,9 +141,8 @@ class DropoutWorldModel(nn.Module):
             nn.init.zeros_(layer.bias)
         self.normalizer = Normalizer(self.observation_dim, self.action_dim, dtype=dtype)
         self.normalizer.to(device)
-        levels = 2**_BITS
-        self._thresholds = tuple(round((1.0 - d) * levels) for d in drops)
-        self.keep_probs: tuple[float, ...] = tuple(t / levels for t in self._thresholds)
+        self._thresholds = tuple(bits.keep_threshold(d) for d in drops)
+        self.keep_probs: tuple[float, ...] = tuple(t / bits.LEVELS for t in self._thresholds)
         """Effective keep probability of each layer's input mask (``1 - dropout``, rounded)."""
 
     @property
@@ -188,11 +188,11 @@ class DropoutWorldModel(nn.Module):
         masks = []
         for layer, thr, keep in zip(self.layers, self._thresholds, self.keep_probs):
             shape = (*batch_shape, layer.in_features)
-            if thr == 2**_BITS:
+            if thr == bits.LEVELS:
                 masks.append(torch.ones(shape, dtype=self.dtype, device=self.device))
                 continue
-            keep_bits = self._random_bits(shape, generator) < thr - 2 ** (_BITS - 1)  # signed
-            masks.append(torch.where(keep_bits, 1.0 / keep, 0.0).to(self.dtype))
+            kept = bits.keep_bits(shape, thr, generator, self.device)
+            masks.append(torch.where(kept, 1.0 / keep, 0.0).to(self.dtype))
         return tuple(masks)
 
     def forward(
@@ -325,26 +325,9 @@ class DropoutWorldModel(nn.Module):
     # internals -----------------------------------------------------------------------------
 
     def _broadcast(self, observation: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
-        if observation.ndim == 0 or observation.shape[-1] != self.observation_dim:
-            raise ValueError(
-                f"observation must have shape (..., {self.observation_dim}), "
-                f"got {tuple(observation.shape)}"
-            )
-        if action.ndim == 0 or action.shape[-1] != self.action_dim:
-            raise ValueError(
-                f"action must have shape (..., {self.action_dim}), got {tuple(action.shape)}"
-            )
-        if observation.shape[:-1] != action.shape[:-1]:
-            try:
-                lead = torch.broadcast_shapes(observation.shape[:-1], action.shape[:-1])
-            except RuntimeError as err:
-                raise ValueError(
-                    f"observation {tuple(observation.shape)} and action {tuple(action.shape)} "
-                    "have leading dims that do not broadcast"
-                ) from err
-            observation = observation.expand(*lead, self.observation_dim)
-            action = action.expand(*lead, self.action_dim)
-        return observation.to(self.dtype), action.to(self.dtype)
+        return broadcast_inputs(
+            observation, action, self.observation_dim, self.action_dim, self.dtype
+        )
 
     def _step(
         self,
@@ -359,7 +342,7 @@ class DropoutWorldModel(nn.Module):
         norm = self.normalizer
         next_obs = obs + (out[..., : self.observation_dim] * norm.delta_std + norm.delta_mean)
         if self.check_finite and not bool(torch.isfinite(next_obs).all()):
-            self._report_non_finite(next_obs, observation, action)
+            raise_non_finite(next_obs, observation, action)
         if not self.reward_head:
             return next_obs, None
         return next_obs, out[..., self.observation_dim :] * norm.reward_std + norm.reward_mean
@@ -392,7 +375,7 @@ class DropoutWorldModel(nn.Module):
         if mode not in _MODES:
             raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
         if mode == "fixed":
-            masks = self._check_masks(masks)
+            masks = check_masks(masks, self.in_features)
         elif masks is not None:
             raise ValueError(f"masks are only used with mode='fixed', got mode={mode!r}")
         norm = self.normalizer
@@ -412,50 +395,16 @@ class DropoutWorldModel(nn.Module):
             if mode == "fixed":
                 grows = i == 0 and torch.broadcast_shapes(x.shape, masks[0].shape) != x.shape
                 x = x.mul_(masks[i]) if inplace and not grows else x * masks[i]
-            elif mode == "fresh" and self._thresholds[i] < 2**_BITS:
+            elif mode == "fresh" and self._thresholds[i] < bits.LEVELS:
                 # Zero the dropped inputs from the raw bits and fold 1/keep into the weight:
                 # no float mask tensor is ever built.
-                thr = self._thresholds[i] - 2 ** (_BITS - 1)  # bits are signed
-                drop = self._random_bits(x.shape, generator) >= thr
+                drop = bits.drop_bits(x.shape, self._thresholds[i], generator, self.device)
                 x = x.masked_fill_(drop, 0.0) if inplace else x.masked_fill(drop, 0.0)
                 weight = weight * (1.0 / self.keep_probs[i])
             x = F.linear(x, weight, layer.bias)
             if i < last:
                 x = self._act(x, inplace)
         return x
-
-    def _check_masks(self, masks: Sequence[Tensor] | None) -> Sequence[Tensor]:
-        if masks is None:
-            raise ValueError("mode='fixed' needs masks (see sample_masks)")
-        if len(masks) != len(self.layers):
-            raise ValueError(f"masks must hold {len(self.layers)} tensors, got {len(masks)}")
-        for i, (m, f) in enumerate(zip(masks, self.in_features)):
-            if m.ndim == 0 or m.shape[-1] != f:
-                raise ValueError(f"masks[{i}] must have shape (..., {f}), got {tuple(m.shape)}")
-        return masks
-
-    def _random_bits(self, shape: Sequence[int], generator: torch.Generator | None) -> Tensor:
-        """Uniform int16 of ``shape`` (16 random bits each, four per int64 draw).
-
-        ``bits < threshold - 2**15`` is Bernoulli(``threshold / 2**16``).
-        """
-        n = 1
-        for s in shape:
-            n *= int(s)
-        raw = torch.empty((n + 3) // 4, dtype=torch.int64, device=self.device)
-        raw.random_(-(2**63), None, generator=generator)
-        return raw.view(torch.int16)[:n].view(tuple(shape))
-
-    def _report_non_finite(self, prediction: Tensor, observation: Tensor, action: Tensor) -> None:
-        for name, t in (("observation", observation), ("action", action)):
-            if not bool(torch.isfinite(t).all()):
-                raise ValueError(f"{name} contains non-finite values (nan or inf)")
-        bad = ~torch.isfinite(prediction).all(-1)
-        raise NonFinitePredictionError(
-            f"the world model predicted nan/inf for {int(bad.sum())} of {bad.numel()} rows from "
-            "finite inputs (diverged weights or normaliser?); set model.check_finite = False "
-            "to skip this check"
-        )
 
     # persistence ---------------------------------------------------------------------------
 
@@ -485,8 +434,4 @@ class DropoutWorldModel(nn.Module):
 
     def extra_repr(self) -> str:
         """Constructor arguments shown by ``repr``."""
-        return (
-            f"observation_dim={self.observation_dim}, action_dim={self.action_dim}, "
-            f"hidden_sizes={self.hidden_sizes}, dropout={self.dropout}, "
-            f"activation={self.activation!r}, reward_head={self.reward_head}"
-        )
+        return ", ".join(f"{k}={v!r}" for k, v in self.config().items())

@@ -1,0 +1,65 @@
+"""Input validation and non-finite reporting for ``DropoutWorldModel``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+
+
+class NonFinitePredictionError(RuntimeError):
+    """A prediction from finite inputs contained nan or inf (a diverged or broken model)."""
+
+
+def broadcast_inputs(
+    observation: Tensor, action: Tensor, observation_dim: int, action_dim: int, dtype: torch.dtype
+) -> tuple[Tensor, Tensor]:
+    """Checks the feature sizes, broadcasts the leading dims and casts to ``dtype``."""
+    if observation.ndim == 0 or observation.shape[-1] != observation_dim:
+        raise ValueError(
+            f"observation must have shape (..., {observation_dim}), got {tuple(observation.shape)}"
+        )
+    if action.ndim == 0 or action.shape[-1] != action_dim:
+        raise ValueError(f"action must have shape (..., {action_dim}), got {tuple(action.shape)}")
+    if observation.shape[:-1] != action.shape[:-1]:
+        try:
+            lead = torch.broadcast_shapes(observation.shape[:-1], action.shape[:-1])
+        except RuntimeError as err:
+            raise ValueError(
+                f"observation {tuple(observation.shape)} and action {tuple(action.shape)} "
+                "have leading dims that do not broadcast"
+            ) from err
+        observation = observation.expand(*lead, observation_dim)
+        action = action.expand(*lead, action_dim)
+    return observation.to(dtype), action.to(dtype)
+
+
+def check_masks(masks: Sequence[Tensor] | None, in_features: Sequence[int]) -> Sequence[Tensor]:
+    """Checks that ``masks`` holds one ``(..., in_features[l])`` tensor per layer."""
+    if masks is None:
+        raise ValueError("mode='fixed' needs masks (see sample_masks)")
+    if len(masks) != len(in_features):
+        raise ValueError(f"masks must hold {len(in_features)} tensors, got {len(masks)}")
+    for i, (m, f) in enumerate(zip(masks, in_features)):
+        if m.ndim == 0 or m.shape[-1] != f:
+            raise ValueError(f"masks[{i}] must have shape (..., {f}), got {tuple(m.shape)}")
+    return masks
+
+
+def raise_non_finite(prediction: Tensor, observation: Tensor, action: Tensor) -> None:
+    """Raises the error that explains a non-finite ``prediction``.
+
+    Raises:
+        ValueError: when the inputs were already non-finite.
+        NonFinitePredictionError: when finite inputs gave a non-finite prediction.
+    """
+    for name, t in (("observation", observation), ("action", action)):
+        if not bool(torch.isfinite(t).all()):
+            raise ValueError(f"{name} contains non-finite values (nan or inf)")
+    bad = ~torch.isfinite(prediction).all(-1)
+    raise NonFinitePredictionError(
+        f"the world model predicted nan/inf for {int(bad.sum())} of {bad.numel()} rows from "
+        "finite inputs (diverged weights or normaliser?); set model.check_finite = False "
+        "to skip this check"
+    )
