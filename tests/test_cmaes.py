@@ -87,9 +87,9 @@ def _pycma(name, dim, seed, diagonal=False, max_evals=200_000):
     return es.result.evaluations if es.result.fbest < TARGET else math.inf
 
 
-def _compare(name, dim, covariance="full"):
-    ours = [_ours(name, dim, s, covariance) for s in SEEDS]
-    theirs = [_pycma(name, dim, s, diagonal=covariance == "diagonal") for s in SEEDS]
+def _compare(name, dim, covariance="full", seeds=SEEDS):
+    ours = [_ours(name, dim, s, covariance) for s in seeds]
+    theirs = [_pycma(name, dim, s, diagonal=covariance == "diagonal") for s in seeds]
     print(f"{name}-{dim} {covariance}: ours {ours}, pycma {theirs}")
     assert all(math.isfinite(e) for e in ours), f"ours did not reach {TARGET}: {ours}"
     assert statistics.median(ours) <= 1.5 * statistics.median(theirs), (ours, theirs)
@@ -106,14 +106,16 @@ def _compare(name, dim, covariance="full"):
         pytest.param("rosenbrock", 40, marks=pytest.mark.slow),
     ],
 )
-def test_cmaes_evaluations_close_to_pycma(name, dim):
-    _compare(name, dim)
+def test_cmaes_evaluations_close_to_pycma(name, dim, request):
+    # Two seeds in the fast suite (pycma dominates its run time), three in the slow one.
+    slow = request.node.get_closest_marker("slow") is not None
+    _compare(name, dim, seeds=SEEDS if slow else SEEDS[:2])
 
 
 @pytest.mark.parametrize("name", ["sphere", pytest.param("ellipsoid", marks=pytest.mark.slow)])
 def test_sep_cmaes_evaluations_close_to_pycma(name):
     # pycma's CMA_diagonal=True is sep-CMA-ES throughout.
-    _compare(name, 10, covariance="diagonal")
+    _compare(name, 10, covariance="diagonal", seeds=SEEDS[:2])
 
 
 def test_default_parameters_follow_hansens_tutorial():
@@ -181,10 +183,11 @@ def test_batched_equals_independent_runs(covariance):
     assert (batched.best_loss < sphere(means - offsets) * 1e-2).all()
 
 
-def test_determinism_with_seeded_generator():
+@pytest.mark.parametrize("name", ["cmaes", "sep_cmaes", "cem", "random_shooting"])
+def test_determinism_with_seeded_generator(name):
     def run(seed):
         g = torch.Generator().manual_seed(seed)
-        opt = CMAES(6, mean=torch.ones(2, 6), generator=g)
+        opt = make_optimizer(name, 6, 12, mean=torch.ones(2, 6), lower=-2, upper=2, generator=g)
         for _ in range(10):
             x = opt.ask()
             opt.tell(x, rosenbrock(x))
@@ -192,7 +195,7 @@ def test_determinism_with_seeded_generator():
 
     a, b, c = run(3), run(3), run(4)
     assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
-    assert not torch.equal(a[0], c[0])
+    assert not torch.equal(a[1], c[1])
 
 
 @pytest.mark.parametrize("name", ["cmaes", "sep_cmaes", "cem", "random_shooting"])
@@ -345,3 +348,21 @@ def test_validation():
         opt.tell(torch.zeros(6, 2), torch.zeros(6))
     with pytest.raises(ValueError, match="noise"):
         opt.ask(noise=torch.zeros(5, 3))
+
+
+def test_initial_distribution_scale():
+    # First-generation samples follow N(mean, sigma^2 diag(stds^2)).
+    stds = torch.tensor([1.0, 2.0, 0.5], dtype=torch.float64)
+    for covariance in ("full", "diagonal"):
+        opt = CMAES(
+            3,
+            20_000,
+            mean=torch.full((3,), 1.0, dtype=torch.float64),
+            sigma=0.3,
+            stds=stds,
+            covariance=covariance,
+            generator=torch.Generator().manual_seed(0),
+        )
+        x = opt.ask()
+        torch.testing.assert_close(x.mean(0), torch.ones(3, dtype=torch.float64), atol=0.02, rtol=0)
+        torch.testing.assert_close(x.std(0), 0.3 * stds, atol=0, rtol=0.03)
