@@ -8,6 +8,7 @@ loop over 256 unbatched EidosEnv instances. Each rate is the best of ``--repeats
 
     python benchmarks/envs.py            # full setting, writes benchmarks/results/envs.json
     python benchmarks/envs.py --quick    # a few seconds, to check the script
+    python benchmarks/envs.py --only antx  # re-measure one half, keep the other in the JSON
 """
 
 from __future__ import annotations
@@ -80,7 +81,7 @@ def bench_antx(quick: bool, repeats: int) -> list[dict]:
     rows = []
     for threads in (1, 2):
         for batch in (1, 16, 64):
-            steps = max(10 if quick else 20, (100 if quick else 1000) // batch)
+            steps = {1: 30, 16: 10, 64: 10}[batch] if quick else {1: 300, 16: 40, 64: 20}[batch]
             env = AntXEnv(batch_size=(batch,), num_threads=threads)
             rows.append(_row("AntXEnv", batch, threads, _rollout_rate([env], steps, repeats)))
         # the same physics without TorchRL: what the env's own overhead costs
@@ -172,6 +173,14 @@ def main() -> None:
         results["eidos"] = bench_eidos(args.quick, repeats)
         print("Eidos (state_dim d, action_dim 10; ratio: vs the loop over 256 unbatched envs)")
         print(_table(results["eidos"], "vs_loop"))
+    results["machine"]["load_average_1min_end"] = os.getloadavg()[0]
+    if args.only is not None and args.out.exists():
+        # one half re-measured: keep the other half's earlier numbers, with their own machine info
+        previous = json.loads(args.out.read_text())
+        other = "eidos" if args.only == "antx" else "antx"
+        if other in previous:
+            results[other] = previous[other]
+            results[f"{other}_machine"] = previous.get(f"{other}_machine", previous["machine"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
