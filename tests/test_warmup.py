@@ -89,6 +89,15 @@ def test_episode_returns_match_rewards():
     assert sorted(a.episode_returns) == pytest.approx(expected, rel=1e-9)
 
 
+def test_episode_returns_with_remainder_collector():
+    a = agent("random", eidos(), frames_per_batch=120)
+    # 2 batches of 120 (episodes end at 100 and 200, 40 steps cut), then a new collector's
+    # reset and a remainder of 110 frames (one full episode)
+    reward = a.collect(350, progress=False)["next", "reward"].double().flatten()
+    expected = [reward[:100].sum(), reward[100:200].sum(), reward[240:340].sum()]
+    assert a.episode_returns == pytest.approx([float(r) for r in expected], rel=1e-9)
+
+
 @pytest.mark.parametrize("name", ["sac", "ppo"])
 def test_deterministic_policy_in_spec_and_repeatable(name):
     env = eidos()

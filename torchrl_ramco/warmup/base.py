@@ -211,11 +211,12 @@ class WarmupAgent(abc.ABC):
         plan = [(self.frames_per_batch, n_full)] if n_full else []
         if remainder:
             plan.append((remainder, 1))
-        running = torch.zeros(self.n_env, dtype=torch.float64)
         batches = []
         bar = tqdm(total=num_frames, desc=f"warm-up {type(self).__name__}", disable=not progress)
         with _global_rng_from(self.generator, self.device):
             for fpb, n_batches in plan:
+                # each collector starts with a reset: no episode return carries over
+                running = torch.zeros(self.n_env, dtype=torch.float64)
                 collector = Collector(
                     self.env,
                     self._collector_policy(),
