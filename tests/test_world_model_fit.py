@@ -300,6 +300,26 @@ def test_input_noise_options():
         )
 
 
+def test_fixed_holdout_data():
+    model = DropoutWorldModel(3, 2, hidden_sizes=(16,))
+    g = torch.Generator().manual_seed(0)
+    heldout = _small_data(40, seed=3)
+    r = fit_world_model(
+        model,
+        _small_data(),
+        epochs=2,
+        holdout_data=heldout,
+        early_stopping_patience=5,
+        generator=g,
+        progress=False,
+    )
+    assert (r.num_train, r.num_holdout) == (128, 40)
+    assert r.holdout_loss[-1] == pytest.approx(_delta_mse(model, heldout), rel=1e-5)
+    heldout["action"][0, 0] = float("inf")
+    with pytest.raises(ValueError, match="holdout_data: 1 of 40 rows of 'action'"):
+        fit_world_model(model, _small_data(), epochs=1, holdout_data=heldout, progress=False)
+
+
 def test_reward_head_is_trained_from_next_reward():
     data = _small_data(256)
     data["next", "reward"] = data["observation"].sum(-1, keepdim=True)

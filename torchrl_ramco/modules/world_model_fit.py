@@ -87,6 +87,7 @@ def fit_world_model(
     input_noise: float = 0.0,
     input_noise_scale: Literal["std", "mean"] = "std",
     holdout_fraction: float = 0.1,
+    holdout_data: ReplayBuffer | TensorDictBase | None = None,
     early_stopping_patience: int | None = None,
     optimizer: torch.optim.Optimizer | None = None,
     update_normalizer: bool | None = None,
@@ -121,7 +122,12 @@ def fit_world_model(
             ``|column mean|``, the original code's rule (``input_noise=0.01``). Column statistics
             are taken on the training split.
         holdout_fraction: fraction of rows, drawn with ``generator``, held out for the holdout
-            loss and early stopping; in ``[0, 1)``.
+            loss and early stopping; in ``[0, 1)``. The split is drawn anew at every call, so
+            when training continues over calls, rows held out now may have been trained on
+            before: pass ``holdout_data`` for a clean, fixed validation set.
+        holdout_data: transitions (same format as ``data``) to use as the holdout split
+            instead of drawing one; then every row of ``data`` is trained on and
+            ``holdout_fraction`` is ignored.
         early_stopping_patience: stop after this many epochs without a new best holdout loss;
             ``None`` trains all ``epochs``.
         optimizer: an optimiser over ``model.parameters()`` to continue with (the RAMCO loop
@@ -165,7 +171,7 @@ def fit_world_model(
         raise ValueError(f"input_noise_scale must be 'std' or 'mean', got {input_noise_scale!r}")
     device = model.device if device is None else torch.device(device)
     model.to(device)
-    gen_device = generator.device if generator is not None else torch.device("cpu")
+    gen_device = _generator_device(generator)
 
     rows = _read_transitions(data, model).to(device)
     if update_normalizer or (update_normalizer is None and not model.normalizer.fitted):
@@ -174,18 +180,13 @@ def fit_world_model(
             rows.get("observation"), rows.get("action"), rows.get(("next", "observation")), reward
         )
 
-    n = rows.shape[0]
-    num_holdout = int(round(n * holdout_fraction))
-    if holdout_fraction > 0:
-        num_holdout = max(num_holdout, 1)
-    if n - num_holdout < 1:
-        raise ValueError(
-            f"data: {n} rows leave no training rows with holdout_fraction={holdout_fraction}"
-        )
+    if holdout_data is not None:
+        train, holdout = rows, _read_transitions(holdout_data, model, "holdout_data").to(device)
+    else:
+        train, holdout = _split(rows, holdout_fraction, generator)
+    num_holdout = holdout.shape[0]
     if early_stopping_patience is not None and num_holdout == 0:
-        raise ValueError("early_stopping_patience needs holdout_fraction > 0")
-    perm = torch.randperm(n, generator=generator, device=gen_device).to(device)
-    train, holdout = rows[perm[num_holdout:]], rows[perm[:num_holdout]]
+        raise ValueError("early_stopping_patience needs holdout_fraction > 0 or holdout_data")
     noise_std = _noise_std(train, input_noise, input_noise_scale)
 
     loss_module = DropoutWorldModelLoss(model, lambda_l2=weight_decay_l2, generator=generator)
@@ -270,25 +271,48 @@ def _check_args(
         raise ValueError(f"input_noise must be a finite number >= 0, got {input_noise}")
 
 
-def _read_transitions(data: ReplayBuffer | TensorDictBase, model: DropoutWorldModel) -> TensorDict:
+def _generator_device(generator: torch.Generator | None) -> torch.device:
+    return generator.device if generator is not None else torch.device("cpu")
+
+
+def _split(
+    rows: TensorDict, holdout_fraction: float, generator: torch.Generator | None
+) -> tuple[TensorDict, TensorDict]:
+    """Random ``(train, holdout)`` split of the rows."""
+    n = rows.shape[0]
+    num_holdout = int(round(n * holdout_fraction))
+    if holdout_fraction > 0:
+        num_holdout = max(num_holdout, 1)
+    if n - num_holdout < 1:
+        raise ValueError(
+            f"data: {n} rows leave no training rows with holdout_fraction={holdout_fraction}"
+        )
+    gen_device = _generator_device(generator)
+    perm = torch.randperm(n, generator=generator, device=gen_device).to(rows.device)
+    return rows[perm[num_holdout:]], rows[perm[:num_holdout]]
+
+
+def _read_transitions(
+    data: ReplayBuffer | TensorDictBase, model: DropoutWorldModel, name: str = "data"
+) -> TensorDict:
     """All transitions of ``data`` as a flat ``(N,)`` tensordict, checked."""
     if isinstance(data, ReplayBuffer):
         if len(data) == 0:
-            raise ValueError("data: the replay buffer is empty; collect transitions first")
+            raise ValueError(f"{name}: the replay buffer is empty; collect transitions first")
         td = data[:]
     elif isinstance(data, TensorDictBase):
         td = data
     else:
         raise ValueError(
-            f"data must be a torchrl ReplayBuffer or a TensorDict, got {type(data).__name__}"
+            f"{name} must be a torchrl ReplayBuffer or a TensorDict, got {type(data).__name__}"
         )
     if td.numel() == 0:
-        raise ValueError("data: no transitions (empty tensordict)")
+        raise ValueError(f"{name}: no transitions (empty tensordict)")
     needed = (*_KEYS, _REWARD) if model.reward_head else _KEYS
     keys = td.keys(include_nested=True)
     for key in needed:
         if key not in keys:
-            raise ValueError(f"data: missing key {key!r}; expected keys {list(needed)}")
+            raise ValueError(f"{name}: missing key {key!r}; expected keys {list(needed)}")
     td = td.select(*needed).reshape(-1)
     expected = {
         "observation": model.observation_dim,
@@ -301,13 +325,13 @@ def _read_transitions(data: ReplayBuffer | TensorDictBase, model: DropoutWorldMo
         value = td.get(key)
         if value.ndim != 2 or value.shape[-1] != dim:
             raise ValueError(
-                f"data: {key!r} has shape {tuple(value.shape)} after flattening the batch "
+                f"{name}: {key!r} has shape {tuple(value.shape)} after flattening the batch "
                 f"dims; the model expects (N, {dim})"
             )
         bad = ~torch.isfinite(value).all(-1)
         if bad.any():
             raise ValueError(
-                f"data: {int(bad.sum())} of {bad.numel()} rows of {key!r} hold non-finite "
+                f"{name}: {int(bad.sum())} of {bad.numel()} rows of {key!r} hold non-finite "
                 f"values (first at row {int(bad.nonzero()[0])})"
             )
     return td.to_tensordict() if not isinstance(td, TensorDict) else td
@@ -328,7 +352,7 @@ def _noise_std(train: TensorDict, input_noise: float, scale: str) -> dict | None
 def _add_input_noise(batch: TensorDict, std: dict, generator: torch.Generator | None) -> TensorDict:
     """Perturb ``s`` and ``a``; ``s'`` moves with ``s`` so the target ``s' - s`` is unchanged."""
     obs, act = batch.get("observation"), batch.get("action")
-    gen_device = generator.device if generator is not None else torch.device("cpu")
+    gen_device = _generator_device(generator)
     e_obs = torch.randn(obs.shape, generator=generator, device=gen_device, dtype=obs.dtype)
     e_act = torch.randn(act.shape, generator=generator, device=gen_device, dtype=act.dtype)
     e_obs = e_obs.to(obs.device) * std["observation"]
