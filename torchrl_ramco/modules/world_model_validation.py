@@ -121,6 +121,7 @@ def one_step_mse(
     _check_trajectories(model, transitions)
     if num_samples < 1:
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+    transitions = transitions.to(model.device)
     obs = transitions.get("observation")
     target = transitions.get(("next", "observation"))
     mean, _ = model.predict(
@@ -199,6 +200,7 @@ def multi_step_validation(
     if not kept:
         raise ValueError(f"horizons: none of {list(horizons)} fits trajectories of length {T}")
 
+    trajectories = trajectories.to(model.device)
     obs = trajectories.get("observation")
     actions = trajectories.get("action")
     targets = trajectories.get(("next", "observation"))
@@ -305,6 +307,7 @@ def plot_prediction_fan(
     _check_trajectories(model, trajectory)
     if num_samples < 1:
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+    trajectory = trajectory.to(model.device)
     obs = trajectory.get("observation")
     actions = trajectory.get("action")
     truth = torch.cat([obs[:1], trajectory.get(("next", "observation"))]).mean(-1)
