@@ -1,0 +1,217 @@
+"""Rows/s of DropoutWorldModel at the planner's batch shape, against a plain nn.Dropout MLP.
+
+Forward at ``[candidates, particles] = [500, 10]`` rows (AntX dims: observation 29, action 8,
+a 500x500 net) for the three sampling modes (``fresh``: new masks per row; ``fixed``: ``(10,)``
+per-particle masks broadcast over the candidates; ``mean``: no dropout), against
+``nn.Sequential`` with ``nn.Dropout`` in train mode (fresh masks per row, the usual way) and in
+eval mode (no dropout), all under ``torch.no_grad()`` as in planning. Also: Bernoulli mask
+sampling alone (ours vs ``torch.rand(...) < keep``), training samples/s (one Adam step on a
+batch of 512 with the Eq. 5 loss, vs the plain MLP with an MSE loss), and the machine's fp32
+matmul peak (a large ``torch.mm``), from which each mode's fraction of peak is computed.
+
+All variants run interleaved within each repeat (the machine is shared); the median over
+repeats is reported.
+
+    python benchmarks/world_model.py                 # full setting, writes results JSON
+    python benchmarks/world_model.py --quick         # a few seconds, to check the script
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from torchrl_ramco.modules.world_model import DropoutWorldModel
+from torchrl_ramco.objectives.world_model_loss import DropoutWorldModelLoss
+
+RESULTS = Path(__file__).parent / "results" / "world_model.json"
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _timed(fn, iters: int, device: torch.device) -> float:
+    """Seconds per call of ``fn`` over ``iters`` calls."""
+    _sync(device)
+    start = time.perf_counter()
+    for _ in range(iters):
+        fn()
+    _sync(device)
+    return (time.perf_counter() - start) / iters
+
+
+def matmul_peak(device: torch.device, n: int, repeats: int) -> float:
+    """Best fp32 GFLOP/s of an ``n x n @ n x n`` matmul."""
+    a = torch.randn(n, n, device=device)
+    b = torch.randn(n, n, device=device)
+    torch.mm(a, b)
+    return max(2 * n**3 / _timed(lambda: torch.mm(a, b), 3, device) / 1e9 for _ in range(repeats))
+
+
+def plain_mlp(model: DropoutWorldModel) -> nn.Sequential:
+    """The same architecture as ``nn.Sequential`` with ``nn.Dropout`` on every layer's input."""
+    layers: list[nn.Module] = []
+    for i, src in enumerate(model.layers):
+        lin = nn.Linear(src.in_features, src.out_features, device=src.weight.device)
+        lin.load_state_dict(src.state_dict())
+        layers += [nn.Dropout(model.dropout[i]), lin]
+        if i < len(model.layers) - 1:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--candidates", type=int, default=500)
+    parser.add_argument("--particles", type=int, default=10)
+    parser.add_argument("--hidden", type=int, default=500)
+    parser.add_argument("--observation-dim", type=int, default=29)
+    parser.add_argument("--action-dim", type=int, default=8)
+    parser.add_argument("--train-batch", type=int, default=512)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--iters", type=int, default=5, help="calls per timing")
+    parser.add_argument("--quick", action="store_true", help="tiny setting to check the script")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args()
+    if args.quick:
+        args.candidates, args.hidden, args.repeats, args.iters = 50, 64, 2, 2
+    torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    n, m = args.candidates, args.particles
+    rows = n * m
+    g = torch.Generator(device=device).manual_seed(0)
+
+    model = DropoutWorldModel(
+        args.observation_dim,
+        args.action_dim,
+        hidden_sizes=(args.hidden, args.hidden),
+        device=device,
+    )
+    baseline = plain_mlp(model).train()
+    obs = torch.randn(n, m, args.observation_dim, device=device, generator=g)
+    act = torch.rand(n, m, args.action_dim, device=device, generator=g) * 2 - 1
+    x = torch.cat([obs, act], -1)
+    masks = model.sample_masks((m,), generator=g)
+    keep = model.keep_probs[0]
+    mask_numel = rows * sum(model.in_features)
+
+    def rand_masks():
+        return [
+            (torch.rand((n, m, f), device=device, generator=g) < keep).to(obs.dtype) / keep
+            for f in model.in_features
+        ]
+
+    forward = {
+        "fresh": lambda: model(obs, act, mode="fresh", generator=g),
+        "fixed": lambda: model(obs, act, mode="fixed", masks=masks),
+        "mean": lambda: model(obs, act, mode="mean"),
+        "nn.Dropout (train)": lambda: baseline.train()(x),
+        "nn.Sequential (eval)": lambda: baseline.eval()(x),
+    }
+    sampling = {
+        "sample_masks (ours)": lambda: model.sample_masks((n, m), generator=g),
+        "torch.rand < keep": rand_masks,
+    }
+
+    batch_size = args.train_batch
+    td = TensorDict(
+        {
+            "observation": torch.randn(batch_size, args.observation_dim, device=device),
+            "action": torch.rand(batch_size, args.action_dim, device=device),
+            "next": {"observation": torch.randn(batch_size, args.observation_dim, device=device)},
+        },
+        [batch_size],
+    )
+    loss_fn = DropoutWorldModelLoss(model, generator=g)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    base_opt = torch.optim.Adam(baseline.parameters(), lr=1e-3)
+    xb = torch.cat([td["observation"], td["action"]], -1)
+    yb = td["next", "observation"] - td["observation"]
+
+    def train_ours():
+        opt.zero_grad()
+        sum(loss_fn(td).values()).backward()
+        opt.step()
+
+    def train_plain():
+        base_opt.zero_grad()
+        baseline.train()
+        ((baseline(xb) - yb) ** 2).sum().backward()
+        base_opt.step()
+
+    training = {"Adam step, Eq. 5 (ours)": train_ours, "Adam step, plain MLP": train_plain}
+
+    peak = matmul_peak(device, 512 if args.quick else 2048, args.repeats)
+    times: dict[str, list[float]] = {k: [] for k in (*forward, *sampling, *training)}
+    with torch.no_grad():
+        for fn in (*forward.values(), *sampling.values()):
+            fn()
+    for fn in training.values():
+        fn()
+    for _ in range(args.repeats):
+        with torch.no_grad():
+            for name, fn in (*forward.items(), *sampling.items()):
+                times[name].append(_timed(fn, args.iters, device))
+        for name, fn in training.items():
+            times[name].append(_timed(fn, args.iters, device))
+
+    flop_per_row = 2 * sum(layer.in_features * layer.out_features for layer in model.layers)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    results = {}
+    print(f"fp32 matmul peak: {peak:.1f} GFLOP/s ({args.threads} threads, {device})")
+    print(f"forward at [{n}, {m}] = {rows} rows, {flop_per_row / 1e6:.3f} MFLOP/row")
+    print(f"{'variant':26s} {'ms/call':>9s} {'rows/s':>12s} {'vs nn.Dropout':>14s} {'% peak':>7s}")
+    base_rate = rows / med["nn.Dropout (train)"]
+    for name in forward:
+        rate = rows / med[name]
+        frac = rate * flop_per_row / (peak * 1e9)
+        results[name] = {"ms": 1e3 * med[name], "rows_per_s": rate, "fraction_of_peak": frac}
+        print(
+            f"{name:26s} {1e3 * med[name]:9.2f} {rate:12.0f} {rate / base_rate:13.2f}x "
+            f"{100 * frac:6.1f}%"
+        )
+    print(f"\nmask sampling for [{n}, {m}] rows, all layers ({mask_numel / 1e6:.2f}M entries)")
+    for name in sampling:
+        results[name] = {"ms": 1e3 * med[name], "masks_per_s": mask_numel / med[name]}
+        print(f"{name:26s} {1e3 * med[name]:9.2f} ms  {mask_numel / med[name] / 1e6:8.1f} M/s")
+    print(f"\ntraining, batch {batch_size}")
+    for name in training:
+        rate = batch_size / med[name]
+        results[name] = {"ms": 1e3 * med[name], "samples_per_s": rate}
+        print(f"{name:26s} {1e3 * med[name]:9.2f} ms  {rate:10.0f} samples/s")
+
+    record = {
+        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "cpu_count": os.cpu_count(),
+            "torch": torch.__version__,
+            "device": str(device),
+        },
+        "matmul_peak_gflops": peak,
+        "flop_per_row": flop_per_row,
+        "rows": rows,
+        "results": results,
+        "raw_seconds": times,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(record, indent=2))
+    print(f"\nwrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
