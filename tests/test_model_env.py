@@ -205,3 +205,17 @@ def test_bad_arguments():
             action_spec=specs["action_spec"],
             observation_spec=Unbounded((OBS + 1,)),
         )
+
+
+def test_from_env_falls_back_to_the_reward_head_for_a_pomdp():
+    real = EidosEnv(state_dim=4, action_dim=3, observation_dim=2, hidden_dim=16)
+    with pytest.raises(ValueError, match="reward head"):
+        DropoutModelEnv.from_env(real, DropoutWorldModel(2, 3, hidden_sizes=(8, 8)))
+    model = DropoutWorldModel(2, 3, hidden_sizes=(8, 8), reward_head=True)
+    env = DropoutModelEnv.from_env(real, model, mode="fresh", generator=gen())
+    assert env.reward_fn is None
+    td = env.reset(TensorDict(observation=real.reset()["observation"], batch_size=[]))
+    td.set("action", torch.zeros(3))
+    nxt = env.step(td)["next"]
+    _, expected = model.step_with_reward(td["observation"], td["action"], generator=gen())
+    torch.testing.assert_close(nxt["reward"], expected)
