@@ -129,6 +129,14 @@ def test_error_grows_with_horizon(imperfect):
     assert all(a < b for a, b in zip(table.mse_raw, table.mse_raw[1:])), table
     assert table.mse_raw[-1] > 3 * table.mse_raw[0], table
     assert table.num_windows == [5 * 60, 5 * 56, 5 * 51, 5 * 11]
+    # Extra leading dims (e.g. (rollouts, env batch, T)) are trajectories too.
+    again = multi_step_validation(
+        model,
+        traj[:4].reshape(2, 2, 60),
+        horizons=(1, 5, 10, 50),
+        generator=torch.Generator().manual_seed(0),
+    )
+    assert again.num_windows == [4 * 60, 4 * 56, 4 * 51, 4 * 11]
 
 
 def test_long_horizons_are_skipped_with_warning(imperfect):

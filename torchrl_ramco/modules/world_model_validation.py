@@ -154,9 +154,9 @@ def multi_step_validation(
 
     Args:
         model: a ``DropoutWorldModel``.
-        trajectories: tensordict of batch shape ``(num_traj, T)`` with ``"observation"``,
-            ``"action"`` and ``("next", "observation")``, consecutive in time along dim 1
-            (no resets inside a trajectory).
+        trajectories: tensordict of batch shape ``(num_traj, T)`` (or ``(*num_traj, T)``,
+            flattened) with ``"observation"``, ``"action"`` and ``("next", "observation")``,
+            consecutive in time along the last batch dim (no resets inside a trajectory).
         horizons: the ``T_val`` to report; those greater than ``T`` are skipped with a warning.
         num_samples: K, dropout samples per step (the original used 5 for validation).
         generator: for the dropout masks.
@@ -180,11 +180,12 @@ def multi_step_validation(
         ['mse_norm_h1', 'mse_norm_h20']
     """
     _check_trajectories(model, trajectories)
-    if trajectories.batch_dims != 2:
+    if trajectories.batch_dims < 2:
         raise ValueError(
-            "trajectories must have batch dims (num_traj, T), got batch size "
-            f"{tuple(trajectories.batch_size)}"
+            "trajectories must have batch dims (num_traj, T) (or (*num_traj, T)), got batch "
+            f"size {tuple(trajectories.batch_size)}"
         )
+    trajectories = trajectories.reshape(-1, trajectories.batch_size[-1])
     if num_samples < 1:
         raise ValueError(f"num_samples must be >= 1, got {num_samples}")
     if len(horizons) == 0 or any(int(h) < 1 for h in horizons):
