@@ -192,7 +192,7 @@ class DropoutWorldModel(nn.Module):
                 masks.append(torch.ones(shape, dtype=self.dtype, device=self.device))
                 continue
             kept = bits.keep_bits(shape, thr, generator, self.device)
-            masks.append(torch.where(kept, 1.0 / keep, 0.0).to(self.dtype))
+            masks.append(kept.to(self.dtype).mul_(1.0 / keep))
         return tuple(masks)
 
     def forward(
@@ -398,8 +398,10 @@ class DropoutWorldModel(nn.Module):
             elif mode == "fresh" and self._thresholds[i] < bits.LEVELS:
                 # Zero the dropped inputs from the raw bits and fold 1/keep into the weight:
                 # no float mask tensor is ever built.
-                drop = bits.drop_bits(x.shape, self._thresholds[i], generator, self.device)
-                x = x.masked_fill_(drop, 0.0) if inplace else x.masked_fill(drop, 0.0)
+                # uint8 view of the bool mask: a vectorised multiply, unlike masked_fill.
+                keep = bits.keep_bits(x.shape, self._thresholds[i], generator, self.device)
+                keep = keep.view(torch.uint8)
+                x = x.mul_(keep) if inplace else x * keep
                 weight = weight * (1.0 / self.keep_probs[i])
             x = F.linear(x, weight, layer.bias)
             if i < last:
