@@ -286,8 +286,9 @@ class DropoutModelEnv(ModelBasedEnvBase):
         return out.update(self._done_td(batch_shape))
 
     def _done_td(self, batch_shape: torch.Size) -> TensorDictBase:
-        false = torch.zeros((*batch_shape, 1), dtype=torch.bool, device=self.device)
-        return TensorDict(dict.fromkeys(_DONE_KEYS, false), batch_size=batch_shape)
+        shape = (*batch_shape, 1)
+        flags = {k: torch.zeros(shape, dtype=torch.bool, device=self.device) for k in _DONE_KEYS}
+        return TensorDict(flags, batch_size=batch_shape)
 
     def _set_seed(self, seed: int | None) -> None:
         """Seeds :attr:`generator` (creating one if needed); the global RNG is left alone."""
