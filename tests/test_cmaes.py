@@ -1,20 +1,24 @@
 """Tests of the batched optimisers in ``torchrl_ramco/modules/planners/cmaes.py``.
 
-Evaluations to reach f < 1e-8 (median of 3 seeds; x0 = 0.5 (sphere, ellipsoid) or 0
-(Rosenbrock), sigma0 = 0.5, default population 4 + floor(3 ln n); pycma 4.6 with
-``CMA_active=False`` (the same non-active algorithm; pycma's default, active CMA, in brackets),
-measured on this machine:
+Evaluations to reach f < 1e-8, median of seeds 0-2 (pycma: seed + 1), float64, x0 = 0.5
+(sphere, ellipsoid with condition 1e6) or 0 (Rosenbrock), sigma0 = 0.5, default population
+4 + floor(3 ln n). "pycma" is pycma 4.6 with ``CMA_active=False``, the same (non-active)
+algorithm as ours, and is what the tests compare with; pycma's default, active CMA (negative
+weights), is shown for reference. Measured on this machine:
 
-| problem          | ours   | pycma  (active) |
-|------------------|--------|-----------------|
-| sphere 10        |  1,230 |  1,160  (1,170) |
-| ellipsoid 10     |  5,400 |  5,510  (4,160) |
-| Rosenbrock 10    |  6,140 |  6,040  (5,300) |
-| sphere 40        |  4,530 |  4,650  (4,560) |
-| ellipsoid 40     | 67,200 | 65,595 (35,685) |
-| Rosenbrock 40    | see the test docstring below |
+| problem               | ours   | pycma  | pycma default (active) |
+|-----------------------|--------|--------|------------------------|
+| sphere 10             |  1,270 |  1,160 |  1,280                 |
+| ellipsoid 10          |  5,540 |  5,510 |  3,840                 |
+| Rosenbrock 10         |  5,870 |  6,040 |  4,660                 |
+| sphere 40             |  4,440 |  4,650 |  4,515                 |
+| ellipsoid 40          | 66,915 | 65,595 | 47,610                 |
+| Rosenbrock 40         | 78,870 | 78,060 | 59,760                 |
+| sep: sphere 10        |  1,060 |  1,080 |  1,040                 |
+| sep: ellipsoid 10     |  2,270 |  2,890 |  2,030                 |
 
-The test asserts ours <= 1.5 x pycma's median, both run here with the same settings.
+The tests assert ours <= 1.5 x pycma's median, both run in the test with the same settings
+(two seeds in the fast suite, three in the slow one; the 40-D runs and sep-ellipsoid are slow).
 """
 
 import math

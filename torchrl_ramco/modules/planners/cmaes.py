@@ -72,6 +72,8 @@ class CMAES(_BaseOptimizer):
     own state. Draw order is deterministic: :meth:`ask` makes one ``torch.randn`` call of shape
     ``(*batch, population, dim)``, so problem ``b`` uses ``z[b]``; passing ``noise=z[b]`` to a
     single-problem optimiser reproduces it exactly (this is how batching is tested).
+    With bounds, candidates are clipped onto the box and the update uses the clipped ones
+    (module docstring). Non-finite losses never become elites or :attr:`best_solution`.
 
     Args:
         dim: search-space dimension ``n``.
