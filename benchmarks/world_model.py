@@ -9,8 +9,8 @@ sampling alone (ours vs ``torch.rand(...) < keep``), training samples/s (one Ada
 batch of 512 with the Eq. 5 loss, vs the plain MLP with an MSE loss), and the machine's fp32
 matmul peak (a large ``torch.mm``), from which each mode's fraction of peak is computed.
 
-All variants run interleaved within each repeat (the machine is shared); the median over
-repeats is reported.
+All variants run interleaved within each repeat (the machine is shared). Rates use the best
+repeat (the least disturbed; the matmul peak is a best too); the median is kept beside it.
 
     python benchmarks/world_model.py                 # full setting, writes results JSON
     python benchmarks/world_model.py --quick         # a few seconds, to check the script
@@ -81,8 +81,8 @@ def main() -> None:
     parser.add_argument("--observation-dim", type=int, default=29)
     parser.add_argument("--action-dim", type=int, default=8)
     parser.add_argument("--train-batch", type=int, default=512)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--iters", type=int, default=5, help="calls per timing")
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--iters", type=int, default=3, help="calls per timing")
     parser.add_argument("--quick", action="store_true", help="tiny setting to check the script")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
@@ -170,28 +170,41 @@ def main() -> None:
 
     flop_per_row = 2 * sum(layer.in_features * layer.out_features for layer in model.layers)
     med = {k: statistics.median(v) for k, v in times.items()}
+    best = {k: min(v) for k, v in times.items()}
     results = {}
     print(f"fp32 matmul peak: {peak:.1f} GFLOP/s ({args.threads} threads, {device})")
     print(f"forward at [{n}, {m}] = {rows} rows, {flop_per_row / 1e6:.3f} MFLOP/row")
-    print(f"{'variant':26s} {'ms/call':>9s} {'rows/s':>12s} {'vs nn.Dropout':>14s} {'% peak':>7s}")
-    base_rate = rows / med["nn.Dropout (train)"]
+    print(
+        f"{'variant':24s} {'best ms':>8s} {'median ms':>10s} {'rows/s':>9s} "
+        f"{'vs nn.Dropout':>13s} {'% peak':>7s}"
+    )
+    base_rate = rows / best["nn.Dropout (train)"]
     for name in forward:
-        rate = rows / med[name]
+        rate = rows / best[name]
         frac = rate * flop_per_row / (peak * 1e9)
-        results[name] = {"ms": 1e3 * med[name], "rows_per_s": rate, "fraction_of_peak": frac}
+        results[name] = {
+            "best_ms": 1e3 * best[name],
+            "median_ms": 1e3 * med[name],
+            "rows_per_s": rate,
+            "vs_nn_dropout": rate / base_rate,
+            "fraction_of_peak": frac,
+        }
         print(
-            f"{name:26s} {1e3 * med[name]:9.2f} {rate:12.0f} {rate / base_rate:13.2f}x "
-            f"{100 * frac:6.1f}%"
+            f"{name:24s} {1e3 * best[name]:8.1f} {1e3 * med[name]:10.1f} {rate:9.0f} "
+            f"{rate / base_rate:12.2f}x {100 * frac:6.1f}%"
         )
     print(f"\nmask sampling for [{n}, {m}] rows, all layers ({mask_numel / 1e6:.2f}M entries)")
     for name in sampling:
-        results[name] = {"ms": 1e3 * med[name], "masks_per_s": mask_numel / med[name]}
-        print(f"{name:26s} {1e3 * med[name]:9.2f} ms  {mask_numel / med[name] / 1e6:8.1f} M/s")
+        rate = mask_numel / best[name]
+        results[name] = {"best_ms": 1e3 * best[name], "median_ms": 1e3 * med[name]}
+        results[name]["masks_per_s"] = rate
+        print(f"{name:24s} {1e3 * best[name]:8.1f} {1e3 * med[name]:10.1f}  {rate / 1e6:6.1f} M/s")
     print(f"\ntraining, batch {batch_size}")
     for name in training:
-        rate = batch_size / med[name]
-        results[name] = {"ms": 1e3 * med[name], "samples_per_s": rate}
-        print(f"{name:26s} {1e3 * med[name]:9.2f} ms  {rate:10.0f} samples/s")
+        rate = batch_size / best[name]
+        results[name] = {"best_ms": 1e3 * best[name], "median_ms": 1e3 * med[name]}
+        results[name]["samples_per_s"] = rate
+        print(f"{name:24s} {1e3 * best[name]:8.1f} {1e3 * med[name]:10.1f}  {rate:6.0f} samples/s")
 
     record = {
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
