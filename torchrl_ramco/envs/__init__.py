@@ -1,0 +1,13 @@
+from torchrl_ramco.envs.antx import AntXEnv
+from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.envs.model_based import DropoutModelEnv
+from torchrl_ramco.envs.registration import ANTX_ID, EIDOS_ID, register_gymnasium_envs
+
+__all__ = [
+    "ANTX_ID",
+    "AntXEnv",
+    "DropoutModelEnv",
+    "EIDOS_ID",
+    "EidosEnv",
+    "register_gymnasium_envs",
+]
