@@ -8,11 +8,13 @@ defaults:
   - world_model: default
   - planner: cvar
   - logger: csv
-  - override hydra/launcher: local
   - _self_
+  - experiment: null   # presets in conf/experiment/ (paper_antx, ..., smoke) override the above
+  - override hydra/launcher: local
 
 seed: 0
 device: cpu           # any torch device string: cpu, cuda, cuda:1, mps
+num_threads: null     # torch intra-op threads (null: torch's default); 1 is fastest on a busy CPU
 # false: start a new run; true: continue the checkpoint of this run's folder (same command line);
 # or the path of a run folder to continue.
 resume: false
@@ -36,9 +38,10 @@ hydra:
         item_sep: ","
         exclude_keys: [resume, progress]
   # Folders are named by the command-line overrides, so re-running a command with resume=true
-  # finds its checkpoint: outputs/default, outputs/env=antx,warmup=sac, multirun/<time>/<overrides>.
+  # finds its checkpoint: outputs/default, outputs/env=antx,warmup=sac, multirun/<time>/<overrides>
+  # (names over 120 characters are cut and end in a hash).
   run:
-    dir: outputs/${or_default:${hydra:job.override_dirname},default}
+    dir: outputs/${run_name:${hydra:job.override_dirname}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${or_default:${hydra:job.override_dirname},default}
+    subdir: ${run_name:${hydra:job.override_dirname}}

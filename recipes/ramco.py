@@ -12,6 +12,8 @@ Every stage's factory is in recipes/utils.py, its config section in conf/.
 
 from __future__ import annotations
 
+import hashlib
+import os
 import random
 import sys
 from pathlib import Path
@@ -22,11 +24,23 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import utils  # noqa: E402  (recipes/utils.py, next to this file)
+# recipes/utils.py sits next to this file; launchers that start fresh interpreters (submitit)
+# find it through PYTHONPATH, which their jobs inherit.
+_HERE = str(Path(__file__).resolve().parent)
+sys.path.insert(0, _HERE)
+os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_HERE, os.environ.get("PYTHONPATH")) if p)
+import utils  # noqa: E402
 
-# Folder names from the overrides: "" (no override) becomes "default".
-OmegaConf.register_new_resolver("or_default", lambda value, default: value or default, replace=True)
+
+def run_name(overrides: str) -> str:
+    """Folder name of a run from its overrides: "default" if none, hashed if too long."""
+    name = overrides.replace("/", "_") or "default"
+    if len(name) > 120:
+        name = f"{name[:100]}-{hashlib.sha1(name.encode()).hexdigest()[:8]}"
+    return name
+
+
+OmegaConf.register_new_resolver("run_name", run_name, replace=True)
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
@@ -44,6 +58,8 @@ def main(cfg: DictConfig) -> float:
     logger = utils.make_logger(cfg.logger, run_dir, state)
 
     # Seed once, here; every component samples from its own generator (all checkpointed).
+    if cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     random.seed(cfg.seed)

@@ -60,6 +60,8 @@ def validate_config(cfg: DictConfig) -> None:
     integer("trainer.rollouts_per_iteration", 1)
     integer("trainer.baseline_episodes", 0)
     integer("world_model.fit.epochs", 1)
+    if cfg.get("num_threads") is not None:
+        integer("num_threads", 1)
     check("env.name", cfg.env.get("name") in ENVS, f"must be one of {list(ENVS)}")
     check("warmup.name", cfg.warmup.get("name") in WARMUPS, f"must be one of {list(WARMUPS)}")
     check("planner.name", cfg.planner.get("name") in PLANNERS, f"must be one of {list(PLANNERS)}")

@@ -10,7 +10,8 @@
    fit the dropout world model on D (Eq. 5) → C controlled rollouts of the real env with the
    planner choosing every action (Eq. 9-12, MPC) → multi-step validation of the model on those
    rollouts (Eq. 7-8; they were not in its training data) → merge them into D → update the
-   warm-up policy from them (Alg. 1, last line) → checkpoint.
+   warm-up policy from them (Alg. 1, last line; an on-policy agent such as PPO collects real
+   frames of its own for this, and they join D too) → checkpoint.
 
 A checkpoint (see :mod:`~torchrl_ramco.trainers.checkpoint`) is written atomically after the
 warm-up and after every iteration; :meth:`RAMCOTrainer.load_state_dict` continues from it.
@@ -81,7 +82,7 @@ class RAMCOTrainer:
             fit_world_model` (``epochs`` is required; unknown names raise at once).
         validation_kwargs: keyword arguments of :func:`~torchrl_ramco.modules.
             world_model_validation.multi_step_validation` (``horizons``, ``num_samples``).
-        generator: the generator of model fitting and validation.
+        generator: the generator of model fitting, validation and the baseline's actions.
         generators: every other generator the run's components sample from (planner, model
             env, warm-up agent, ...), by name: their states are checkpointed.
         logger: a TorchRL logger, or ``None``.
@@ -182,7 +183,12 @@ class RAMCOTrainer:
 
     def _baseline(self) -> None:
         with torch.no_grad():
-            td = random_rollouts(self.env, self.baseline_episodes, max_steps=self.max_episode_steps)
+            td = random_rollouts(
+                self.env,
+                self.baseline_episodes,
+                max_steps=self.max_episode_steps,
+                generator=self.generator,
+            )
         for ret in _returns(td):
             self.episodes.append({"phase": "baseline", "iteration": -1, "steps": 0, "return": ret})
             self._log({"baseline/episode_return": ret}, step=0)
@@ -240,7 +246,9 @@ class RAMCOTrainer:
         self.dataset = torch.cat([self.dataset, new], 0)
         self.real_steps = self.dataset.shape[0]
 
+        returns_before = len(self.agent.episode_returns)
         losses = self.agent.update(new, num_updates=self.policy_updates, progress=self.progress)
+        self._merge_update_transitions(returns_before)
         info = _mean_infos(policy.infos)
         row = {
             "iteration": float(iteration),
@@ -265,6 +273,27 @@ class RAMCOTrainer:
         metrics.update(_prefixed("validation/", self.validation.to_dict()))
         metrics.update(_prefixed("policy/", losses or {}))
         self._log(metrics)
+
+    def _merge_update_transitions(self, returns_before: int) -> None:
+        """Real frames an on-policy agent collected for its own update (PPO) also go into D."""
+        extra = getattr(self.agent, "last_update_transitions", None)
+        if extra is None or extra.numel() == 0:
+            return
+        start = self.real_steps
+        self.dataset = torch.cat([self.dataset, extra.select(*TRANSITION_KEYS).reshape(-1)], 0)
+        self.real_steps = self.dataset.shape[0]
+        returns = [float(r) for r in self.agent.episode_returns[returns_before:]]
+        ends = _episode_ends(extra, len(returns), self.real_steps - start)
+        for ret, end in zip(returns, ends):
+            self.episodes.append(
+                {
+                    "phase": "update",
+                    "iteration": self.iteration,
+                    "steps": start + end,
+                    "return": ret,
+                }
+            )
+            self._log({"policy/episode_return": ret}, step=start + end)
 
     # ------------------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:

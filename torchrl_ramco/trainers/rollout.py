@@ -156,23 +156,33 @@ def controlled_rollouts(
     return torch.cat(episodes, 0), policy
 
 
-def random_rollouts(env: EnvBase, num_episodes: int, *, max_steps: int) -> TensorDictBase:
-    """Real episodes under uniformly random actions (the paper's random baseline).
+def random_rollouts(
+    env: EnvBase, num_episodes: int, *, max_steps: int, generator: torch.Generator | None = None
+) -> TensorDictBase:
+    """Real episodes under uniformly random actions in the action box (the random baseline).
 
     Args:
-        env: the real env, batch size ``()`` or ``(B,)``.
+        env: the real env, batch size ``()`` or ``(B,)``, with a bounded action spec.
         num_episodes: episodes wanted, rounded up to a multiple of ``B``.
         max_steps: episode length cap.
+        generator: draws the actions (the global RNG is left alone).
 
     Returns:
         Rollouts of batch ``(num_rollouts * B, T)``.
     """
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    spec = env.action_spec
+    low, high = spec.space.low, spec.space.high
+
+    def uniform(td: TensorDictBase) -> TensorDictBase:
+        u = torch.rand(spec.shape, generator=generator, device=low.device, dtype=low.dtype)
+        return td.set("action", low + (high - low) * u)
+
     batch = max(1, math.prod(env.batch_size))
     episodes = []
     for _ in range(math.ceil(num_episodes / batch)):
-        td = env.rollout(max_steps, break_when_any_done=True)
+        td = env.rollout(max_steps, policy=uniform, break_when_any_done=True)
         episodes.append(td.reshape(-1, td.shape[-1]) if td.ndim > 1 else td.unsqueeze(0))
     return torch.cat(episodes, 0)
 

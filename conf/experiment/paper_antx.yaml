@@ -1,0 +1,35 @@
+# @package _global_
+# AntX as in the paper (sec. 5.1, 6.2; Fig. 8): 2e4 warm-up steps, then 8e4 real steps in total
+# (300 iterations of C = 2 rollouts of 100 steps). Values the paper does not give come from the
+# original code (shared/reference/original-implementation.md). Pick the warm-up: warmup=sac|ppo|random.
+# About 12 s per real step in the original; here see docs/recipes.md for the cost.
+defaults:
+  - override /env: antx
+trainer:
+  warmup_frames: 20000
+  num_iterations: 300
+  rollouts_per_iteration: 2
+  baseline_episodes: 10
+world_model:
+  hidden_sizes: [500, 500]
+  dropout: 0.1
+  dtype: float64
+  fit:
+    epochs: 50
+    batch_size: 512
+    lr: 1.0e-3
+    input_noise: 0.01
+    input_noise_scale: mean
+  validation:
+    horizons: [1, 5, 10, 50, 100]
+    num_samples: 5
+planner:
+  planning_horizon: 10       # paper sec. 6.1 ("adopt a 10-step prediction"); original code: 5
+  optim_steps: 5
+  num_candidates: 500
+  num_particles: 10
+  alpha: 0.05
+  optimizer: cmaes
+  discount: 0.95
+  num_samples: 1
+  warm_start_num_samples: 5

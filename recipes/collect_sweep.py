@@ -1,0 +1,105 @@
+"""Collect a RAMCO multirun into one table and one plot: return mean and variance vs alpha, H.
+
+    python recipes/ramco.py -m planner.alpha=0.05,0.25,1.0 planner.planning_horizon=5,10
+    python recipes/collect_sweep.py multirun/2026-01-01_12-00-00
+
+Reads every ``results.json`` under the sweep folder (one per job), groups the controlled-rollout
+returns by ``(alpha, planning_horizon)`` (all seeds and iterations of a group together), and
+writes ``sweep_results.md``, ``sweep_results.json`` and ``sweep_results.png`` into the folder.
+The variance is the spread of the real returns after the warm-up, the quantity a risk-averse
+alpha should shrink (paper Fig. 9).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def collect(sweep_dir: Path) -> list[dict]:
+    """One row per (alpha, planning_horizon): runs, episodes, return mean / variance / min."""
+    groups: dict[tuple[float, int], list[float]] = defaultdict(list)
+    runs: dict[tuple[float, int], int] = defaultdict(int)
+    for path in sorted(sweep_dir.glob("**/results.json")):
+        result = json.loads(path.read_text())
+        key = (float(result["alpha"]), int(result["planning_horizon"]))
+        groups[key].extend(float(r) for r in result["ramco_returns"])
+        runs[key] += 1
+    rows = []
+    for (alpha, horizon), returns in sorted(groups.items()):
+        rows.append(
+            {
+                "alpha": alpha,
+                "planning_horizon": horizon,
+                "runs": runs[(alpha, horizon)],
+                "episodes": len(returns),
+                "return_mean": statistics.fmean(returns),
+                "return_variance": statistics.pvariance(returns),
+                "return_min": min(returns),
+            }
+        )
+    return rows
+
+
+def to_markdown(rows: list[dict]) -> str:
+    lines = [
+        "| alpha | H | runs | episodes | return mean | return variance | worst return |",
+        "|--:|--:|--:|--:|--:|--:|--:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['alpha']:g} | {r['planning_horizon']} | {r['runs']} | {r['episodes']} | "
+            f"{r['return_mean']:.3f} | {r['return_variance']:.3f} | {r['return_min']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def plot(rows: list[dict], path: Path) -> Path:
+    fig, (ax_mean, ax_var) = plt.subplots(1, 2, figsize=(10, 4))
+    for horizon in sorted({r["planning_horizon"] for r in rows}):
+        sub = sorted(
+            (r for r in rows if r["planning_horizon"] == horizon), key=lambda r: r["alpha"]
+        )
+        alphas = [r["alpha"] for r in sub]
+        ax_mean.plot(alphas, [r["return_mean"] for r in sub], marker="o", label=f"H = {horizon}")
+        ax_var.plot(alphas, [r["return_variance"] for r in sub], marker="o", label=f"H = {horizon}")
+    for ax, label in ((ax_mean, "return mean"), (ax_var, "return variance")):
+        ax.set_xlabel("CVaR alpha (1 = risk-neutral)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle("RAMCO sweep: real returns after warm-up")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweep_dir", type=Path, help="a multirun folder (hydra.sweep.dir)")
+    args = parser.parse_args(argv)
+    rows = collect(args.sweep_dir)
+    if not rows:
+        print(f"error: no results.json under {args.sweep_dir}", file=sys.stderr)
+        return 1
+    table = to_markdown(rows)
+    (args.sweep_dir / "sweep_results.md").write_text(table + "\n")
+    (args.sweep_dir / "sweep_results.json").write_text(json.dumps(rows, indent=2))
+    plot(rows, args.sweep_dir / "sweep_results.png")
+    print(table)
+    print(f"written: {args.sweep_dir / 'sweep_results.md'}, .json, .png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

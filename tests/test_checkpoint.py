@@ -1,0 +1,77 @@
+import os
+import random
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_ramco.trainers import checkpoint as ckpt
+
+
+def test_save_load_roundtrip_with_tensordict(tmp_path):
+    data = TensorDict({"observation": torch.randn(5, 3), ("next", "reward"): torch.ones(5, 1)}, [5])
+    path = ckpt.save_checkpoint(tmp_path / "run" / ckpt.CHECKPOINT_NAME, {"step": 7, "data": data})
+    state = ckpt.load_checkpoint(path)
+    assert state["step"] == 7
+    assert (state["data"] == data).all()
+    assert ckpt.find_checkpoint(tmp_path / "run") == path
+    assert ckpt.find_checkpoint(path) == path
+
+
+def test_interrupted_write_keeps_previous_checkpoint(tmp_path, monkeypatch):
+    path = tmp_path / ckpt.CHECKPOINT_NAME
+    ckpt.save_checkpoint(path, {"version": 1})
+    real_save = torch.save
+
+    def dying_save(obj, handle):
+        real_save({"partial": True}, handle)
+        raise KeyboardInterrupt  # the process dies half-way through the new checkpoint
+
+    monkeypatch.setattr(torch, "save", dying_save)
+    with pytest.raises(KeyboardInterrupt):
+        ckpt.save_checkpoint(path, {"version": 2})
+    monkeypatch.undo()
+    assert ckpt.load_checkpoint(path) == {"version": 1}
+    assert os.listdir(tmp_path) == [ckpt.CHECKPOINT_NAME]  # no temporary file left behind
+
+
+def test_missing_checkpoint():
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        ckpt.load_checkpoint("/nonexistent/checkpoint.pt")
+
+
+def test_rng_state_restores_every_stream():
+    gens = {"a": torch.Generator().manual_seed(1), "b": torch.Generator().manual_seed(2)}
+    state = ckpt.capture_rng_state(gens)
+
+    def draw():
+        return (
+            torch.rand(3),
+            np.random.rand(3),
+            random.random(),
+            torch.rand(3, generator=gens["a"]),
+            torch.rand(3, generator=gens["b"]),
+        )
+
+    first = draw()
+    ckpt.restore_rng_state(state, gens)
+    second = draw()
+    for x, y in zip(first, second):
+        assert np.array_equal(np.asarray(x), np.asarray(y))
+    with pytest.raises(KeyError, match="'c'"):
+        ckpt.restore_rng_state(state, {"c": torch.Generator()})
+
+
+def test_object_rngs_of_an_env():
+    from torchrl_ramco.envs.eidos import EidosEnv
+
+    env = EidosEnv(hidden_dim=8, max_steps=5)
+    env.set_seed(3)
+    state = ckpt.capture_object_rngs(env)
+    assert state  # the env keeps its episode RNG as an attribute
+    first = env.rollout(5)["observation"]
+    ckpt.restore_object_rngs(env, state)
+    assert torch.equal(env.rollout(5)["observation"][0], first[0])
+    with pytest.raises(KeyError, match="no generator attribute"):
+        ckpt.restore_object_rngs(env, {"_missing": None})

@@ -1,0 +1,230 @@
+"""The Hydra recipe as users run it: subprocesses of ``python recipes/ramco.py ...``."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+RECIPE = ROOT / "recipes" / "ramco.py"
+sys.path.insert(0, str(ROOT / "recipes"))
+import utils  # noqa: E402
+
+ENVS = "eidos,eidos100,eidos1000,antx"
+# Tiny agents so that every warm-up learns within the 200 smoke frames.
+WARMUP_OVERRIDES = {
+    "random": ["warmup.frames_per_batch=100"],
+    "sac": ["warmup.init_random_frames=100", "warmup.frames_per_batch=100", "warmup.batch_size=32"],
+    "ppo": ["warmup.frames_per_batch=100", "warmup.minibatch_size=50", "warmup.update_frames=20"],
+}
+
+
+def _env():
+    # One thread per process: several recipe processes share a small CPU here.
+    return {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+        "WANDB_MODE": "offline",
+    }
+
+
+def run(args, cwd, timeout=300, check=True):
+    proc = subprocess.run(
+        [sys.executable, str(RECIPE), *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=_env(),
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"recipe failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def results(folder):
+    return json.loads((Path(folder) / "results.json").read_text())
+
+
+@pytest.mark.parametrize("warmup", ["random", "sac", "ppo"])
+def test_every_env_with_every_warmup(tmp_path, warmup):
+    sweep = tmp_path / "sweep"
+    run(
+        [
+            "-m",
+            "hydra/launcher=basic",
+            f"hydra.sweep.dir={sweep}",
+            "experiment=smoke",
+            f"env={ENVS}",
+            f"warmup={warmup}",
+            "logger=csv",
+            *WARMUP_OVERRIDES[warmup],
+        ],
+        tmp_path,
+    )
+    folders = sorted(p.parent for p in sweep.glob("*/results.json"))
+    assert len(folders) == 4, folders
+    for folder in folders:
+        res = results(folder)
+        extra = 20 if warmup == "ppo" else 0  # PPO's own update frames join D
+        assert res["real_steps"] == 200 + 20 + extra
+        assert len(res["ramco_returns"]) == 1 and math.isfinite(res["ramco_returns"][0])
+        assert math.isfinite(res["baseline_return"])
+        for plot in ("learning_curve.png", "return_histogram.png", "multi_step_error.png"):
+            assert (folder / plot).stat().st_size > 0
+        scalars = next(folder.glob("RAMCO_*/scalars"))
+        assert (scalars / "rollout" / "episode_return.csv").is_file()
+        assert (scalars / "planner" / "ms_per_step.csv").is_file()
+        assert (scalars / "validation" / "mse_norm_h1.csv").is_file()
+
+
+def test_default_folder_and_summary_table(tmp_path):
+    proc = run(["experiment=smoke", "logger=wandb"], tmp_path)
+    folder = tmp_path / "outputs" / "experiment=smoke,logger=wandb"
+    assert "| random policy (measured) |" in proc.stdout
+    assert "| RAMCO iteration 0 |" in proc.stdout
+    assert (folder / "results.json").is_file()
+    assert list((folder / "wandb").glob("offline-run-*"))  # wandb stayed offline
+
+
+def test_joblib_multirun_and_sweep_collection(tmp_path):
+    sweep = tmp_path / "sweep"
+    run(
+        [
+            "-m",
+            f"hydra.sweep.dir={sweep}",
+            "experiment=smoke",
+            "logger=none",
+            "planner.alpha=0.05,1.0",
+        ],
+        tmp_path,
+    )
+    names = sorted(p.parent.name for p in sweep.glob("*/results.json"))
+    assert names == [
+        "experiment=smoke,logger=none,planner.alpha=0.05",
+        "experiment=smoke,logger=none,planner.alpha=1.0",
+    ]
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "collect_sweep.py"), str(sweep)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=_env(),
+        check=True,
+    )
+    rows = json.loads((sweep / "sweep_results.json").read_text())
+    assert [r["alpha"] for r in rows] == [0.05, 1.0]
+    assert (sweep / "sweep_results.png").stat().st_size > 0
+    assert "| 0.05 | 2 |" in proc.stdout
+
+
+def test_submitit_local_launcher(tmp_path):
+    sweep = tmp_path / "sweep"
+    run(
+        [
+            "-m",
+            "hydra/launcher=submitit_local",
+            f"hydra.sweep.dir={sweep}",
+            "experiment=smoke",
+            "logger=none",
+            "hydra.launcher.timeout_min=10",
+        ],
+        tmp_path,
+    )
+    assert len(list(sweep.glob("*/results.json"))) == 1
+
+
+def _compose(overrides):
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=overrides, return_hydra_config=True)
+
+
+def test_slurm_launcher_config_composes():
+    cfg = _compose(["hydra/launcher=slurm"])
+    assert cfg.hydra.launcher._target_.endswith("SlurmLauncher")
+    assert cfg.hydra.launcher.cpus_per_task == 8
+
+
+@pytest.mark.parametrize(
+    "preset", ["paper_antx", "paper_eidos10", "paper_eidos100", "paper_eidos1000"]
+)
+def test_paper_presets_compose_and_validate(preset):
+    cfg = _compose([f"experiment={preset}"])
+    utils.validate_config(cfg)
+    assert cfg.planner.num_candidates == 500 and cfg.world_model.hidden_sizes == [500, 500]
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("planner.alpha=0", "planner.alpha"),
+        ("planner.alpha=1.5", "planner.alpha"),
+        ("planner.planning_horizon=0", "planner.planning_horizon"),
+        ("trainer.warmup_frames=0", "trainer.warmup_frames"),
+        ("trainer.rollouts_per_iteration=0", "trainer.rollouts_per_iteration"),
+        ("device=banana", "device"),
+        ("device=cuda:0", "device"),
+    ],
+)
+def test_invalid_config_names_the_key(override, key):
+    if override == "device=cuda:0" and torch.cuda.is_available():
+        pytest.skip("CUDA is available here")
+    with pytest.raises(utils.ConfigError, match=f"{key} "):
+        utils.validate_config(_compose([override]))
+
+
+def test_invalid_config_fails_before_any_work(tmp_path):
+    proc = run(["planner.alpha=2.0", "hydra.run.dir=run"], tmp_path, check=False)
+    assert proc.returncode == 2
+    assert "planner.alpha must lie in (0, 1], got 2.0" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    # Hydra wrote its config and (empty) log; the run itself wrote nothing.
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".hydra", "ramco.log"]
+
+
+def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
+    common = [
+        "experiment=smoke",
+        "trainer.num_iterations=3",
+        "logger=csv",
+        "world_model.fit.epochs=3",
+    ]
+    run([*common, "hydra.run.dir=full"], tmp_path)
+    full = results(tmp_path / "full")
+
+    cmd = [sys.executable, str(RECIPE), *common, "hydra.run.dir=killed"]
+    proc = subprocess.Popen(
+        cmd, cwd=tmp_path, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    checkpoint = tmp_path / "killed" / "checkpoint.pt"
+    deadline = time.monotonic() + 240
+    while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (tmp_path / "killed" / "results.json").exists(), "run finished before the kill"
+    killed_at = torch.load(checkpoint, weights_only=False)["counters"]["iteration"]
+    assert killed_at < 3
+
+    run([*common, "hydra.run.dir=killed", "resume=true"], tmp_path)
+    resumed = results(tmp_path / "killed")
+    assert resumed["ramco_returns"] == full["ramco_returns"]
+    assert resumed["baseline_return"] == full["baseline_return"]
+    assert resumed["validation"] == full["validation"]
+    # No transition lost or duplicated: D of the resumed run is D of the uninterrupted one.
+    d_full = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)["dataset"]
+    d_resumed = torch.load(checkpoint, weights_only=False)["dataset"]
+    assert d_resumed.shape == (200 + 3 * 20,)
+    assert (d_resumed == d_full).all()
+    # The CSV log holds each controlled episode once despite the kill.
+    csv = next((tmp_path / "killed").glob("RAMCO_*/scalars/rollout/episode_return.csv"))
+    assert len(csv.read_text().splitlines()) == 3
