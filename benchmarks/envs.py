@@ -65,9 +65,40 @@ def _row(env: str, batch: int, threads: int, rates: tuple[float, float]) -> dict
     return {"env": env, "batch": batch, "threads": threads, "rate": rates[0], "cpu_rate": rates[1]}
 
 
+def _timed(run, env_steps: int) -> tuple[float, float]:
+    start, start_cpu = time.perf_counter(), time.process_time()
+    run()
+    wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    return env_steps / wall, env_steps / max(cpu, 1e-9)
+
+
+def _antx_runner(batch: int, threads: int, steps: int):
+    env = AntXEnv(batch_size=(batch,), num_threads=threads)
+    env.set_seed(0)
+    env.rollout(2)  # warm-up: first-call allocations
+    return lambda: env.rollout(steps, break_when_any_done=False)
+
+
+def _batch_runner(threads: int, steps: int):
+    # the same physics without TorchRL: what the env's own overhead costs
+    batch = Batch(antx_model(), 64, nthread=threads)
+    batch.reset()
+    ctrl = batch.bind("ctrl")
+    controls = np.random.default_rng(0).uniform(-1, 1, (steps, 64, 8))
+
+    def run():
+        for u in controls:
+            ctrl[:] = u
+            batch.step(nstep=NUM_SUBSTEPS)
+
+    return run
+
+
 def bench_antx(quick: bool, repeats: int) -> list[dict]:
     gym = gymnasium_antx()
     gym.reset(seed=0)
+    for _ in range(5):  # warm-up, as the AntX runners get
+        gym.step(gym.action_space.sample())
     gym_steps = 30 if quick else 300
     actions = np.random.default_rng(0).uniform(-1, 1, (gym_steps, 8))
 
@@ -77,33 +108,27 @@ def bench_antx(quick: bool, repeats: int) -> list[dict]:
                 gym.reset()
             gym.step(a)
 
-    gym_rates = _best_rate(run_gym, gym_steps, repeats)
-    rows = []
+    # (name, batch, threads, run, env steps per run)
+    cases = [("gymnasium Ant-v5 (AntX settings)", 1, 1, run_gym, gym_steps)]
     for threads in (1, 2):
         for batch in (1, 16, 64):
             steps = {1: 30, 16: 10, 64: 10}[batch] if quick else {1: 300, 16: 40, 64: 20}[batch]
-            env = AntXEnv(batch_size=(batch,), num_threads=threads)
-            rows.append(_row("AntXEnv", batch, threads, _rollout_rate([env], steps, repeats)))
-        # the same physics without TorchRL: what the env's own overhead costs
-        batch = Batch(antx_model(), 64, nthread=threads)
-        batch.reset()
-        ctrl = batch.bind("ctrl")
+            run = _antx_runner(batch, threads, steps)
+            cases.append(("AntXEnv", batch, threads, run, batch * steps))
         steps = 10 if quick else 20
-        controls = np.random.default_rng(0).uniform(-1, 1, (steps, 64, 8))
-
-        def run_batch(batch=batch, ctrl=ctrl, controls=controls):
-            for u in controls:
-                ctrl[:] = u
-                batch.step(nstep=NUM_SUBSTEPS)
-
-        rates = _best_rate(run_batch, 64 * steps, repeats)
-        rows.append(_row("mujoco.batch.Batch (no TorchRL)", 64, threads, rates))
-    # gymnasium timed before and after the rest, best of both: the load of the machine drifts
-    gym_rates = tuple(max(a, b) for a, b in zip(gym_rates, _best_rate(run_gym, gym_steps, repeats)))
+        run = _batch_runner(threads, steps)
+        cases.append(("mujoco.batch.Batch (no TorchRL)", 64, threads, run, 64 * steps))
+    # rounds over all cases, best of the rounds per case: the machine's load drifts, and
+    # interleaving gives gymnasium and AntX the same chances
+    best = [(0.0, 0.0)] * len(cases)
+    for _ in range(repeats):
+        for i, (*_, run, env_steps) in enumerate(cases):
+            best[i] = tuple(max(a, b) for a, b in zip(best[i], _timed(run, env_steps)))
     gym.close()
-    for r in rows:
-        r["vs_gymnasium"] = r["rate"] / gym_rates[0]
-    return [_row("gymnasium Ant-v5 (AntX settings)", 1, 1, gym_rates)] + rows
+    rows = [_row(name, b, t, rates) for (name, b, t, *_), rates in zip(cases, best)]
+    for r in rows[1:]:
+        r["vs_gymnasium"] = r["rate"] / rows[0]["rate"]
+    return rows
 
 
 def bench_eidos(quick: bool, repeats: int) -> list[dict]:
