@@ -14,7 +14,7 @@ defaults:
 
 seed: 0
 device: cpu           # any torch device string: cpu, cuda, cuda:1, mps
-num_threads: null     # torch intra-op threads (null: torch's default); 1 is fastest on a busy CPU
+num_threads: 1        # torch intra-op threads; null: torch's default (use it on a big idle CPU)
 # false: start a new run; true: continue the checkpoint of this run's folder (same command line);
 # or the path of a run folder to continue.
 resume: false
@@ -23,9 +23,9 @@ progress: true        # tqdm bars on warm-up, model fitting and controlled rollo
 # RAMCOTrainer (torchrl_ramco/trainers/ramco.py) arguments.
 trainer:
   warmup_frames: 2000          # paper: 2e4 (AntX); original code: 6e4 (Eidos)
-  num_iterations: 2            # I of Algorithm 1
+  num_iterations: 3            # I of Algorithm 1
   rollouts_per_iteration: 1    # C: real controlled episodes per iteration (original: 2)
-  baseline_episodes: 2         # random-policy episodes measured for comparison (not added to D)
+  baseline_episodes: 3         # random-policy episodes measured for comparison (not added to D)
   policy_updates: null         # gradient steps of the warm-up agent per iteration (null: its default)
   max_episode_steps: null      # null: the env's own episode length (100)
 

@@ -258,6 +258,7 @@ def write_outputs(trainer: RAMCOTrainer, cfg: DictConfig, run_dir: Path) -> dict
     results = {
         **summary,
         "ramco_returns": ramco,
+        "baseline_returns": [e["return"] for e in trainer.episodes if e["phase"] == "baseline"],
         "env": cfg.env.name,
         "warmup": cfg.warmup.name,
         "alpha": float(cfg.planner.alpha),
@@ -277,14 +278,16 @@ def format_summary(results: dict[str, Any]) -> str:
         f"{results['fallbacks']} planner fallbacks",
         "| phase | return mean | return std | planner ms/step |",
         "|---|--:|--:|--:|",
-        f"| random policy (measured) | {results['baseline_return']:.3f} | | |",
+        f"| random policy (measured) | {results['baseline_return']:.3f} | "
+        f"{_std(results['baseline_returns'])} | |",
         f"| warm-up, all episodes | {results['warmup_return']:.3f} | | |",
         f"| warm-up, last episodes | {results['warmup_return_last']:.3f} | | |",
     ]
     for row in results["iterations"]:
+        std = f"{row['return_std']:.3f}" if row["episodes"] > 1 else ""
         lines.append(
-            f"| RAMCO iteration {int(row['iteration'])} | {row['return_mean']:.3f} | "
-            f"{row['return_std']:.3f} | {row['planner_ms_per_step']:.1f} |"
+            f"| RAMCO iteration {int(row['iteration'])} | {row['return_mean']:.3f} | {std} | "
+            f"{row['planner_ms_per_step']:.1f} |"
         )
     return "\n".join(lines)
 
@@ -301,6 +304,13 @@ def has_reward_fn(env: EnvBase) -> bool:
     except NotImplementedError:
         return False
     return True
+
+
+def _std(values: list[float]) -> str:
+    if len(values) < 2:
+        return ""
+    mean = sum(values) / len(values)
+    return f"{math.sqrt(sum((v - mean) ** 2 for v in values) / len(values)):.3f}"
 
 
 def _container(cfg: Any) -> dict[str, Any]:

@@ -228,3 +228,21 @@ def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
     # The CSV log holds each controlled episode once despite the kill.
     csv = next((tmp_path / "killed").glob("RAMCO_*/scalars/rollout/episode_return.csv"))
     assert len(csv.read_text().splitlines()) == 3
+
+
+@pytest.mark.slow
+def test_default_run_beats_random_policy(tmp_path):
+    """`python recipes/ramco.py` (the `make demo` defaults) on Eidos-10 beats random actions.
+
+    Margin: an Eidos-10 reward lies in (-1, 1), so a 100-step return in (-100, 100). Under random
+    actions the return measured over 50 episodes of this world has mean 0.3, std 1.6 and maximum
+    3.3. Requiring every RAMCO episode to exceed the best measured random episode *and* the mean
+    RAMCO return to exceed the random mean by 20 (over 12 random-episode standard deviations)
+    cannot pass by luck of the episode draws, yet leaves room below the ~45 the defaults reach.
+    """
+    proc = run(["hydra.run.dir=demo", "progress=false"], tmp_path, timeout=1500)
+    res = results(tmp_path / "demo")
+    ramco, baseline = res["ramco_returns"], res["baseline_returns"]
+    assert len(ramco) == 3 and len(baseline) == 3
+    assert min(ramco) > max(baseline), proc.stdout
+    assert sum(ramco) / len(ramco) > sum(baseline) / len(baseline) + 20, proc.stdout

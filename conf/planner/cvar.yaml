@@ -2,8 +2,8 @@
 # M=10: experiment/paper_*) so that the default run finishes in minutes on a laptop CPU.
 name: cvar
 planning_horizon: 5
-optim_steps: 3
-num_candidates: 100
+optim_steps: 5
+num_candidates: 200
 num_particles: 10
 alpha: 0.05
 optimizer: cmaes

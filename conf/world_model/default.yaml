@@ -6,7 +6,7 @@ reward_head: null          # null: learn a reward head only if the env has no re
 dtype: float32             # original: float64
 # fit_world_model arguments, one call per iteration.
 fit:
-  epochs: 20               # original: 50 (AntX, Eidos-10), 200 (Eidos-100), 2000 (Eidos-1000)
+  epochs: 50               # original: 50 (AntX, Eidos-10), 200 (Eidos-100), 2000 (Eidos-1000)
   batch_size: 256          # original: 512
   lr: 1.0e-3
   weight_decay_l2: 0.0     # Eq. 5 lambda; the original code left it out

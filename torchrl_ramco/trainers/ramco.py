@@ -252,6 +252,7 @@ class RAMCOTrainer:
         info = _mean_infos(policy.infos)
         row = {
             "iteration": float(iteration),
+            "episodes": float(len(returns)),
             "return_mean": sum(returns) / len(returns),
             "return_std": float(torch.tensor(returns).std(unbiased=False)),
             "planner_ms_per_step": sum(policy.planning_ms) / len(policy.planning_ms),
