@@ -97,21 +97,17 @@ def test_default_folder_and_summary_table(tmp_path):
 
 
 def test_joblib_multirun_and_sweep_collection(tmp_path):
+    # Two jobs in parallel (the default launcher: joblib, n_jobs=2): the CVaR planner at the
+    # paper's alpha and the risk-neutral CEM baseline (alpha = 1).
     sweep = tmp_path / "sweep"
     run(
-        [
-            "-m",
-            f"hydra.sweep.dir={sweep}",
-            "experiment=smoke",
-            "logger=none",
-            "planner.alpha=0.05,1.0",
-        ],
+        ["-m", f"hydra.sweep.dir={sweep}", "experiment=smoke", "logger=none", "planner=cvar,cem"],
         tmp_path,
     )
     names = sorted(p.parent.name for p in sweep.glob("*/results.json"))
     assert names == [
-        "experiment=smoke,logger=none,planner.alpha=0.05",
-        "experiment=smoke,logger=none,planner.alpha=1.0",
+        "experiment=smoke,logger=none,planner=cem",
+        "experiment=smoke,logger=none,planner=cvar",
     ]
     proc = subprocess.run(
         [sys.executable, str(ROOT / "recipes" / "collect_sweep.py"), str(sweep)],
@@ -124,7 +120,7 @@ def test_joblib_multirun_and_sweep_collection(tmp_path):
     rows = json.loads((sweep / "sweep_results.json").read_text())
     assert [r["alpha"] for r in rows] == [0.05, 1.0]
     assert (sweep / "sweep_results.png").stat().st_size > 0
-    assert "| 0.05 | 2 |" in proc.stdout
+    assert "| 0.05 | 2 | 1 | 1 |" in proc.stdout
 
 
 def test_submitit_local_launcher(tmp_path):

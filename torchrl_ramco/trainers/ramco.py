@@ -319,7 +319,7 @@ class RAMCOTrainer:
             "iterations": [dict(row) for row in self.iterations],
             "real_steps": self.real_steps,
             "fallbacks": self.num_fallbacks,
-            "wall_seconds": self.wall_time,
+            "wall_seconds": self._elapsed(),
         }
 
     # --------------------------------------------------------------------------- checkpoint
