@@ -10,8 +10,8 @@ Rows (all on the same DropoutModelEnv, timed interleaved, median of ``--repeats`
 * ``cvar_generic``: CVaRPlanner through ``env.rollout`` (the path any TorchRL model env gets).
 * ``cem_torchrl``: ``torchrl.modules.CEMPlanner`` doing equal work (num_candidates = N * M,
   optim_steps = G, horizon H, top_k = 10 %).
-* ``gemm_floor``: time of the network's matmuls alone (``torch.mm`` on the same shapes), the
-  lower bound for any planner that evaluates that many rows.
+* ``gemm_floor``: time of the network's matmuls alone (``torch.mm`` on the same shapes, timed
+  interleaved with the planners), the lower bound for any planner that evaluates that many rows.
 * ``batch16_one_call`` / ``batch16_single_calls``: 16 states planned in one batched call vs 16
   calls (fast path), per action.
 
@@ -63,28 +63,26 @@ def timed(fn, device: torch.device) -> float:
     return 1e3 * (time.perf_counter() - t0)
 
 
-def gemm_floor_ms(rows: int, calls: int, device: torch.device, repeats: int) -> dict:
-    """Matmul-only time of ``calls`` forwards of ``rows`` rows through the 3 layers."""
+def gemm_case(rows: int, calls: int, device: torch.device):
+    """``calls`` matmul-only forwards of ``rows`` rows through the 3 layers, and their FLOPs."""
     shapes = [(OBS + ACT, HIDDEN), (HIDDEN, HIDDEN), (HIDDEN, OBS)]
     xs = [torch.randn(rows, i, device=device) for i, _ in shapes]
     ws = [torch.randn(i, o, device=device) for i, o in shapes]
-    flops = 2 * rows * sum(i * o for i, o in shapes)
+    flops = 2 * rows * sum(i * o for i, o in shapes) * calls
 
-    def one():
-        for x, w in zip(xs, ws):
-            torch.mm(x, w)
+    def run():
+        for _ in range(calls):
+            for x, w in zip(xs, ws):
+                torch.mm(x, w)
 
-    one()
-    per_forward = statistics.median(timed(one, device) for _ in range(max(5, repeats)))
+    return run, flops
+
+
+def square_gflops(device: torch.device) -> float:
     a = torch.randn(2048, 2048, device=device)
     torch.mm(a, a)
-    square = statistics.median(timed(lambda: torch.mm(a, a), device) for _ in range(5))
-    return {
-        "ms": per_forward * calls,
-        "gflop_per_action": flops * calls / 1e9,
-        "gflops_layer_shapes": flops / per_forward / 1e6,
-        "gflops_square_2048": 2 * 2048**3 / square / 1e6,
-    }
+    ms = statistics.median(timed(lambda: torch.mm(a, a), device) for _ in range(5))
+    return 2 * 2048**3 / ms / 1e6
 
 
 def main() -> None:
@@ -98,7 +96,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     n, g, h, m = (100, 2, 5, 4) if args.quick else (500, 5, 5, 10)
-    repeats = args.repeats or (2 if args.quick else 5)
+    repeats = args.repeats or (2 if args.quick else 3)
     batch = 4 if args.quick else 16
 
     gen = torch.Generator(device=device).manual_seed(0)
@@ -128,7 +126,9 @@ def main() -> None:
         for i in range(batch):
             fast.planning(tdb[i])
 
+    gemm, flops = gemm_case(n * m, g * h, device)
     cases = {
+        "gemm_floor": (gemm, 1),
         "cvar_fast": (lambda: fast.planning(td1), 1),
         "cvar_generic": (lambda: generic.planning(td1), 1),
         "cem_torchrl": (lambda: cem.planning(td1.clone()), 1),
@@ -143,10 +143,14 @@ def main() -> None:
         for name, (fn, per) in cases.items():
             times[name].append(timed(fn, device) / per)
     load_after = os.getloadavg() if hasattr(os, "getloadavg") else None
-    floor = gemm_floor_ms(n * m, g * h, device, repeats)
-
     med = {k: statistics.median(v) for k, v in times.items()}
-    med["gemm_floor"] = floor["ms"]
+    best = {k: min(v) for k, v in times.items()}  # least disturbed by other load
+    floor = {
+        "ms": med["gemm_floor"],
+        "gflop_per_action": flops / 1e9,
+        "gflops_layer_shapes": flops / med["gemm_floor"] / 1e6,
+        "gflops_square_2048": square_gflops(device),
+    }
     rows = [
         ("cvar_fast", "CVaRPlanner, fast path"),
         ("cvar_generic", "CVaRPlanner, generic env.rollout path"),
@@ -159,11 +163,15 @@ def main() -> None:
         f"\nN={n} G={g} H={h} M={m} K=1, obs {OBS}, act {ACT}, {HIDDEN}x{HIDDEN}; "
         f"device {device}, {args.threads} threads, {repeats} interleaved repeats (median)"
     )
-    print(f"{'case':<56}{'ms/action':>12}{'x floor':>10}")
+    print(f"{'case':<56}{'median ms':>11}{'x floor':>9}{'min ms':>10}{'x floor':>9}")
     for key, label in rows:
-        print(f"{label:<56}{med[key]:>12.1f}{med[key] / floor['ms']:>10.2f}")
+        r_med, r_min = med[key] / med["gemm_floor"], best[key] / best["gemm_floor"]
+        print(f"{label:<56}{med[key]:>11.1f}{r_med:>9.2f}{best[key]:>10.1f}{r_min:>9.2f}")
     speedup = med["cem_torchrl"] / med["cvar_fast"]
-    print(f"fast path vs CEMPlanner at equal work: {speedup:.2f}x faster")
+    print(
+        f"fast path vs CEMPlanner at equal work: {speedup:.2f}x faster (median), "
+        f"{best['cem_torchrl'] / best['cvar_fast']:.2f}x (min)"
+    )
     print(
         f"GEMM rate: {floor['gflops_layer_shapes']:.1f} GFLOP/s on the layer shapes, "
         f"{floor['gflops_square_2048']:.1f} GFLOP/s on 2048^2; load {load_before} -> {load_after}"
@@ -180,10 +188,12 @@ def main() -> None:
         "machine": platform.processor() or platform.machine(),
         "loadavg_before_after": [load_before, load_after],
         "ms_per_action_median": med,
+        "ms_per_action_min": best,
         "ms_per_action_all": times,
         "gemm": floor,
         "speedup_fast_vs_cem": speedup,
         "fast_over_floor": med["cvar_fast"] / floor["ms"],
+        "fast_over_floor_min": best["cvar_fast"] / best["gemm_floor"],
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
