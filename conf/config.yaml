@@ -41,7 +41,7 @@ hydra:
   # finds its checkpoint: outputs/default, outputs/env=antx,warmup=sac, multirun/<time>/<overrides>
   # (names over 120 characters are cut and end in a hash).
   run:
-    dir: outputs/${run_name:${hydra:job.override_dirname}}
+    dir: ${run_folder:${hydra:job.override_dirname},${resume}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${run_name:${hydra:job.override_dirname}}

@@ -40,19 +40,33 @@ def run_name(overrides: str) -> str:
     return name
 
 
+def run_folder(overrides: str, resume: bool | str | None) -> str:
+    """Hydra's run folder: the folder being resumed, else outputs/<overrides>."""
+    if isinstance(resume, str) and resume.lower() not in ("true", "false"):
+        return resume
+    return f"outputs/{run_name(overrides)}"
+
+
 OmegaConf.register_new_resolver("run_name", run_name, replace=True)
+OmegaConf.register_new_resolver("run_folder", run_folder, replace=True)
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> float:
     # Check every value before any work, and find the checkpoint to continue from.
     try:
-        cfg, run_dir, state = utils.resolve_resume(cfg, HydraConfig.get().runtime.output_dir)
+        hydra_cfg = HydraConfig.get()
+        cfg, run_dir, state = utils.resolve_resume(
+            cfg, hydra_cfg.runtime.output_dir, list(hydra_cfg.overrides.task)
+        )
         utils.validate_config(cfg)
     except utils.ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     run_dir.mkdir(parents=True, exist_ok=True)
+    if state is None:
+        # The run's own config (Hydra's .hydra/config.yaml is rewritten by every invocation).
+        OmegaConf.save(cfg, run_dir / utils.RUN_CONFIG)
 
     # Logger (TorchRL CSV / wandb offline / none), continuing its counters on resume.
     logger = utils.make_logger(cfg.logger, run_dir, state)

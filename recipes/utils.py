@@ -27,6 +27,7 @@ WARMUPS = ("random", "sac", "ppo")
 PLANNERS = ("cvar",)
 LOGGERS = ("csv", "wandb", "none")
 GENERATORS = ("fit", "planner", "model_env", "warmup")
+RUN_CONFIG = "ramco_config.yaml"  # the config a run started with, for resume=<run folder>
 
 
 class ConfigError(ValueError):
@@ -87,12 +88,15 @@ def _device_error(device: Any) -> str | None:
     return None
 
 
-def resolve_resume(cfg: DictConfig, output_dir: str) -> tuple[DictConfig, Path, dict | None]:
+def resolve_resume(
+    cfg: DictConfig, output_dir: str, overrides: list[str] | tuple[str, ...] = ()
+) -> tuple[DictConfig, Path, dict | None]:
     """Pick the run folder and the checkpoint to continue from.
 
     ``resume=false``: a new run in Hydra's output folder. ``resume=true``: the checkpoint of the
     output folder (the same command line names the same folder), or a new run if it has none.
-    ``resume=<run folder>``: that folder's checkpoint and saved config (``.hydra/config.yaml``).
+    ``resume=<run folder>``: that folder's checkpoint and the config the run started with
+    (``ramco_config.yaml``; Hydra's own ``.hydra/config.yaml`` is rewritten on every call).
 
     Returns:
         ``(config, run_dir, checkpoint state or None)``.
@@ -114,7 +118,10 @@ def resolve_resume(cfg: DictConfig, output_dir: str) -> tuple[DictConfig, Path, 
     ckpt = find_checkpoint(run_dir)
     if ckpt is None:
         raise ConfigError(f"resume: no {CHECKPOINT_NAME} in {run_dir}")
-    saved = run_dir / ".hydra" / "config.yaml"
+    ignored = [o for o in overrides if not o.startswith("resume=")]
+    if ignored:
+        warnings.warn(f"resume={run_dir} uses that run's config; ignoring {ignored}", stacklevel=2)
+    saved = run_dir / RUN_CONFIG
     if saved.is_file():
         cfg = OmegaConf.merge(OmegaConf.load(saved), {"resume": str(run_dir)})
     return cfg, run_dir, load_checkpoint(ckpt)

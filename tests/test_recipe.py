@@ -22,7 +22,13 @@ ENVS = "eidos,eidos100,eidos1000,antx"
 # Tiny agents so that every warm-up learns within the 200 smoke frames.
 WARMUP_OVERRIDES = {
     "random": ["warmup.frames_per_batch=100"],
-    "sac": ["warmup.init_random_frames=100", "warmup.frames_per_batch=100", "warmup.batch_size=32"],
+    "sac": [
+        "warmup.init_random_frames=100",
+        "warmup.frames_per_batch=100",
+        "warmup.batch_size=32",
+        "warmup.hidden_sizes=[32,32]",
+        "warmup.utd_ratio=0.25",
+    ],
     "ppo": ["warmup.frames_per_batch=100", "warmup.minibatch_size=50", "warmup.update_frames=20"],
 }
 
@@ -242,3 +248,14 @@ def test_default_run_beats_random_policy(tmp_path):
     assert len(ramco) == 3 and len(baseline) == 3
     assert min(ramco) > max(baseline), proc.stdout
     assert sum(ramco) / len(ramco) > sum(baseline) / len(baseline) + 20, proc.stdout
+
+
+def test_resume_by_run_folder_uses_its_own_config(tmp_path):
+    run(["experiment=smoke", "logger=none", "planner.alpha=0.5", "hydra.run.dir=first"], tmp_path)
+    first = results(tmp_path / "first")
+    # Another command line pointing at the folder: the run's saved config wins (alpha 0.5) and
+    # no other folder is created.
+    run([f"resume='{tmp_path / 'first'}'"], tmp_path)
+    again = results(tmp_path / "first")
+    assert again["alpha"] == 0.5 and again["ramco_returns"] == first["ramco_returns"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["first"]
