@@ -70,6 +70,8 @@ def main(cfg: DictConfig) -> float:
 
     # Logger (TorchRL CSV / wandb offline / none), continuing its counters on resume.
     logger = utils.make_logger(cfg.logger, run_dir, state)
+    if logger is not None and state is None:
+        logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
 
     # Seed once, here; every component samples from its own generator (all checkpointed).
     if cfg.num_threads is not None:
