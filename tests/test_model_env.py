@@ -219,3 +219,107 @@ def test_from_env_falls_back_to_the_reward_head_for_a_pomdp():
     nxt = env.step(td)["next"]
     _, expected = model.step_with_reward(td["observation"], td["action"], generator=gen())
     torch.testing.assert_close(nxt["reward"], expected)
+
+
+class _RecordingEnv(DropoutModelEnv):
+    """Records the masks of the last layer that each step runs with."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.seen = []
+
+    def _step(self, tensordict):
+        out = super()._step(tensordict)
+        self.seen.append(tensordict.get(self.mask_keys[-1]).clone())
+        return out
+
+
+def make_recording_env(num_samples=1):
+    model = DropoutWorldModel(OBS, ACT, hidden_sizes=(16, 16))
+    return _RecordingEnv(
+        model,
+        action_spec=Bounded(-1, 1, (ACT,)),
+        observation_spec=Unbounded((OBS,)),
+        reward_fn=reward_fn,
+        num_samples=num_samples,
+        generator=gen(0),
+    )
+
+
+def _cem(env, horizon=3, iters=2, candidates=8):
+    return CEMPlanner(
+        env, planning_horizon=horizon, optim_steps=iters, num_candidates=candidates, top_k=2
+    )
+
+
+def test_cem_default_draws_masks_per_candidate_and_per_iteration():
+    """The documented default: no common random numbers under TorchRL's CEMPlanner."""
+    env = make_recording_env()
+    _cem(env)(start(2))
+    assert len(env.seen) == 6 and env.seen[0].shape == (2, 8, 16)
+    first, second = env.seen[0], env.seen[3]  # first step of iteration 1 and of iteration 2
+    assert torch.equal(env.seen[1], first)  # held over the horizon
+    assert len({tuple(m.tolist()) for m in first.reshape(16, 16)}) > 1  # differ across rows
+    assert not torch.equal(first, second)  # redrawn per iteration
+
+
+def test_freeze_masks_shares_one_model_across_cem_candidates_and_iterations():
+    env = make_recording_env()
+    frozen = env.freeze_masks()
+    assert env.masks_frozen and [tuple(m.shape) for m in frozen] == [(OBS + ACT,), (16,), (16,)]
+    _cem(env)(start(2))
+    assert len(env.seen) == 6
+    for masks in env.seen:
+        assert torch.equal(masks, frozen[-1].expand(2, 8, 16))
+    # the planner's result is the CEM of the one frozen model, deterministic given its noise
+    torch.manual_seed(0)
+    a1 = _cem(env)(start(2))["action"]
+    torch.manual_seed(0)
+    a2 = _cem(env)(start(2))["action"]
+    torch.testing.assert_close(a1, a2, rtol=0, atol=0)
+    env.unfreeze_masks()
+    assert not env.masks_frozen
+    env.seen.clear()
+    _cem(env)(start(2))
+    assert not torch.equal(env.seen[0], frozen[-1].expand(2, 8, 16))
+
+
+def test_freeze_masks_per_real_row_and_with_moment_matching():
+    env = make_recording_env()
+    frozen = env.freeze_masks((2, 1))  # one model per real row, shared by its candidates
+    _cem(env, iters=1)(start(2))
+    assert torch.equal(env.seen[0], frozen[-1].expand(2, 8, 16))
+    assert not torch.equal(frozen[-1][0], frozen[-1][1])
+    with pytest.raises(ValueError, match="do not broadcast"):
+        env.reset(start(3, 8))
+    env = make_recording_env(num_samples=3)
+    frozen = env.freeze_masks()
+    assert frozen[-1].shape == (3, 16)
+    roll = env.rollout(2, auto_reset=False, tensordict=env.reset(start(4)))
+    assert torch.equal(roll[env.mask_keys[-1]], frozen[-1].expand(4, 2, 3, 16))
+
+
+def test_freeze_masks_needs_fixed_mode():
+    with pytest.raises(ValueError, match="mode='fixed'"):
+        make_env("fresh").freeze_masks()
+
+
+@pytest.mark.parametrize("num_samples", [1, 4])
+def test_planted_masks_are_checked_against_the_state_spec(num_samples):
+    env = make_env("fixed", num_samples=num_samples)
+    model = env.world_model
+    good = model.sample_masks((num_samples,) if num_samples > 1 else (), generator=gen(1))
+    wrong = model.sample_masks((2,), generator=gen(1))  # a K axis of the wrong size / extra
+    for bad in (wrong, tuple(m.double() for m in good)):
+        td = start(3)
+        for key, mk in zip(env.mask_keys, bad):
+            td.set(key, mk.expand(3, *mk.shape))
+        with pytest.raises(ValueError, match="state spec"):
+            env.reset(td)
+        td.set("action", torch.zeros(3, ACT))
+        with pytest.raises(ValueError, match="state spec"):
+            env.step(td)
+    td = start(3)
+    for key, mk in zip(env.mask_keys, good):
+        td.set(key, mk.expand(3, *mk.shape))
+    assert torch.equal(env.reset(td)[env.mask_keys[-1]], good[-1].expand(3, *good[-1].shape))

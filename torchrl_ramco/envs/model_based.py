@@ -37,8 +37,16 @@ class DropoutModelEnv(ModelBasedEnvBase):
       masks expanded over candidates: common random numbers) and samples missing ones with
       ``generator``; a step that finds none (e.g. TorchRL's planners roll out without a
       reset) samples them and writes them into the input tensordict, which ``step`` updates in
-      place anyway.
+      place anyway. Masks found in the input must have the spec's shape and dtype.
     * ``"fresh"``: new masks per row per step; ``"mean"``: no dropout.
+
+    TorchRL's ``CEMPlanner``/``MPPIPlanner`` expand the real tensordict to
+    ``(*batch, num_candidates)`` (no particle axis) and roll out without a reset, so by default
+    every (row, candidate) draws its own masks at the first step of every optimisation
+    iteration: each candidate is scored under a different sampled model. :meth:`freeze_masks`
+    instead samples one mask set and gives it, broadcast, to every row that has none until
+    :meth:`unfreeze_masks`: all candidates of all iterations are scored under the same sampled
+    model(s) (common random numbers; the original code's one mask per call shared by all rows).
 
     With ``num_samples = K > 1`` every step is the moment-matched step of Eq. 9 (K samples,
     a Gaussian fit, one draw); a learned reward is then the mean of the K sampled rewards.
@@ -139,6 +147,7 @@ class DropoutModelEnv(ModelBasedEnvBase):
             shape=batch,
             device=device,
         )
+        self._frozen: tuple[Tensor, ...] | None = None
         self.mask_keys: tuple[tuple[str, str], ...] = ()
         """Tensordict keys of the per-row dropout masks (``mode="fixed"`` only)."""
         state = Composite(shape=batch, device=device)
@@ -196,6 +205,45 @@ class DropoutModelEnv(ModelBasedEnvBase):
             **kwargs,
         )
 
+    # common random numbers for TorchRL's planners ----------------------------------------
+
+    def freeze_masks(self, batch_shape: Sequence[int] | torch.Size = ()) -> tuple[Tensor, ...]:
+        """Samples one mask set and reuses it for every row without masks, until unfrozen.
+
+        Every later :meth:`reset` or first step that finds no masks in its input takes these,
+        broadcast (a view, no new draw) to ``(*tensordict.batch_size, *K, f_l)`` (``K`` only
+        when ``num_samples > 1``): with ``batch_shape=()`` one sampled model is shared by all
+        rows, e.g. by all candidates and all iterations of a ``CEMPlanner`` call (common random
+        numbers). ``batch_shape`` must broadcast against the rows' batch shape from the right,
+        e.g. ``(B, 1)`` for one model per real env row of a ``(B, num_candidates)`` batch.
+        Masks already in the input (planted, or carried by a rollout) are kept. Call it again
+        for a new sample (e.g. before each real step); the moment-matched draw of Eq. 9 stays
+        per row.
+
+        Args:
+            batch_shape: leading shape of the frozen masks. Defaults to ``()``.
+
+        Returns:
+            the frozen masks, one ``(*batch_shape, *K, f_l)`` tensor per layer.
+
+        Raises:
+            ValueError: unless ``mode="fixed"``.
+        """
+        if self.mode != "fixed":
+            raise ValueError(f"freeze_masks needs mode='fixed', got mode={self.mode!r}")
+        shape = self._mask_batch(torch.Size(batch_shape))
+        self._frozen = self.world_model.sample_masks(shape, generator=self.generator)
+        return self._frozen
+
+    def unfreeze_masks(self) -> None:
+        """Back to sampling masks per row for tensordicts that hold none (the default)."""
+        self._frozen = None
+
+    @property
+    def masks_frozen(self) -> bool:
+        """Whether :meth:`freeze_masks` is in effect."""
+        return self._frozen is not None
+
     # imagination never ends -------------------------------------------------------------
 
     def any_done(self, tensordict: TensorDictBase) -> bool:
@@ -233,16 +281,43 @@ class DropoutModelEnv(ModelBasedEnvBase):
     def _masks_td(self, tensordict: TensorDictBase) -> TensorDictBase:
         present = [key in tensordict.keys(True) for key in self.mask_keys]
         if all(present):
+            self._check_masks(tensordict)
             return tensordict.select(*self.mask_keys)
         if any(present):
             raise ValueError(
                 f"tensordict holds only some of the dropout masks {self.mask_keys}: "
                 "give all or none"
             )
-        masks = self.world_model.sample_masks(
-            self._mask_batch(tensordict.batch_size), generator=self.generator
-        )
+        shape = self._mask_batch(tensordict.batch_size)
+        if self._frozen is None:
+            masks = self.world_model.sample_masks(shape, generator=self.generator)
+        else:
+            try:
+                masks = tuple(m.expand(*shape, m.shape[-1]) for m in self._frozen)
+            except RuntimeError as err:
+                raise ValueError(
+                    f"frozen masks {tuple(self._frozen[0].shape[:-1])} do not broadcast to the "
+                    f"tensordict's batch shape {tuple(tensordict.batch_size)}"
+                ) from err
         return TensorDict(dict(zip(self.mask_keys, masks)), batch_size=tensordict.batch_size)
+
+    def _check_masks(self, tensordict: TensorDictBase) -> None:
+        """Planted masks must match the state spec: ``(*batch, *K, f_l)``, model dtype."""
+        lead = len(tensordict.batch_size)
+        for key, f in zip(self.mask_keys, self.world_model.in_features):
+            mask = tensordict.get(key, None)
+            if mask is None:
+                raise ValueError(
+                    f"tensordict holds only some of the dropout masks {self.mask_keys}: "
+                    "give all or none"
+                )
+            want = (*self._mask_batch(torch.Size()), f)
+            if tuple(mask.shape[lead:]) != want or mask.dtype != self.world_model.dtype:
+                raise ValueError(
+                    f"mask {key} must have shape (*batch, {', '.join(map(str, want))}) and "
+                    f"dtype {self.world_model.dtype} (the state spec), got "
+                    f"{tuple(mask.shape)} {mask.dtype}"
+                )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get("observation")
@@ -258,6 +333,8 @@ class DropoutModelEnv(ModelBasedEnvBase):
         if self.mask_keys:
             if self.mask_keys[0] not in tensordict.keys(True):
                 tensordict.update(self._masks_td(tensordict))
+            else:
+                self._check_masks(tensordict)
             masks = tuple(tensordict.get(key) for key in self.mask_keys)
         head = self.reward_fn is None
         if self.num_samples > 1:
