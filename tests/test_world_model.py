@@ -173,6 +173,39 @@ def test_moment_matched_step_equals_naive_loop(model):
     torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
 
 
+def test_sample_next_masks_need_the_k_axis(model):
+    """With K > 1 every mask needs a K axis (size 1 or K) just before the features."""
+    k, n, m = 3, 2, 4
+    obs, act = data(n, m)
+    particle = model.sample_masks((m,), generator=gen(0))  # no K axis
+    for masks in (particle, model.sample_masks((), generator=gen(0)), model.sample_masks((m, 2))):
+        with pytest.raises(ValueError, match="num_samples=3"):
+            model.sample_next(obs, act, k, masks=masks)
+        with pytest.raises(ValueError, match="num_samples=3"):
+            model.moment_matched_step(obs, act, k, masks=masks, generator=gen(1))
+    # the particle axis made explicit: one model per particle shared by its K samples ...
+    shared = tuple(mk.unsqueeze(-2) for mk in particle)
+    samples = model.sample_next(obs, act, k, masks=shared)[0]
+    assert samples.shape == (n, m, k, OBS)
+    torch.testing.assert_close(samples, samples[..., :1, :].expand_as(samples))
+    # ... or K models per particle; K = 1 needs its K axis too (else (M, f) grew K to M)
+    per_particle = model.sample_masks((m, k), generator=gen(2))
+    assert model.sample_next(obs, act, k, masks=per_particle)[0].shape == (n, m, k, OBS)
+    assert model.sample_next(obs, act, 1, masks=shared)[0].shape == (n, m, 1, OBS)
+    with pytest.raises(ValueError, match="num_samples=1"):
+        model.sample_next(obs, act, 1, masks=particle)
+    grows = tuple(mk.expand(5, *mk.shape) for mk in shared)  # (5, M, 1, f) for batch (2, M)
+    with pytest.raises(ValueError, match="broadcast"):
+        model.sample_next(obs, act, k, masks=grows)
+    # A (K, f) mask is, by its shape, K models shared by every row (documented): the same
+    # samples for every particle, K different ones.
+    k_models = model.sample_masks((k,), generator=gen(3))
+    samples = model.sample_next(obs[:, :1].expand(n, m, OBS), act[:, :1].expand(n, m, ACT), k,
+                                masks=k_models)[0]  # fmt: skip
+    torch.testing.assert_close(samples, samples[:, :1].expand_as(samples))
+    assert not torch.allclose(samples[..., 0, :], samples[..., 1, :])
+
+
 def test_moment_matched_step_with_one_sample_is_the_sample(model):
     obs, act = data(3)
     out = model.moment_matched_step(obs, act, num_samples=1, generator=gen(4))

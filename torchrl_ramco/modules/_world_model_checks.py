@@ -47,6 +47,33 @@ def check_masks(masks: Sequence[Tensor] | None, in_features: Sequence[int]) -> S
     return masks
 
 
+def check_sample_masks(
+    masks: Sequence[Tensor], in_features: Sequence[int], num_samples: int, batch: Sequence[int]
+) -> Sequence[Tensor]:
+    """Checks masks for ``K = num_samples`` samples of a ``batch``: ``(..., 1 or K, f_l)``.
+
+    Every mask needs its own K axis just before the features, so that a ``(M, f)`` particle
+    mask cannot broadcast its particle axis onto K, and must broadcast to ``(*batch, K, f_l)``
+    without growing it.
+    """
+    masks = check_masks(masks, in_features)
+    target = (*batch, num_samples)
+    for i, m in enumerate(masks):
+        ok = m.ndim >= 2 and m.shape[-2] in (1, num_samples)
+        try:
+            ok = ok and torch.broadcast_shapes(m.shape[:-1], target) == target
+        except RuntimeError:
+            ok = False
+        if not ok:
+            raise ValueError(
+                f"masks[{i}] must broadcast to (*batch, num_samples, f) = "
+                f"{(*target, in_features[i])} with a K axis of size 1 or "
+                f"num_samples={num_samples} before the features (e.g. "
+                f"sample_masks((M, {num_samples}))), got {tuple(m.shape)}"
+            )
+    return masks
+
+
 def raise_non_finite(prediction: Tensor, observation: Tensor, action: Tensor) -> None:
     """Raises the error that explains a non-finite ``prediction``.
 

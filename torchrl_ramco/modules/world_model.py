@@ -14,6 +14,7 @@ from torchrl_ramco.modules._world_model_checks import (
     NonFinitePredictionError,
     broadcast_inputs,
     check_masks,
+    check_sample_masks,
     raise_non_finite,
 )
 from torchrl_ramco.modules.normalizer import Normalizer
@@ -266,9 +267,11 @@ class DropoutWorldModel(nn.Module):
             observation: ``(*batch, observation_dim)``.
             action: ``(*batch, action_dim)``.
             num_samples: K. With ``K = 1`` the step is the single sample (as the original).
-            masks: optional fixed masks broadcastable to ``(*batch, K, in_features[l])`` (the K
-                axis sits just before the feature axis), e.g. ``sample_masks((M, K))`` for
-                ``*batch = (N, M)``; without them the K samples use fresh masks.
+            masks: optional fixed masks broadcastable to ``(*batch, K, in_features[l])``, each
+                with a K axis (size 1 or K) just before the features, e.g.
+                ``sample_masks((M, K))`` for ``*batch = (N, M)`` (a ``ValueError`` otherwise;
+                a ``(K, f)`` mask means K models shared by every row); without them the K
+                samples use fresh masks.
             generator: randomness of the fresh masks and of the Gaussian draw.
 
         Returns:
@@ -303,6 +306,8 @@ class DropoutWorldModel(nn.Module):
         if not isinstance(num_samples, int) or num_samples < 1:
             raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
         obs, act = self._broadcast(observation, action)
+        if masks is not None:
+            check_sample_masks(masks, self.in_features, num_samples, obs.shape[:-1])
         shape = (*obs.shape[:-1], num_samples)
         obs = obs.unsqueeze(-2).expand(*shape, self.observation_dim)
         act = act.unsqueeze(-2).expand(*shape, self.action_dim)
