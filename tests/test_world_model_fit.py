@@ -6,7 +6,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.modules.world_model_fit import FitResult, fit_world_model
+from torchrl_ramco.modules.world_model_fit import FitResult, _split, fit_world_model
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -327,9 +327,31 @@ def test_reward_head_is_trained_from_next_reward():
     with pytest.raises(ValueError, match="reward"):
         fit_world_model(model, data.exclude(("next", "reward")), epochs=1, progress=False)
     g = torch.Generator().manual_seed(0)
-    fit_world_model(model, data, epochs=10, batch_size=32, lr=3e-3, generator=g, progress=False)
-    assert model.normalizer.fitted and float(model.normalizer.reward_count) == 256
+    fit = fit_world_model(
+        model, data, epochs=10, batch_size=32, lr=3e-3, generator=g, progress=False
+    )
+    # the normaliser sees the training split only (256 rows less the 10% holdout)
+    assert model.normalizer.fitted and float(model.normalizer.reward_count) == fit.num_train == 230
     with torch.no_grad():
         _, reward = model.step_with_reward(data["observation"], data["action"], mode="mean")
     target = data["next", "reward"]
     assert (reward - target).pow(2).mean() < 0.2 * target.var()
+
+
+def test_normalizer_is_fit_on_the_training_split_only():
+    data = _rollouts(
+        _linear_system(), 4, 2, num_traj=10, T=10, generator=torch.Generator().manual_seed(0)
+    )
+    rows = data.reshape(-1)
+    rows.set("observation", rows["observation"].clone())
+    rows["observation"][:5] += 100.0  # outliers: wherever they land, they move the statistics
+    model = DropoutWorldModel(4, 2, hidden_sizes=(8, 8))
+    result = fit_world_model(
+        model, rows, epochs=1, batch_size=32, holdout_fraction=0.2,
+        generator=torch.Generator().manual_seed(7), progress=False,
+    )  # fmt: skip
+    assert int(model.normalizer.count) == result.num_train == 80
+    # the split is the generator's first draw: rebuild it and check the statistics against it
+    train, holdout = _split(rows, 0.2, torch.Generator().manual_seed(7))
+    torch.testing.assert_close(model.normalizer.observation_mean, train["observation"].mean(0))
+    assert not torch.allclose(model.normalizer.observation_mean, rows["observation"].mean(0))

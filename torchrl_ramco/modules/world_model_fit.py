@@ -132,7 +132,8 @@ def fit_world_model(
             ``None`` trains all ``epochs``.
         optimizer: an optimiser over ``model.parameters()`` to continue with (the RAMCO loop
             retrains each iteration, Alg. 1); a new Adam when ``None``.
-        update_normalizer: refit the model's normaliser on all of ``data`` before training.
+        update_normalizer: refit the model's normaliser on the training split of ``data``
+            (never on the holdout rows) before training.
             ``None`` (default) fits it only if it was never fitted, which reproduces the
             original code (statistics of the warm-up data, never updated).
         restore_best: with a holdout split, load the weights of the best holdout epoch at the
@@ -174,16 +175,19 @@ def fit_world_model(
     gen_device = _generator_device(generator)
 
     rows = _read_transitions(data, model).to(device)
-    if update_normalizer or (update_normalizer is None and not model.normalizer.fitted):
-        reward = rows.get(_REWARD) if model.reward_head else None
-        model.fit_normalizer(
-            rows.get("observation"), rows.get("action"), rows.get(("next", "observation")), reward
-        )
-
     if holdout_data is not None:
         train, holdout = rows, _read_transitions(holdout_data, model, "holdout_data").to(device)
     else:
         train, holdout = _split(rows, holdout_fraction, generator)
+    if update_normalizer or (update_normalizer is None and not model.normalizer.fitted):
+        # On the training split only: the holdout loss must not see its own statistics.
+        reward = train.get(_REWARD) if model.reward_head else None
+        model.fit_normalizer(
+            train.get("observation"),
+            train.get("action"),
+            train.get(("next", "observation")),
+            reward,
+        )
     num_holdout = holdout.shape[0]
     if early_stopping_patience is not None and num_holdout == 0:
         raise ValueError("early_stopping_patience needs holdout_fraction > 0 or holdout_data")
