@@ -19,7 +19,6 @@ warm-up and after every iteration; :meth:`RAMCOTrainer.load_state_dict` continue
 
 from __future__ import annotations
 
-import inspect
 import math
 import os
 import time
@@ -30,10 +29,19 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
-from torchrl.record.loggers import CSVLogger, Logger
+from torchrl.record.loggers import Logger
 
 from torchrl_ramco.modules.world_model_fit import fit_world_model
 from torchrl_ramco.modules.world_model_validation import multi_step_validation
+from torchrl_ramco.trainers._helpers import (
+    _check_int,
+    _check_kwargs,
+    _episode_ends,
+    _mean_infos,
+    _prefixed,
+    _returns,
+    _rewrite_csv,
+)
 from torchrl_ramco.trainers.checkpoint import (
     capture_object_rngs,
     capture_rng_state,
@@ -92,7 +100,26 @@ class RAMCOTrainer:
             Eidos, which truncate themselves).
 
     Examples:
-        See ``recipes/ramco.py`` for a complete run; ``tests/test_trainer.py`` builds a tiny one.
+        >>> import torch
+        >>> from torchrl_ramco.envs.eidos import EidosEnv
+        >>> from torchrl_ramco.envs.model_based import DropoutModelEnv
+        >>> from torchrl_ramco.modules.planners.cvar import CVaRPlanner
+        >>> from torchrl_ramco.modules.world_model import DropoutWorldModel
+        >>> from torchrl_ramco.warmup.random_agent import RandomWarmup
+        >>> env = EidosEnv(state_dim=3, action_dim=2, hidden_dim=8, max_steps=5)
+        >>> model = DropoutWorldModel(3, 2, hidden_sizes=(8, 8))
+        >>> planner = CVaRPlanner(DropoutModelEnv.from_env(env, model), planning_horizon=2,
+        ...                       optim_steps=1, num_candidates=4, num_particles=2,
+        ...                       generator=torch.Generator().manual_seed(0))
+        >>> trainer = RAMCOTrainer(env, model, planner, RandomWarmup(env, seed=0),
+        ...                        warmup_frames=20, num_iterations=1, rollouts_per_iteration=1,
+        ...                        fit_kwargs={"epochs": 1}, validation_kwargs={"horizons": [1]},
+        ...                        generator=torch.Generator().manual_seed(0), progress=False)
+        >>> summary = trainer.train()
+        >>> summary["real_steps"], len(summary["iterations"])
+        (25, 1)
+
+        ``recipes/ramco.py`` builds the full run from ``conf/``.
     """
 
     def __init__(
@@ -385,71 +412,3 @@ class RAMCOTrainer:
         step = self.real_steps if step is None else step
         for name, value in metrics.items():
             self.logger.log_scalar(name, float(value), step=int(step))
-
-
-def _check_int(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-
-
-def _check_kwargs(
-    name: str, kwargs: Mapping[str, Any] | None, fn: Any, reserved: tuple[str, ...]
-) -> dict[str, Any]:
-    kwargs = dict(kwargs or {})
-    allowed = set(inspect.signature(fn).parameters) - set(reserved)
-    unknown = sorted(set(kwargs) - allowed)
-    if unknown:
-        raise ValueError(f"{name}: unknown keys {unknown}; allowed: {sorted(allowed)}")
-    return kwargs
-
-
-def _returns(rollouts: TensorDictBase) -> list[float]:
-    """Undiscounted return of every episode of ``(num_episodes, T)`` rollouts."""
-    return [float(r) for r in rollouts.get(("next", "reward")).sum(dim=(-2, -1))]
-
-
-def _episode_ends(data: TensorDictBase, num_episodes: int, total: int) -> list[int]:
-    """Real step (index in D, 1-based) at which each finished warm-up episode ended."""
-    flat = data.reshape(-1)
-    done = flat.get(("next", "done")).reshape(-1)
-    ends = (torch.nonzero(done).reshape(-1) + 1).tolist()
-    if len(ends) == num_episodes:
-        return ends
-    # Agents that report returns differently from the done flags: spread them evenly.
-    return [round(total * (k + 1) / max(num_episodes, 1)) for k in range(num_episodes)]
-
-
-def _prefixed(prefix: str, metrics: Mapping[str, Any]) -> dict[str, float]:
-    out = {}
-    for key, value in metrics.items():
-        if isinstance(value, torch.Tensor):
-            value = value.float().mean().item()
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            out[f"{prefix}{key}"] = float(value)
-    return out
-
-
-def _mean_infos(infos: list[dict[str, float]]) -> dict[str, float]:
-    keys = {k for info in infos for k in info}
-    return {k: sum(i[k] for i in infos if k in i) / sum(k in i for i in infos) for k in keys}
-
-
-def _rewrite_csv(logger: Logger) -> None:
-    """Make TorchRL's append-only CSV files agree with the restored (checkpointed) scalars.
-
-    A run killed after its last checkpoint has appended rows that the resumed run logs again;
-    rewriting each file from the restored in-memory history removes those duplicates.
-    """
-    if not isinstance(logger, CSVLogger):
-        return
-    experiment = logger.experiment
-    for handle in experiment.files.values():
-        handle.close()
-    experiment.files.clear()
-    folder = Path(experiment.log_dir) / "scalars"
-    for path in folder.glob("**/*.csv"):
-        path.unlink()
-    for name, rows in experiment.scalars.items():
-        path = folder / f"{name}.csv"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text("".join(f"{step},{value}\n" for step, value in rows))
