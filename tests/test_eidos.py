@@ -236,6 +236,69 @@ def test_reward_fn_refuses_where_not_computable():
 
 
 @pytest.mark.parametrize(
+    ("kwargs", "exact"),
+    [
+        ({"observation_snr_db": None}, True),
+        ({"observation_snr_db": None, "state_snr_db": 30.0}, True),  # process noise: still exact
+        ({}, False),  # the default 60 dB observation noise: an approximation
+        ({"observation_snr_db": None, "reward_snr_db": 30.0}, False),
+        ({"observation_snr_db": None, "observation_dim": 4}, False),
+    ],
+    ids=["noise-free", "state-noise", "default-obs-noise", "reward-noise", "pomdp"],
+)
+def test_reward_fn_is_exact_flag_matches_behaviour(kwargs, exact):
+    env = EidosEnv(**SMALL, batch_size=(5,), **kwargs)
+    assert env.reward_fn_is_exact is exact
+    env.set_seed(1)
+    td = env.rollout(3)
+    try:
+        r = env.reward_fn(td["observation"], td["action"], td["next", "observation"])
+    except NotImplementedError:
+        assert not exact
+        return
+    if exact:
+        torch.testing.assert_close(r, td["next", "reward"])
+    else:
+        # 60 dB: the reward of the noisy observation, close to the env's but not equal to it
+        assert not torch.equal(r, td["next", "reward"])
+        torch.testing.assert_close(r, td["next", "reward"], rtol=0, atol=0.05)
+
+
+def test_reward_fn_checks_shapes_naming_the_argument():
+    env = EidosEnv(**SMALL, observation_snr_db=None)
+    obs, act = torch.zeros(2, 6), torch.zeros(2, 3)
+    with pytest.raises(ValueError, match="observation must have shape"):
+        env.reward_fn(torch.zeros(2, 5), act, obs)
+    with pytest.raises(ValueError, match="action must have shape"):
+        env.reward_fn(obs, torch.zeros(2, 4), obs)
+    with pytest.raises(ValueError, match="next_observation must have shape"):
+        env.reward_fn(obs, act, torch.zeros(2, 7))
+    with pytest.raises(ValueError, match="observation must have shape"):
+        env.reward_fn(torch.tensor(0.0), act, obs)
+
+
+def test_actions_are_clipped_to_the_box():
+    env = EidosEnv(**SMALL, batch_size=(4,), observation_snr_db=None)
+    g = torch.Generator().manual_seed(0)
+    big = (torch.rand(4, 3, generator=g) * 2 - 1) * 5  # mostly out of [-1, 1]
+    outs = []
+    for action in (big, big.clamp(-1, 1)):
+        env.set_seed(0)
+        td = env.reset()
+        state = env.true_state
+        td.set("action", action)
+        outs.append(env.step(td))
+        expected_state, expected_r = env.world.step(state, big.clamp(-1, 1))
+        torch.testing.assert_close(env.true_state, expected_state)
+        torch.testing.assert_close(outs[-1]["next", "reward"], expected_r)
+    assert torch.equal(outs[0]["next", "observation"], outs[1]["next", "observation"])
+    assert torch.equal(outs[0]["next", "reward"], outs[1]["next", "reward"])
+    assert torch.equal(outs[0]["action"], big)  # the tensordict keeps the action as given
+    r = env.reward_fn(outs[0]["observation"], big, outs[0]["next", "observation"])
+    torch.testing.assert_close(r, outs[0]["next", "reward"])
+
+
+@pytest.mark.parametrize(
     ("kwargs", "name"),
     [
         ({"state_dim": 0}, "state_dim"),

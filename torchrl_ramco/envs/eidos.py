@@ -59,7 +59,9 @@ class EidosEnv(EnvBase):
     ``concat(s, a)``, next state directly) and reward network ``r(s, a)`` (MLP[hidden tanh,
     1 tanh], so ``r`` is in (-1, 1)), Glorot-uniform weights, zero biases, never trained (Fig. 4).
     ``s0 = clip(N(0, I), -1, 1)``; actions in ``[-1, 1]^action_dim``; episodes are truncated after
-    ``max_steps`` steps and never terminate.
+    ``max_steps`` steps and never terminate. Actions outside the box (TorchRL does not project
+    them) are clipped to ``[-1, 1]`` inside the dynamics and the reward (as MuJoCo clamps
+    controls): the MDP's action set is the box. The tensordict keeps the action as given.
 
     The observation is ``observation_dim`` state dims drawn at random without repetition from the
     world's generator (a random permutation of all dims when ``observation_dim`` is ``None``, as in
@@ -74,6 +76,9 @@ class EidosEnv(EnvBase):
     (initial states and noise) is a separate ``torch.Generator`` on ``device``, seeded by
     :meth:`set_seed` (until then from one draw of torch's global RNG). The hidden state and the
     per-episode step counts live in the env (see :attr:`true_state`), not in the tensordict.
+
+    :attr:`reward_fn_is_exact` says whether :meth:`reward_fn` reproduces the env's reward (see
+    there): ``True`` only when every state dim is observed without observation or reward noise.
 
     Keys: ``"observation"`` ``(*batch, observation_dim)`` float32, ``"action"``
     ``Bounded(-1, 1, (*batch, action_dim))``, ``("next", "reward")`` ``(*batch, 1)``,
@@ -173,6 +178,10 @@ class EidosEnv(EnvBase):
             done=flag.clone(), terminated=flag.clone(), truncated=flag, shape=batch_size
         )
 
+        self.reward_fn_is_exact: bool = (
+            observation_dim == state_dim and self._obs_noise is None and self._reward_noise is None
+        )
+        """Whether :meth:`reward_fn` equals the env's reward on every transition."""
         self._true_state = torch.zeros(*bs, state_dim, device=self.device)
         self._step_count = torch.zeros(*bs, 1, dtype=torch.long, device=self.device)
         self._generator = torch.Generator(device=self.device)
@@ -196,7 +205,8 @@ class EidosEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state = self._true_state
-        next_state, reward = self.world.step(state, tensordict.get("action"))
+        action = tensordict.get("action").clamp(-1.0, 1.0)  # the action box (class docstring)
+        next_state, reward = self.world.step(state, action)
         next_state = self._noisy(next_state, self._state_noise)
         reward = self._noisy(reward, self._reward_noise)
         stepped = tensordict.get("_step", None)
@@ -265,9 +275,16 @@ class EidosEnv(EnvBase):
     def reward_fn(self, observation: Tensor, action: Tensor, next_observation: Tensor) -> Tensor:
         """Reward ``r(s, a)`` computed from an observation, batched over any leading dims.
 
-        Undoes the observation permutation and evaluates the true reward network (the original
-        planner fed the permuted observation to it). Exact when the observation is noise-free;
-        under observation noise it is the reward of the observed (noisy) state.
+        Undoes the observation permutation and evaluates the true reward network on the action
+        clipped to ``[-1, 1]`` (as the env does; the original planner fed the permuted
+        observation to it). It equals the env's reward exactly, i.e.
+        :attr:`reward_fn_is_exact` is ``True``, when every state dim is observed without
+        observation noise: the observation is then a permutation of the true state. Process
+        noise (``state_snr_db``) keeps it exact, since the noisy state is the true state and is
+        observed as it is. Under observation noise (the default 60 dB) it is an
+        **approximation**, the reward of the observed noisy state (what the original planner
+        used, and what the default RAMCO set-up plans with); check
+        :attr:`reward_fn_is_exact`.
 
         Args:
             observation: ``(..., observation_dim)``.
@@ -275,12 +292,20 @@ class EidosEnv(EnvBase):
             next_observation: ``(..., observation_dim)``; unused (Eidos rewards ``(s, a)``).
 
         Returns:
-            ``(..., 1)``, differentiable in ``observation`` and ``action``.
+            ``(..., 1)``, differentiable in ``observation`` and in ``action`` inside the box.
 
         Raises:
+            ValueError: naming the argument whose last dim is not its spec's.
             NotImplementedError: for a POMDP (``observation_dim < state_dim``), where the reward
                 depends on unobserved state dims, and under reward noise, where it is random.
         """
+        for name, value, dim in (
+            ("observation", observation, self.observation_dim),
+            ("action", action, self.action_dim),
+            ("next_observation", next_observation, self.observation_dim),
+        ):
+            if value.ndim == 0 or value.shape[-1] != dim:
+                raise ValueError(f"{name} must have shape (..., {dim}), got {tuple(value.shape)}")
         if self._reward_noise is not None:
             raise NotImplementedError(
                 f"reward_snr_db={self.reward_snr_db}: the reward is noisy, not a function of "
@@ -288,4 +313,4 @@ class EidosEnv(EnvBase):
             )
         del next_observation
         state = self.world.unobserve(observation)
-        return self.world.reward(state, action.to(state.dtype))
+        return self.world.reward(state, action.to(state.dtype).clamp(-1.0, 1.0))
