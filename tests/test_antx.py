@@ -2,6 +2,7 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_ramco.envs._antx_model import antx_model
@@ -72,6 +73,25 @@ def test_partial_reset():
     assert nxt["truncated"].squeeze(-1).tolist() == [False, True, False]
     # the physics of the env that was not reset went on from where it was
     assert not torch.equal(nxt["observation"][1], before[1])
+
+
+def test_first_partial_reset_initialises_every_sim_with_noise():
+    partial = AntXEnv(batch_size=(3,), num_threads=1)
+    full = AntXEnv(batch_size=(3,), num_threads=1)
+    partial.set_seed(4)
+    full.set_seed(4)
+    td = TensorDict({"_reset": torch.tensor([[True], [False], [False]])}, batch_size=[3])
+    partial.reset(td)
+    ref = full.reset()
+    # every sim got the first reset's noise (the same draws as a full reset), none bare qpos0
+    state = partial._observe()  # the hidden sims, not what TorchRL merged into the output
+    assert torch.equal(state, ref["observation"])
+    qpos0 = torch.from_numpy(antx_model().qpos0).float()
+    assert ((state[:, :15] - qpos0).abs().amax(-1) > 0).all()
+    zero = TensorDict({"action": torch.zeros(3, 8)}, batch_size=[3])
+    nxt = partial.step(ref.clone().update(zero))["next", "observation"]
+    expected = full.step(ref.clone().update(zero))["next", "observation"]
+    assert torch.equal(nxt, expected)
 
 
 def test_seeding_matches_gymnasium_reset(gym_env):
@@ -176,6 +196,9 @@ def test_reward_fn_equals_env_reward_and_is_differentiable():
         ({"batch_size": (0,)}, "batch_size"),
         ({"batch_size": (-2,)}, "batch_size"),
         ({"num_threads": 0}, "num_threads"),
+        ({"num_threads": 1.5}, "num_threads"),
+        ({"num_threads": 2.0}, "num_threads"),
+        ({"num_threads": True}, "num_threads"),
         ({"max_steps": 0}, "max_steps"),
         ({"reset_noise_scale": float("nan")}, "reset_noise_scale"),
         ({"dtype": torch.int64}, "dtype"),

@@ -81,7 +81,8 @@ class AntXEnv(EnvBase):
     any thread count). Physics runs on the CPU in float64; tensors are cast to ``dtype`` and moved
     to ``device``. Reset noise is gymnasium Ant's: ``qpos0 + U(-s, s)``, ``s * N(0, 1)`` for
     ``qvel``, drawn from a ``numpy.random.Generator`` seeded by :meth:`set_seed`; at batch
-    size 1 a seed gives gymnasium's ``reset(seed=...)`` state exactly.
+    size 1 a seed gives gymnasium's ``reset(seed=...)`` state exactly. The first reset
+    initialises every simulation (with noise) even when its ``"_reset"`` mask selects a few.
 
     Equivalence with gymnasium ``Ant-v5`` (configured by :func:`gymnasium_antx`): observations
     are bit-identical. Gymnasium's forward reward uses the torso's ``xpos``, which ``mj_step``
@@ -135,8 +136,12 @@ class AntXEnv(EnvBase):
             raise ValueError(f"batch_size must be a sequence of ints, got {batch_size!r}") from err
         if any(b < 1 for b in batch_size):
             raise ValueError(f"batch_size must hold positive sizes, got {tuple(batch_size)}")
-        if num_threads is not None and num_threads < 1:
-            raise ValueError(f"num_threads must be >= 1 or None, got {num_threads}")
+        if num_threads is not None and (
+            isinstance(num_threads, bool)
+            or not isinstance(num_threads, int | np.integer)
+            or num_threads < 1
+        ):
+            raise ValueError(f"num_threads must be an integer >= 1 or None, got {num_threads!r}")
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
         if not (math.isfinite(reset_noise_scale) and reset_noise_scale >= 0):
@@ -221,7 +226,9 @@ class AntXEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.num_envs).cpu().numpy()
             ids = np.flatnonzero(mask)
-            if len(ids) == 0 and self._obs is not None:
+            if self._obs is None:
+                ids = None  # the first reset initialises every sim, with reset noise
+            elif len(ids) == 0:
                 return TensorDict(
                     {"observation": self._obs, **self._flags()},
                     batch_size=self.batch_size,
