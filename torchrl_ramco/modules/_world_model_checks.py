@@ -35,6 +35,57 @@ def broadcast_inputs(
     return observation.to(dtype), action.to(dtype)
 
 
+def check_architecture(
+    observation_dim: int,
+    action_dim: int,
+    hidden_sizes: Sequence[int],
+    dropout: float | Sequence[float],
+    activation: str,
+    activations: Sequence[str],
+) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """Checks the constructor's sizes, ``dropout`` and ``activation``.
+
+    Returns:
+        ``(hidden_sizes, dropout)`` as tuples, ``dropout`` with one value per layer.
+    """
+    if observation_dim < 1 or action_dim < 1:
+        raise ValueError(
+            f"observation_dim and action_dim must be >= 1, got {observation_dim}, {action_dim}"
+        )
+    hidden_sizes = tuple(int(h) for h in hidden_sizes)
+    if any(h < 1 for h in hidden_sizes):
+        raise ValueError(f"hidden_sizes must be positive, got {hidden_sizes}")
+    if activation not in activations:
+        raise ValueError(f"activation must be one of {tuple(activations)}, got {activation!r}")
+    num_layers = len(hidden_sizes) + 1
+    drops = (
+        (float(dropout),) * num_layers
+        if isinstance(dropout, (int, float))
+        else tuple(float(d) for d in dropout)
+    )
+    if len(drops) != num_layers or any(not 0.0 <= d < 1.0 for d in drops):
+        raise ValueError(
+            f"dropout must be in [0, 1) (one value, or one per layer: {num_layers}), got {dropout}"
+        )
+    return hidden_sizes, drops
+
+
+def check_mode(
+    mode: str,
+    modes: Sequence[str],
+    masks: Sequence[Tensor] | None,
+    in_features: Sequence[int],
+) -> Sequence[Tensor] | None:
+    """Checks ``mode`` and that ``masks`` are given exactly for ``mode="fixed"``."""
+    if mode not in modes:
+        raise ValueError(f"mode must be one of {tuple(modes)}, got {mode!r}")
+    if mode == "fixed":
+        return check_masks(masks, in_features)
+    if masks is not None:
+        raise ValueError(f"masks are only used with mode='fixed', got mode={mode!r}")
+    return None
+
+
 def check_masks(masks: Sequence[Tensor] | None, in_features: Sequence[int]) -> Sequence[Tensor]:
     """Checks that ``masks`` holds one ``(..., in_features[l])`` tensor per layer."""
     if masks is None:

@@ -13,7 +13,8 @@ from torchrl_ramco.modules import _dropout_bits as bits
 from torchrl_ramco.modules._world_model_checks import (
     NonFinitePredictionError,
     broadcast_inputs,
-    check_masks,
+    check_architecture,
+    check_mode,
     check_sample_masks,
     raise_non_finite,
 )
@@ -104,26 +105,9 @@ class DropoutWorldModel(nn.Module):
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
-        if observation_dim < 1 or action_dim < 1:
-            raise ValueError(
-                f"observation_dim and action_dim must be >= 1, got {observation_dim}, {action_dim}"
-            )
-        hidden_sizes = tuple(int(h) for h in hidden_sizes)
-        if any(h < 1 for h in hidden_sizes):
-            raise ValueError(f"hidden_sizes must be positive, got {hidden_sizes}")
-        if activation not in _ACTIVATIONS:
-            raise ValueError(f"activation must be one of {tuple(_ACTIVATIONS)}, got {activation!r}")
-        num_layers = len(hidden_sizes) + 1
-        drops = (
-            (float(dropout),) * num_layers
-            if isinstance(dropout, (int, float))
-            else tuple(float(d) for d in dropout)
+        hidden_sizes, drops = check_architecture(
+            observation_dim, action_dim, hidden_sizes, dropout, activation, tuple(_ACTIVATIONS)
         )
-        if len(drops) != num_layers or any(not 0.0 <= d < 1.0 for d in drops):
-            raise ValueError(
-                f"dropout must be in [0, 1) (one value, or one per layer: {num_layers}), "
-                f"got {dropout}"
-            )
         self.observation_dim = int(observation_dim)
         self.action_dim = int(action_dim)
         self.hidden_sizes = hidden_sizes
@@ -377,12 +361,7 @@ class DropoutWorldModel(nn.Module):
         masks: Sequence[Tensor] | None,
         generator: torch.Generator | None,
     ) -> Tensor:
-        if mode not in _MODES:
-            raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
-        if mode == "fixed":
-            masks = check_masks(masks, self.in_features)
-        elif masks is not None:
-            raise ValueError(f"masks are only used with mode='fixed', got mode={mode!r}")
+        masks = check_mode(mode, _MODES, masks, self.in_features)
         norm = self.normalizer
         x = torch.cat(
             [
