@@ -24,7 +24,7 @@ progress: true        # tqdm bars on warm-up, model fitting and controlled rollo
 trainer:
   warmup_frames: 2000          # paper: 2e4 (AntX); original code: 6e4 (Eidos)
   num_iterations: 3            # I of Algorithm 1
-  rollouts_per_iteration: 1    # C: real controlled episodes per iteration (original: 2)
+  rollouts_per_iteration: 2    # C: real controlled episodes per iteration (original: 2)
   baseline_episodes: 3         # random-policy episodes measured for comparison (not added to D)
   policy_updates: null         # gradient steps of the warm-up agent per iteration (null: its default)
   max_episode_steps: null      # null: the env's own episode length (100)

@@ -245,7 +245,7 @@ def test_default_run_beats_random_policy(tmp_path):
     proc = run(["hydra.run.dir=demo", "progress=false"], tmp_path, timeout=1500)
     res = results(tmp_path / "demo")
     ramco, baseline = res["ramco_returns"], res["baseline_returns"]
-    assert len(ramco) == 3 and len(baseline) == 3
+    assert len(ramco) == 6 and len(baseline) == 3
     assert min(ramco) > max(baseline), proc.stdout
     assert sum(ramco) / len(ramco) > sum(baseline) / len(baseline) + 20, proc.stdout
 
