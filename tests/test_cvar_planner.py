@@ -47,6 +47,41 @@ def test_two_armed_risk_toy(alpha, safe):
         assert info["return_mean"].item() > 0.5
 
 
+@pytest.mark.parametrize("num_particles", [4, 16])
+def test_risk_neutral_avoids_worse_noisy_arm(num_particles):
+    # Risky arm strictly worse (mean -1 vs 0, std 2), fresh noise per evaluation: alpha = 1 must
+    # pick safe. The best *evaluated* candidate is a lucky draw (winner's curse); the
+    # optimiser's mean (the default solution) is not.
+    picks = {}
+    for solution in ("mean", "best"):
+        picks[solution] = []
+        for seed in range(4):
+            env = TwoArmedRiskEnv(risky_mean=-1.0, seed=seed)
+            planner = _small(
+                env,
+                planning_horizon=1,
+                optim_steps=5,
+                num_candidates=64,
+                num_particles=num_particles,
+                alpha=1.0,
+                solution=solution,
+                generator=_gen(seed),
+            )
+            picks[solution].append(planner(env.reset())["action"].item())
+    assert all(a < 0 for a in picks["mean"]), picks
+    assert any(a >= 0 for a in picks["best"]), picks  # the failure mode the default avoids
+
+
+def test_mean_solution_is_rescored():
+    # last_info describes the returned plan: the safe arm's tiny spread, not a lucky draw.
+    env = TwoArmedRiskEnv(risky_mean=-1.0, seed=0)
+    planner = _small(env, planning_horizon=1, num_candidates=64, optim_steps=5, alpha=1.0)
+    assert planner.solution == "mean"
+    assert planner(env.reset())["action"].item() < 0
+    assert planner.last_info["return_std"].item() < 0.1
+    assert _small(env, optimizer="random_shooting").solution == "best"
+
+
 def test_point_mass_reaches_goal():
     env = PointMassModelEnv()
     planner = _small(env, num_particles=1, num_candidates=48)
@@ -95,6 +130,72 @@ def test_all_nonfinite_falls_back(policy):
     assert bool(planner.last_info["fallback"].all())
     planner(env.reset())
     assert planner.num_fallbacks == 3
+
+
+def test_all_nonfinite_without_policy_uses_shifted_plan():
+    env = TwoArmedRiskEnv(seed=2)
+    planner = _small(env, planning_horizon=3)
+    planner(env.reset())
+    prev = planner._prev[1]
+    env.safe_mean = env.risky_mean = float("nan")
+    action = planner(env.reset())["action"]
+    assert bool(planner.last_info["fallback"].all())
+    torch.testing.assert_close(action, planner._to_action(prev[0, 1]))
+
+
+def test_warm_start_actions_are_projected_before_stepping():
+    env = _dropout_env()
+    policy = lambda obs: 4.0 * obs[..., :2]  # noqa: E731 -- leaves the box [-1, 1]
+    planner = _small(env, warm_start_policy=policy, generator=_gen(5))
+    obs = torch.tensor([[0.5, -0.9, 0.2]])
+    got = planner._warm_start(TensorDict({"observation": obs}, [1]), obs)
+    g, s, expected = _gen(5), obs, []
+    for _ in range(3):
+        a = policy(s).clamp(-1.0, 1.0)
+        expected.append(a)
+        s = env.world_model.moment_matched_step(s, a, 5, generator=g)
+    torch.testing.assert_close(got, torch.stack(expected, dim=-2))
+    assert (got.abs() == 1).any()
+    # The generic path clips the policy's action before env.step as well.
+    env = PointMassModelEnv()
+    planner = _small(env, warm_start_policy=lambda obs: 9.0 * torch.ones_like(obs))
+    td = env.reset()
+    torch.testing.assert_close(planner._warm_start(td, td["observation"][None]), torch.ones(3, 2))
+
+
+def test_risk_kwargs_reach_the_measure():
+    from torchrl_ramco.objectives.risk import get_risk_measure
+
+    env = TwoArmedRiskEnv()
+    returns = torch.randn(5, 7, generator=_gen(0))
+    for k in (0.5, 3.0):
+        planner = _small(env, risk_measure="mean_std", risk_kwargs={"k": k})
+        torch.testing.assert_close(
+            planner._risk(returns), get_risk_measure("mean_std", k=k)(returns)
+        )
+    with pytest.raises(ValueError, match="risk_kwargs"):
+        _small(env, risk_kwargs={"alpha": 0.2})
+
+
+def test_huge_finite_bounds_do_not_overflow():
+    env = PointMassModelEnv()
+    env.action_spec = Bounded(-3e38, 3e38, shape=(2,))
+    planner = _small(env, num_particles=1)
+    assert torch.isfinite(planner._half).all() and planner._half[0].item() == pytest.approx(3e38)
+    assert torch.isfinite(planner(env.reset())["action"]).all()
+
+
+def test_positional_order_matches_the_issue():
+    env, policy, gen = PointMassModelEnv(), (lambda obs: obs), _gen(0)
+    args = (3, 2, 16, 2, 0.1, "cem", "mean", 0.9, policy, False, gen)
+    planner = CVaRPlanner(env, *args)
+    assert (planner.planning_horizon, planner.optim_steps, planner.num_candidates) == (3, 2, 16)
+    assert (planner.num_particles, planner.alpha, planner.optimizer) == (2, 0.1, "cem")
+    assert (planner.risk_measure, planner.discount) == ("mean", 0.9)
+    assert planner.warm_start_policy is policy and planner.shift_warm_start is False
+    assert planner.generator is gen
+    with pytest.raises(TypeError):
+        CVaRPlanner(env, *args, "action")  # the rest is keyword-only
 
 
 # -- contract ------------------------------------------------------------------------------------
@@ -149,13 +250,14 @@ def test_batched_planning_matches_single_calls():
     starts = torch.tensor([[1.0, -1.0], [-0.5, 0.8], [0.9, 0.7]])
     td = TensorDict({"observation": starts}, batch_size=[3])
     # Reference optimum from a large budget; no plan beats the speed limit of 0.2 * sqrt(2).
-    ref = _small(env, num_particles=1, num_candidates=400, optim_steps=10)
+    # Deterministic scores (M = 1, no noise): the best evaluated candidate is the right output.
+    ref = _small(env, num_particles=1, num_candidates=400, optim_steps=10, solution="best")
     ref(td.clone())
     best = ref.last_info["risk"]
     step = 0.2 * 2**0.5
     bound = [sum(max(s.norm().item() - step * t, 0.0) for t in (1, 2, 3)) for s in starts]
     assert all(best[i].item() >= bound[i] - 1e-5 for i in range(3))
-    kw = {"num_particles": 1, "num_candidates": 64, "optim_steps": 5}
+    kw = {"num_particles": 1, "num_candidates": 64, "optim_steps": 5, "solution": "best"}
     planner = _small(env, **kw)
     action = planner(td.clone())["action"]
     risk = planner.last_info["risk"]
@@ -204,16 +306,18 @@ def test_shift_warm_start_bookkeeping():
     td = TensorDict({"observation": torch.tensor([[0.5, -0.5], [1.0, 1.0]])}, batch_size=[2])
     planner(td.clone())
     key, prev = planner._prev
-    mean = planner._initial_mean(td, td["observation"], key)
+    mean, fallback = planner._initial_mean(td, td["observation"], key)
     torch.testing.assert_close(mean[:, :-1], prev[:, 1:])
     torch.testing.assert_close(mean[:, -1], torch.full((2, 2), 0.5))
+    # With a policy the all-non-finite fallback is the policy's own plan, not the shifted one.
+    torch.testing.assert_close(fallback, torch.full((2, 3, 2), 0.5))
     # A row flagged "is_init" starts fresh from the policy.
     td["is_init"] = torch.tensor([[True], [False]])
-    mean = planner._initial_mean(td, td["observation"], key)
+    mean, _ = planner._initial_mean(td, td["observation"], key)
     torch.testing.assert_close(mean[0], torch.full((3, 2), 0.5))
     torch.testing.assert_close(mean[1, :-1], prev[1, 1:])
     # Another batch shape, or reset(), forgets the stored plan.
-    fresh = planner._initial_mean(td[:1], td["observation"][:1], ((1,),) + key[1:])
+    fresh, _ = planner._initial_mean(td[:1], td["observation"][:1], ((1,),) + key[1:])
     torch.testing.assert_close(fresh, torch.full((1, 3, 2), 0.5))
     planner(td[0].clone())
     assert planner._prev[0][0] == ()
@@ -235,6 +339,7 @@ def test_shift_warm_start_bookkeeping():
         ({"discount": 0.0}, "discount"),
         ({"optimizer": "adam"}, "optimizer"),
         ({"fast_path": True}, "fast_path"),
+        ({"solution": "median"}, "solution"),
     ],
 )
 def test_invalid_arguments(kwargs, match):
@@ -355,8 +460,34 @@ def test_docs_example_runs():
     assert torch.isfinite(namespace["info"]["risk"]).all()
 
 
+@pytest.mark.parametrize("fused", [True, False])
+def test_chunked_fast_returns_equal_one_block(monkeypatch, fused):
+    from torchrl_ramco.modules.planners import _rollout
+
+    env = _dropout_env()
+    g = _gen(4)
+    obs, actions = torch.randn(2, 3, generator=g), torch.rand(2, 5, 3, 2, generator=g) * 2 - 1
+    masks = env.world_model.sample_masks((2, 4), generator=g)
+    net = _rollout._ParticleNetwork(env.world_model, masks, fused=fused)
+    w = _rollout.discount_weights(3, 0.9, obs)
+    whole = _rollout.fast_returns(env, obs, actions, masks, w, 4, net)
+    monkeypatch.setattr(_rollout, "_CHUNK_ROWS", 15)  # 3 particles of N = 5 rows per chunk
+    chunked = _rollout.fast_returns(env, obs, actions, masks, w, 4, net)
+    torch.testing.assert_close(chunked, whole)
+    # and both equal the world model itself (particle m of problem i under masks[:, i, m])
+    fixed = tuple(mk.unsqueeze(1) for mk in masks)
+    s, ref = obs[:, None, None].expand(2, 5, 4, 3), torch.zeros(2, 5, 4)
+    for t in range(3):
+        a = actions[:, :, None, t].expand(2, 5, 4, 2)
+        s2 = env.world_model(s, a, mode="fixed", masks=fixed)
+        ref += w[t] * env.reward_fn(s, a, s2).squeeze(-1)
+        s = s2
+    torch.testing.assert_close(chunked, ref)
+
+
+@pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("reward_head", [False, True])
-def test_particle_network_equals_world_model_forward(reward_head):
+def test_particle_network_equals_world_model_forward(reward_head, fused):
     from torchrl_ramco.modules.planners._rollout import _ParticleNetwork
 
     model = _dropout_env(reward_head=reward_head).world_model
@@ -368,7 +499,18 @@ def test_particle_network_equals_world_model_forward(reward_head):
         expected = model.step_with_reward(obs, act, **fixed)
     else:
         expected = (model(obs, act, **fixed),)
-    got = _ParticleNetwork(model, masks)(obs.reshape(8, 5, 3), act.reshape(8, 5, 2))
+    with torch.no_grad():  # folded normalisation: non-trivial statistics
+        for name, buf in model.normalizer.named_buffers():
+            if name.endswith(("_mean", "_std")):
+                buf.copy_(torch.rand(buf.shape, generator=g) + 0.5)
+        fixed = {"mode": "fixed", "masks": tuple(mk.unsqueeze(2) for mk in masks)}
+        if reward_head:
+            expected = model.step_with_reward(obs, act, **fixed)
+        else:
+            expected = (model(obs, act, **fixed),)
+    net = _ParticleNetwork(model, masks, fused=fused)
+    assert net.fused is fused
+    got = net(obs.reshape(8, 5, 3), act.reshape(8, 5, 2))
     torch.testing.assert_close(got[0], expected[0].reshape(8, 5, 3))
     if reward_head:
         torch.testing.assert_close(got[1], expected[1].reshape(8, 5, 1))

@@ -61,7 +61,8 @@ class TwoArmedRiskEnv(_UnlockedEnv):
 
     Args:
         safe_mean: mean reward of the safe arm (action < 0).
-        risky_mean: mean reward of the risky arm (action >= 0), higher than ``safe_mean``.
+        risky_mean: mean reward of the risky arm (action >= 0); higher than ``safe_mean``
+            in the classic setting, lower in the winner's-curse test.
         safe_std: noise of the safe arm.
         risky_std: noise of the risky arm.
         seed: seed of the env's own generator (used for the reward noise).

@@ -98,62 +98,96 @@ _ACTIVATIONS_ = {
     "elu": torch.nn.functional.elu_,
     "silu": lambda x: torch.nn.functional.silu(x, inplace=True),
 }
-# Above this many weight elements the per-particle weights of the fused path are not built.
+# Above this many weight elements (b * M * weights) the fused per-particle copies are not built.
 _MAX_FUSED_WEIGHTS = 64 * 2**20
+# Network rows per chunk of particles in fast_returns (AntX: 5,000 rows = 10 MB activations).
+_CHUNK_ROWS = 6144
 
 
 class _ParticleNetwork:
-    """The ``DropoutWorldModel`` network with each particle's fixed masks folded into weights.
+    """The ``DropoutWorldModel`` network specialised to one planning call's fixed masks.
 
-    ``(x * mask_m) @ W^T == x @ (mask_m[:, None] * W^T)``: for masks fixed over a planning call
-    the ``M`` masked weight matrices are built once, and every imagined step is one batched
-    matmul per layer (``baddbmm`` over ``b * M`` particles of ``N`` rows each) with in-place
-    activations -- no mask multiplication over the activations. Same maths as
-    ``DropoutWorldModel.forward(mode="fixed")`` (equal up to float rounding).
+    Built once per call: the input normalisation is folded into the first layer and the delta /
+    reward de-normalisation into the last (``W' = diag(out_std) W diag(1 / in_std)``, biases to
+    match), so an imagined step is the layers' matmuls, in-place activations and one add. Two
+    layouts of the per-particle masks, picked by size (measured: ``benchmarks/planner.py``):
+
+    * fused (``b * M`` small): ``(x * mask_m) @ W^T == x @ (mask_m[:, None] * W^T)``, the ``b * M``
+      masked weight copies are built once and each layer is one ``baddbmm`` over particles.
+    * shared (``b * M * weights > _MAX_FUSED_WEIGHTS``): one shared-weight GEMM per layer on
+      in-place masked activations, ``(x * mask).reshape(-1, f) @ W^T`` -- no weight copies, so a
+      batched call does not stream ``b * M`` weight matrices through the cache.
+
+    Same maths as ``DropoutWorldModel.forward(mode="fixed")`` (equal up to float rounding).
 
     Args:
         model: the ``DropoutWorldModel``.
         masks: its masks, one tensor per layer, ``(b, M, f)``.
+        fused: force a layout; ``None`` picks by size.
     """
 
-    def __init__(self, model: torch.nn.Module, masks: Sequence[Tensor]) -> None:
+    def __init__(
+        self, model: torch.nn.Module, masks: Sequence[Tensor], fused: bool | None = None
+    ) -> None:
         b, m = masks[0].shape[:2]
-        self.model = model
-        self.weights = [
-            layer.weight.t().unsqueeze(0) * mk.reshape(b * m, -1, 1)
-            for layer, mk in zip(model.layers, masks)
-        ]
-        self.biases = [layer.bias for layer in model.layers]
+        norm, layers = model.normalizer, model.layers
+        self.model, self.observation_dim = model, model.observation_dim
+        if fused is None:
+            fused = b * m * sum(lay.weight.numel() for lay in layers) <= _MAX_FUSED_WEIGHTS
+        self.fused = fused
+        # Fold x_n = x * s - c (input normalisation) into layer 0, y = z * o + p into the last.
+        s = torch.cat([1 / norm.observation_std, 1 / norm.action_std])
+        c = torch.cat([norm.observation_mean, norm.action_mean]) * s
+        o, p = norm.delta_std, norm.delta_mean
+        if model.reward_head:
+            o, p = torch.cat([o, norm.reward_std]), torch.cat([p, norm.reward_mean])
+        weights = [lay.weight.t() for lay in layers]  # (in, out)
+        biases = [lay.bias for lay in layers]
+        weights[-1], biases[-1] = weights[-1] * o, biases[-1] * o + p
+        mk = [mask.reshape(b * m, 1, -1) for mask in masks]  # (b * M, 1, f)
+        if fused:
+            weights[0] = weights[0] * s[:, None]
+            # Layer 0's bias depends on the particle's mask: b_0 - (mask_0 * c) @ W_0^T.
+            biases[0] = biases[0] - (mk[0] * c) @ layers[0].weight.t()
+            self.weights = [w.unsqueeze(0) * mask.transpose(1, 2) for w, mask in zip(weights, mk)]
+        else:
+            self.in_scale, self.in_shift = mk[0] * s, mk[0] * c
+            self.masks = mk[1:]
+            self.weights = weights
+        self.biases = biases
         self.activation = _ACTIVATIONS_[model.activation]
 
     @staticmethod
     def supported(model: torch.nn.Module, masks: Sequence[Tensor] | None, k: int) -> bool:
-        if masks is None or k != 1 or model.activation not in _ACTIVATIONS_:
-            return False
-        n_weights = masks[0].shape[:2].numel() * sum(lay.weight.numel() for lay in model.layers)
-        return n_weights <= _MAX_FUSED_WEIGHTS
+        return masks is not None and k == 1 and model.activation in _ACTIVATIONS_
 
-    def __call__(self, obs: Tensor, act: Tensor) -> tuple[Tensor, Tensor | None]:
-        """``obs (b * M, N, obs_dim)``, ``act (b * M, N, A)`` -> next obs (and learned reward)."""
-        model, norm = self.model, self.model.normalizer
-        obs, act = obs.to(model.dtype), act.to(model.dtype)
-        x = torch.cat(
-            [
-                (obs - norm.observation_mean) / norm.observation_std,
-                (act - norm.action_mean) / norm.action_std,
-            ],
-            dim=-1,
-        )
+    def __call__(
+        self, obs: Tensor, act: Tensor, rows: slice = slice(None)
+    ) -> tuple[Tensor, Tensor | None]:
+        """``obs (P, N, obs_dim)``, ``act (P, N, A)`` of particles ``rows`` of ``b * M``.
+
+        Returns the next observation ``(P, N, obs_dim)`` and the learned reward ``(P, N, 1)``
+        (``None`` without a reward head).
+        """
+        dtype = self.model.dtype
+        obs = obs.to(dtype)
+        x = torch.cat([obs, act.to(dtype)], dim=-1)
         last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases)):
-            x = torch.baddbmm(bias, x, weight)
-            if i < last:
-                self.activation(x)
-        d = model.observation_dim
-        next_obs = obs + (x[..., :d] * norm.delta_std + norm.delta_mean)
-        if not model.reward_head:
-            return next_obs, None
-        return next_obs, x[..., d:] * norm.reward_std + norm.reward_mean
+        if self.fused:
+            for i, (weight, bias) in enumerate(zip(self.weights, self.biases)):
+                x = torch.baddbmm(bias if bias.ndim == 1 else bias[rows], x, weight[rows])
+                if i < last:
+                    self.activation(x)
+        else:
+            bm, n = x.shape[:2]
+            x = x.mul_(self.in_scale[rows]).sub_(self.in_shift[rows])
+            for i, (weight, bias) in enumerate(zip(self.weights, self.biases)):
+                x = torch.addmm(bias, x.view(bm * n, -1), weight).view(bm, n, -1)
+                if i < last:
+                    self.activation(x).mul_(self.masks[i][rows])
+        d = self.observation_dim
+        next_obs = obs + x[..., :d]
+        return next_obs, (x[..., d:] if self.model.reward_head else None)
 
 
 def fast_returns(
@@ -194,17 +228,24 @@ def fast_returns(
     m = num_particles
     if network is not None or _ParticleNetwork.supported(model, masks, k):
         net = network if network is not None else _ParticleNetwork(model, masks)
-        obs = observation[:, None, None, :].expand(b, m, n, observation.shape[-1])
-        obs = obs.reshape(b * m, n, -1)
         returns = actions.new_zeros(b * m, n)
-        for t in range(horizon):
-            act = actions[:, None, :, t, :].expand(b, m, n, a_dim).reshape(b * m, n, a_dim)
-            next_obs, reward = net(obs, act)
-            next_obs = next_obs.to(obs_dtype)
-            if not head:
-                reward = env.reward_fn(obs, act, next_obs)
-            returns = returns + weights[t] * reward.squeeze(-1).to(returns.dtype)
-            obs = next_obs
+        # Cache blocking: all H steps of one chunk of particles before the next chunk, so a
+        # batched call keeps a single call's working set (measured: 25 % less CPU time per
+        # action at b * M = 160 than one (b * M, N) block per step).
+        step = max(1, _CHUNK_ROWS // max(n, 1))
+        for lo in range(0, b * m, step):
+            rows = slice(lo, min(lo + step, b * m))
+            problem = torch.arange(rows.start, rows.stop, device=actions.device) // m
+            obs = observation[problem, None, :].expand(-1, n, -1)
+            acts = actions[problem]  # (P, N, H, A)
+            for t in range(horizon):
+                act = acts[:, :, t, :]
+                next_obs, reward = net(obs, act, rows)
+                next_obs = next_obs.to(obs_dtype)
+                if not head:
+                    reward = env.reward_fn(obs, act, next_obs)
+                returns[rows] += weights[t] * reward.squeeze(-1).to(returns.dtype)
+                obs = next_obs
         return returns.view(b, m, n).transpose(1, 2)
 
     masks = None if masks is None else tuple(mk.unsqueeze(1) for mk in masks)
@@ -252,6 +293,7 @@ def model_warm_start(
     advance_state: bool,
     action_key: NestedKey,
     generator: torch.Generator | None,
+    project: Callable[[Tensor], Tensor] | None = None,
 ) -> Tensor:
     """Eq. 12 on a ``DropoutWorldModel``: ``a_i = pi(E(s_i))`` with ``E(s_i)`` from Eq. 9.
 
@@ -264,6 +306,8 @@ def model_warm_start(
         advance_state: ``False`` reproduces the original code, which repeats ``pi(s_t)``.
         action_key: action entry written by a TensorDictModule policy.
         generator: generator for the fresh dropout masks of the moment-matched steps.
+        project: maps the policy's action onto the action spec before it is stored and before
+            the model is stepped with it (the action the plan would execute).
 
     Returns:
         actions ``(b, H, A)`` in env units.
@@ -271,6 +315,7 @@ def model_warm_start(
     obs, out = observation, []
     for t in range(horizon):
         a = policy_action(policy, obs, action_key)
+        a = a if project is None else project(a)
         out.append(a)
         if not advance_state:
             return torch.stack([a] * horizon, dim=-2)
@@ -287,18 +332,25 @@ def env_warm_start(
     horizon: int,
     advance_state: bool,
     action_key: NestedKey,
+    project: Callable[[Tensor], Tensor] | None = None,
 ) -> Tensor:
     """Eq. 12 on a generic env: roll the policy through ``env.rollout`` from ``tensordict``.
+
+    ``project`` (as in :func:`model_warm_start`) clips each action before the env steps on it.
 
     Returns:
         actions ``(b, H, A)`` in env units (``b`` = ``tensordict.shape[0]``).
     """
+
+    def _act(obs: Tensor) -> Tensor:
+        a = policy_action(policy, obs, action_key)
+        return a if project is None else project(a)
+
     if not advance_state:
-        a = policy_action(policy, tensordict.get("observation"), action_key)
-        return torch.stack([a] * horizon, dim=-2)
+        return torch.stack([_act(tensordict.get("observation"))] * horizon, dim=-2)
 
     def _policy(td: TensorDictBase) -> TensorDictBase:
-        return td.set(env.action_key, policy_action(policy, td.get("observation"), action_key))
+        return td.set(env.action_key, _act(td.get("observation")))
 
     rollout = env.rollout(
         max_steps=horizon,

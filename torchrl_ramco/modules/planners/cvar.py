@@ -3,7 +3,8 @@
 For every real state the planner searches action sequences ``A_t = (a_t, ..., a_{t+H-1})`` with a
 batched black-box optimiser (CMA-ES, Eq. 11), scores each candidate by a risk measure of the
 returns of ``M`` imagined particle trajectories (Gaussian CVaR of the loss ``-V``, Eq. 2 and 10)
-and returns the first action of the best candidate (MPC, sec. 4.5). The optimiser's initial mean
+and returns the first action of the solution (the optimiser's final mean, or the best evaluated
+candidate with ``solution="best"``; MPC, sec. 4.5). The optimiser's initial mean
 comes from a warm-start policy rolled through the model (Eq. 12) and/or the previous step's
 solution shifted by one step.
 """
@@ -29,6 +30,11 @@ from torchrl_ramco.objectives.risk import get_risk_measure
 _SPREAD_KWARG = {"cmaes": "sigma", "sep_cmaes": "sigma", "cem": "std", "random_shooting": "std"}
 
 
+def _cuda_sync(device: torch.device | None) -> None:
+    if device is not None and device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
 def _check_int(name: str, value: Any) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{name} must be an int >= 1, got {value!r}")
@@ -47,12 +53,11 @@ class CVaRPlanner(MPCPlannerBase):
     ``risk_measure(V_1..V_M)``. With the default ``"gaussian_cvar"`` the loss is the CVaR of
     ``-V`` under the moment-matched Gaussian of the ``M`` returns (Eq. 2, 10):
     ``alpha^-1 phi(Phi^-1(alpha)) sigma_V - mu_V``; ``alpha = 1`` is risk-neutral, ``alpha -> 0``
-    the worst case. The first action of the best candidate is returned;
+    the worst case. The first action of the solution is returned (``solution``, below);
     :meth:`MPCPlannerBase.forward` projects it onto the action spec and writes ``action_key``.
 
-    The search runs in box-normalised coordinates ``u in [-1, 1]`` (``a = centre + half * u``)
-    with initial spread 0.5, i.e. ``0.5 * (high - low) / 2`` in action units; an unbounded
-    action spec uses ``a = u`` with unit initial spread (as TorchRL's ``CEMPlanner``).
+    The search runs in box coordinates ``u in [-1, 1]`` (``a = centre + half * u``, spread 0.5);
+    an unbounded spec uses ``a = u`` with unit spread (as TorchRL's ``CEMPlanner``).
 
     Two rollout paths (see :mod:`~torchrl_ramco.modules.planners._rollout`): on a
     :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv` a pure-tensor fast path (one
@@ -75,16 +80,27 @@ class CVaRPlanner(MPCPlannerBase):
         risk_measure: a name known to :func:`~torchrl_ramco.objectives.risk.get_risk_measure`
             or a callable ``returns (..., M) -> loss (...)`` to minimise.
         discount: per-step discount of the imagined rewards (the original used 0.95).
-        num_samples: dropout samples ``K`` per imagined step on a ``DropoutModelEnv``; ``K > 1``
-            uses the moment-matched step of Eq. 9 (the original planned with ``K = 1``).
         warm_start_policy: a TensorDictModule reading ``"observation"`` and writing
-            ``action_key``, or a callable ``Tensor -> Tensor``; initial mean by Eq. 12.
+            ``action_key``, or a callable ``Tensor -> Tensor``; initial mean by Eq. 12 (its
+            actions are projected onto the action box before each model step).
         shift_warm_start: start from the previous call's solution shifted by one step (tail
             filled with the policy's action, else the box centre). Call :meth:`reset` between
             episodes; rows with ``"is_init"`` set in the input tensordict start fresh.
         generator: generator for the optimiser and the dropout masks.
+
+    Keyword Args:
+        num_samples: dropout samples ``K`` per imagined step on a ``DropoutModelEnv``; ``K > 1``
+            uses the moment-matched step of Eq. 9 (the original planned with ``K = 1``).
         action_key: where the base class writes the action.
         reward_key: reward entry of the generic path's rollouts.
+        solution: ``"mean"``: the optimiser's final mean, re-scored on the same particles for
+            ``last_info`` (the original code and TorchRL's ``CEMPlanner``); robust to noisy
+            scores, where the best evaluated candidate is biased by lucky draws (winner's
+            curse). ``"best"``: the best candidate evaluated in any generation, for
+            deterministic scores. ``None`` (default): ``"best"`` for ``"random_shooting"``
+            (whose mean never moves), else ``"mean"``.
+        risk_kwargs: extra parameters of a named risk measure, e.g. ``{"k": 2.0}`` for
+            ``"mean_std"``; ``alpha`` is always bound from ``alpha`` for the CVaR measures.
         warm_start_advance_state: advance the state through the moment-matched step while
             rolling out the warm-start policy (Eq. 12); ``False`` repeats ``pi(s_t)`` ``H``
             times, as the original code did.
@@ -96,10 +112,14 @@ class CVaRPlanner(MPCPlannerBase):
 
     Attributes:
         last_info: diagnostics of the last call: ``return_mean``, ``return_std`` and ``risk``
-            (loss) of the chosen plan, shape ``(*B,)``, ``num_nonfinite`` (candidates with a
-            non-finite score), ``fallback`` (bool ``(*B,)``), ``planning_ms`` (host time).
-        num_fallbacks: problems so far in which every candidate scored non-finite; the
-            warm-start action (or the box centre) was returned instead.
+            (loss) of the returned plan, shape ``(*B,)``, ``num_nonfinite`` (candidates with a
+            non-finite score), ``fallback`` (bool ``(*B,)``), ``planning_ms`` (wall time,
+            CUDA synchronised).
+        num_fallbacks: problems so far in which no candidate (and not the mean) scored finite;
+            the planner then returns the warm-start policy's action ``pi(s_t)`` when it has a
+            policy, else the first action of the shifted previous plan when one is stored,
+            else the box centre (zero for an unbounded spec). With ``solution="mean"`` a
+            non-finite mean alone falls back to the best finite candidate.
 
     Examples:
         >>> from torchrl.testing.mocking_classes import MockBatchedUnLockedEnv
@@ -121,13 +141,15 @@ class CVaRPlanner(MPCPlannerBase):
         optimizer: Literal["cmaes", "sep_cmaes", "cem", "random_shooting"] | Callable = "cmaes",
         risk_measure: str | Callable[[Tensor], Tensor] = "gaussian_cvar",
         discount: float = 1.0,
-        num_samples: int | None = None,
         warm_start_policy: Callable | None = None,
         shift_warm_start: bool = True,
         generator: torch.Generator | None = None,
+        *,
+        num_samples: int | None = None,
         action_key: NestedKey = "action",
         reward_key: NestedKey = ("next", "reward"),
-        *,
+        solution: Literal["mean", "best"] | None = None,
+        risk_kwargs: dict[str, Any] | None = None,
         warm_start_advance_state: bool = True,
         warm_start_num_samples: int = 5,
         initial_spread: float | None = None,
@@ -176,7 +198,12 @@ class CVaRPlanner(MPCPlannerBase):
                 "optimizer must be 'cmaes', 'sep_cmaes', 'cem', 'random_shooting' or a callable, "
                 f"got {optimizer!r}"
             )
+        if solution not in (None, "mean", "best"):
+            raise ValueError(f"solution must be 'mean', 'best' or None, got {solution!r}")
+        if solution is None:
+            solution = "best" if optimizer == "random_shooting" else "mean"
         super().__init__(env=env, action_key=action_key)
+        self.solution = solution
         self.planning_horizon = planning_horizon
         self.optim_steps = optim_steps
         self.num_candidates = num_candidates
@@ -187,7 +214,8 @@ class CVaRPlanner(MPCPlannerBase):
         self.optimizer = optimizer
         self.optimizer_kwargs = dict(optimizer_kwargs or {})
         self.risk_measure = risk_measure
-        self._risk = _make_risk(risk_measure, self.alpha)
+        self.risk_kwargs = dict(risk_kwargs or {})
+        self._risk = _make_risk(risk_measure, self.alpha, self.risk_kwargs)
         self.warm_start_policy = warm_start_policy
         self.shift_warm_start = shift_warm_start
         self.warm_start_advance_state = warm_start_advance_state
@@ -200,7 +228,8 @@ class CVaRPlanner(MPCPlannerBase):
         low, high = _finite_box(spec)
         self.bounded = low is not None
         if self.bounded:
-            self._centre, self._half = (high + low) / 2, (high - low) / 2
+            # Halves first: (high - low) overflows to inf for bounds near +-3.4e38.
+            self._centre, self._half = high / 2 + low / 2, high / 2 - low / 2
         else:
             self._centre = self._half = None
         self.initial_spread = initial_spread or (0.5 if self.bounded else 1.0)
@@ -217,6 +246,10 @@ class CVaRPlanner(MPCPlannerBase):
         if not self.bounded:
             return u
         return self._centre.to(u) + self._half.to(u) * u.clamp(-1.0, 1.0)
+
+    def _project(self, a: Tensor) -> Tensor:
+        """Clip env-unit actions onto the action box (identity for an unbounded spec)."""
+        return a if not self.bounded else self._to_action(self._to_unit(a))
 
     def _to_unit(self, a: Tensor) -> Tensor:
         if not self.bounded:
@@ -239,25 +272,28 @@ class CVaRPlanner(MPCPlannerBase):
                 adv,
                 self.action_key,
                 self.generator,
+                self._project,
             )
         else:
             a = _rollout.env_warm_start(
-                self.env, self.warm_start_policy, td, h, adv, self.action_key
+                self.env, self.warm_start_policy, td, h, adv, self.action_key, self._project
             )
         return self._to_unit(a.to(obs.dtype))
 
-    def _initial_mean(self, td: TensorDictBase, obs: Tensor, key: tuple) -> Tensor:
+    def _initial_mean(self, td: TensorDictBase, obs: Tensor, key: tuple) -> tuple[Tensor, Tensor]:
+        """Initial mean ``(b, H, A)`` and the all-non-finite fallback plan (normalised)."""
         b, h, a_dim = obs.shape[0], self.planning_horizon, self.action_dim
         warm = self._warm_start(td, obs)
         fresh = warm if warm is not None else obs.new_zeros(b, h, a_dim)
         if not self.shift_warm_start or self._prev is None or self._prev[0] != key:
-            return fresh
+            return fresh, fresh
         prev = self._prev[1]
         shifted = torch.cat([prev[:, 1:], fresh[:, -1:]], dim=1)
         if "is_init" in td.keys():
             is_init = td.get("is_init").reshape(b, -1).any(-1)
             shifted = torch.where(is_init[:, None, None], fresh, shifted)
-        return shifted
+        # Fallback: the policy's own action pi(s_t) if any, else the shifted plan (or zero).
+        return shifted, (fresh if warm is not None else shifted)
 
     # -- planning -----------------------------------------------------------------------------
     def planning(self, td: TensorDictBase) -> Tensor:
@@ -268,8 +304,9 @@ class CVaRPlanner(MPCPlannerBase):
                 ``"observation"`` on a ``DropoutModelEnv``). Never modified.
 
         Returns:
-            the first action of the best sequence, ``(*B, action_dim)``.
+            the first action of the solution, ``(*B, action_dim)``.
         """
+        _cuda_sync(self.action_spec.device)
         start = time.perf_counter()
         model = self.env.world_model if self.is_dropout_env else None
         check = getattr(model, "check_finite", False)
@@ -282,25 +319,21 @@ class CVaRPlanner(MPCPlannerBase):
         finally:
             if model is not None:
                 model.check_finite = check
+        _cuda_sync(self.action_spec.device)
         self.last_info["planning_ms"] = 1e3 * (time.perf_counter() - start)
         return action
 
     def _plan(self, td: TensorDictBase) -> Tensor:
         batch_shape = td.batch_size
-        b, n, m, h, a_dim = (
-            batch_shape.numel(),
-            self.num_candidates,
-            self.num_particles,
-            self.planning_horizon,
-            self.action_dim,
-        )
+        b, n, m = batch_shape.numel(), self.num_candidates, self.num_particles
+        h, a_dim = self.planning_horizon, self.action_dim
         flat = td.reshape(b)
         obs = flat.get("observation") if "observation" in flat.keys() else None
         if obs is None:
             obs = torch.zeros(b, 0, dtype=self.action_spec.dtype, device=td.device)
         dtype = obs.dtype if obs.is_floating_point() else self.action_spec.dtype
         key = (tuple(batch_shape), obs.device, dtype)
-        mean0 = self._initial_mean(flat, obs, key).to(dtype)
+        mean0, fallback_plan = (x.to(dtype) for x in self._initial_mean(flat, obs, key))
         weights = _rollout.discount_weights(h, self.discount, mean0)
 
         masks = None
@@ -323,21 +356,25 @@ class CVaRPlanner(MPCPlannerBase):
                     base.set(mk_key, mk.unsqueeze(1).expand(b, n, *mk.shape[1:]))
 
             def evaluate(actions: Tensor) -> Tensor:
-                return _rollout.generic_returns(self.env, base, actions, weights, self.reward_key)
+                start = base[:, : actions.shape[1]]
+                return _rollout.generic_returns(self.env, start, actions, weights, self.reward_key)
 
         opt = self._make_optimizer(mean0.reshape(b, h * a_dim))
-        inf = float("inf")
-        best_loss = mean0.new_full((b,), inf)
+        best_loss = mean0.new_full((b,), float("inf"))
         best_u = mean0.reshape(b, h * a_dim).clone()
         best_mu, best_sd = mean0.new_full((b,), float("nan")), mean0.new_full((b,), float("nan"))
-        num_nonfinite = 0
-        for _ in range(self.optim_steps):
-            u = opt.ask()
-            returns = evaluate(self._to_action(u.reshape(b, n, h, a_dim))).to(dtype)
+        num_nonfinite = torch.zeros((), dtype=torch.long, device=mean0.device)  # one sync, below
+
+        def score(u: Tensor) -> tuple[Tensor, Tensor]:
+            returns = evaluate(self._to_action(u.reshape(b, u.shape[1], h, a_dim))).to(dtype)
             loss = self._risk(returns)
             finite = torch.isfinite(returns).all(-1) & torch.isfinite(loss)
-            loss = torch.where(finite, loss, torch.full_like(loss, inf))
-            num_nonfinite += int((~finite).sum())
+            return torch.where(finite, loss, torch.full_like(loss, float("inf"))), returns
+
+        for _ in range(self.optim_steps):
+            u = opt.ask()
+            loss, returns = score(u)
+            num_nonfinite += torch.isinf(loss).sum()
             opt.tell(u, loss)
             # Track the best candidate with its return statistics (opt.best_* lacks them).
             g_loss, idx = loss.min(-1)
@@ -350,18 +387,27 @@ class CVaRPlanner(MPCPlannerBase):
             best_mu = torch.where(better, r_best.mean(-1), best_mu)
             best_sd = torch.where(better, r_best.std(-1, correction=0), best_sd)
 
+        if self.solution == "mean":
+            # Re-score the final mean on the same particles (one extra candidate per problem);
+            # a non-finite mean falls back to the best finite candidate.
+            u_mean = opt.state.mean.reshape(b, 1, h * a_dim)
+            m_loss, m_ret = (x.squeeze(1) for x in score(u_mean))
+            ok = torch.isfinite(m_loss)
+            best_u = torch.where(ok[:, None], u_mean.squeeze(1), best_u)
+            best_loss = torch.where(ok, m_loss, best_loss)
+            best_mu = torch.where(ok, m_ret.mean(-1), best_mu)
+            best_sd = torch.where(ok, m_ret.std(-1, correction=0), best_sd)
         fallback = ~torch.isfinite(best_loss)
-        # Non-finite candidates never win; with no finite candidate fall back to the warm start.
-        best_u = torch.where(fallback[:, None], mean0.reshape(b, -1), best_u)
-        n_fb = int(fallback.sum())
-        self.num_fallbacks += n_fb
+        # Non-finite candidates never win; with none finite use the fallback plan.
+        best_u = torch.where(fallback[:, None], fallback_plan.reshape(b, -1), best_u)
+        self.num_fallbacks += int(fallback.sum())
         plan = best_u.reshape(b, h, a_dim)
         self._prev = (key, plan) if self.shift_warm_start else None
         self.last_info = {
             "return_mean": best_mu.reshape(batch_shape),
             "return_std": best_sd.reshape(batch_shape),
             "risk": best_loss.reshape(batch_shape),
-            "num_nonfinite": num_nonfinite,
+            "num_nonfinite": int(num_nonfinite),
             "fallback": fallback.reshape(batch_shape),
         }
         action = self._to_action(plan[:, 0])
@@ -373,18 +419,22 @@ class CVaRPlanner(MPCPlannerBase):
         kwargs = dict(self.optimizer_kwargs)
         if not callable(self.optimizer) and self.optimizer in _SPREAD_KWARG:
             kwargs.setdefault(_SPREAD_KWARG[self.optimizer], self.initial_spread)
-        common = dict(mean=mean, lower=lower, upper=upper, generator=self.generator)
+        common = dict(mean=mean, lower=lower, upper=upper, generator=self.generator, **kwargs)
         if callable(self.optimizer):
-            return self.optimizer(dim, self.num_candidates, **common, **kwargs)
-        return make_optimizer(self.optimizer, dim, self.num_candidates, **common, **kwargs)
+            return self.optimizer(dim, self.num_candidates, **common)
+        return make_optimizer(self.optimizer, dim, self.num_candidates, **common)
 
 
-def _make_risk(risk_measure: str | Callable, alpha: float) -> Callable[[Tensor], Tensor]:
+def _make_risk(
+    risk_measure: str | Callable, alpha: float, kwargs: dict[str, Any]
+) -> Callable[[Tensor], Tensor]:
     if callable(risk_measure):
-        return risk_measure
+        return get_risk_measure(risk_measure, **kwargs) if kwargs else risk_measure
     if "cvar" in risk_measure:
-        return get_risk_measure(risk_measure, alpha=alpha)
-    return get_risk_measure(risk_measure)
+        if "alpha" in kwargs:
+            raise ValueError("risk_kwargs must not set 'alpha' for a CVaR measure: use alpha=")
+        return get_risk_measure(risk_measure, alpha=alpha, **kwargs)
+    return get_risk_measure(risk_measure, **kwargs)
 
 
 def _finite_box(spec: Any) -> tuple[Tensor | None, Tensor | None]:
