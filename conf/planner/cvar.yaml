@@ -10,6 +10,7 @@ optimizer: cmaes
 risk_measure: gaussian_cvar
 discount: 0.95
 num_samples: 1
+solution: null             # null: final mean for CMA-ES/CEM, best candidate for random shooting
 shift_warm_start: true
 warm_start_advance_state: true
 warm_start_num_samples: 5
