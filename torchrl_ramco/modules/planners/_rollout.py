@@ -98,8 +98,10 @@ _ACTIVATIONS_ = {
     "elu": torch.nn.functional.elu_,
     "silu": lambda x: torch.nn.functional.silu(x, inplace=True),
 }
-# Above this many weight elements (b * M * weights) the fused per-particle copies are not built.
-_MAX_FUSED_WEIGHTS = 64 * 2**20
+# Above this many weight elements (b * M * weights) the fused per-particle copies are not built:
+# measured at AntX size (CPU time per action, 1 thread), fused and shared tie for one problem
+# (b * M = 10, 2.8 Mi elements); at batch 16 (45 Mi) shared is 15 % faster (698 vs 813 ms).
+_MAX_FUSED_WEIGHTS = 4 * 2**20
 # Network rows per chunk of particles in fast_returns (AntX: 5,000 rows = 10 MB activations).
 _CHUNK_ROWS = 6144
 
@@ -110,7 +112,7 @@ class _ParticleNetwork:
     Built once per call: the input normalisation is folded into the first layer and the delta /
     reward de-normalisation into the last (``W' = diag(out_std) W diag(1 / in_std)``, biases to
     match), so an imagined step is the layers' matmuls, in-place activations and one add. Two
-    layouts of the per-particle masks, picked by size (measured: ``benchmarks/planner.py``):
+    layouts of the per-particle masks, picked by size (measured: see ``_MAX_FUSED_WEIGHTS``):
 
     * fused (``b * M`` small): ``(x * mask_m) @ W^T == x @ (mask_m[:, None] * W^T)``, the ``b * M``
       masked weight copies are built once and each layer is one ``baddbmm`` over particles.
