@@ -18,6 +18,7 @@ num_threads: 1        # torch intra-op threads; null: torch's default (use it on
 # false: start a new run; true: continue the checkpoint of this run's folder (same command line);
 # or the path of a run folder to continue.
 resume: false
+overwrite: false      # true: a new run may replace the checkpoint of an existing run folder
 progress: true        # tqdm bars on warm-up, model fitting and controlled rollouts
 
 # RAMCOTrainer (torchrl_ramco/trainers/ramco.py) arguments.
@@ -36,7 +37,7 @@ hydra:
       override_dirname:
         kv_sep: "="
         item_sep: ","
-        exclude_keys: [resume, progress]
+        exclude_keys: [resume, overwrite, progress]
   # Folders are named by the command-line overrides, so re-running a command with resume=true
   # finds its checkpoint: outputs/default, outputs/env=antx,warmup=sac, multirun/<time>/<overrides>
   # (names over 120 characters are cut and end in a hash).

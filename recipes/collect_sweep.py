@@ -4,8 +4,10 @@
     python recipes/collect_sweep.py multirun/2026-01-01_12-00-00
 
 Reads every ``results.json`` under the sweep folder (one per job), groups the controlled-rollout
-returns by ``(alpha, planning_horizon)`` (all seeds and iterations of a group together), and
-writes ``sweep_results.md``, ``sweep_results.json`` and ``sweep_results.png`` into the folder.
+returns by ``(alpha, planning_horizon)`` and every other override of the job (its
+``.hydra/overrides.yaml``: ``env=...``, ``warmup=...``, ...) except ``seed`` (all seeds and
+iterations of a group together, unlike runs never merged), and writes ``sweep_results.md``,
+``sweep_results.json`` and ``sweep_results.png`` into the folder.
 The variance is the spread of the real returns after the warm-up, the quantity a risk-averse
 alpha should shrink (paper Fig. 9).
 """
@@ -20,27 +22,45 @@ from collections import defaultdict
 from pathlib import Path
 
 import matplotlib
+from omegaconf import OmegaConf
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+# Overrides that do not split groups: seeds are pooled; alpha and H are the table's own columns.
+_POOLED = ("seed", "planner.alpha", "planner.planning_horizon", "resume", "overwrite", "progress")
+
+
+def group_of(job_dir: Path) -> str:
+    """The job's overrides other than seed / alpha / H / hydra.*, as ``k=v,k=v`` (sorted)."""
+    path = job_dir / ".hydra" / "overrides.yaml"
+    if not path.is_file():
+        return ""
+    kept = []
+    for override in OmegaConf.to_container(OmegaConf.load(path)):
+        key = str(override).split("=", 1)[0].lstrip("+~")
+        if key not in _POOLED and not key.startswith("hydra"):
+            kept.append(str(override))
+    return ",".join(sorted(kept))
+
 
 def collect(sweep_dir: Path) -> list[dict]:
-    """One row per (alpha, planning_horizon): runs, episodes, return mean / variance / min."""
-    groups: dict[tuple[float, int], list[float]] = defaultdict(list)
-    runs: dict[tuple[float, int], int] = defaultdict(int)
+    """One row per (other overrides, alpha, H): runs, episodes, return mean / variance / min."""
+    groups: dict[tuple[str, float, int], list[float]] = defaultdict(list)
+    runs: dict[tuple[str, float, int], int] = defaultdict(int)
     for path in sorted(sweep_dir.glob("**/results.json")):
         result = json.loads(path.read_text())
-        key = (float(result["alpha"]), int(result["planning_horizon"]))
+        key = (group_of(path.parent), float(result["alpha"]), int(result["planning_horizon"]))
         groups[key].extend(float(r) for r in result["ramco_returns"])
         runs[key] += 1
     rows = []
-    for (alpha, horizon), returns in sorted(groups.items()):
+    for (group, alpha, horizon), returns in sorted(groups.items()):
         rows.append(
             {
                 "alpha": alpha,
                 "planning_horizon": horizon,
-                "runs": runs[(alpha, horizon)],
+                "group": group,
+                "runs": runs[(group, alpha, horizon)],
                 "episodes": len(returns),
                 "return_mean": statistics.fmean(returns),
                 "return_variance": statistics.pvariance(returns),
@@ -52,26 +72,31 @@ def collect(sweep_dir: Path) -> list[dict]:
 
 def to_markdown(rows: list[dict]) -> str:
     lines = [
-        "| alpha | H | runs | episodes | return mean | return variance | worst return |",
-        "|--:|--:|--:|--:|--:|--:|--:|",
+        "| alpha | H | runs | episodes | return mean | return variance | worst return | "
+        "other overrides |",
+        "|--:|--:|--:|--:|--:|--:|--:|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['alpha']:g} | {r['planning_horizon']} | {r['runs']} | {r['episodes']} | "
-            f"{r['return_mean']:.3f} | {r['return_variance']:.3f} | {r['return_min']:.3f} |"
+            f"{r['return_mean']:.3f} | {r['return_variance']:.3f} | {r['return_min']:.3f} | "
+            f"{r['group']} |"
         )
     return "\n".join(lines)
 
 
 def plot(rows: list[dict], path: Path) -> Path:
     fig, (ax_mean, ax_var) = plt.subplots(1, 2, figsize=(10, 4))
-    for horizon in sorted({r["planning_horizon"] for r in rows}):
+    groups = sorted({r["group"] for r in rows})
+    for group, horizon in sorted({(r["group"], r["planning_horizon"]) for r in rows}):
         sub = sorted(
-            (r for r in rows if r["planning_horizon"] == horizon), key=lambda r: r["alpha"]
+            (r for r in rows if (r["group"], r["planning_horizon"]) == (group, horizon)),
+            key=lambda r: r["alpha"],
         )
         alphas = [r["alpha"] for r in sub]
-        ax_mean.plot(alphas, [r["return_mean"] for r in sub], marker="o", label=f"H = {horizon}")
-        ax_var.plot(alphas, [r["return_variance"] for r in sub], marker="o", label=f"H = {horizon}")
+        label = f"H = {horizon}" + (f", {group}" if len(groups) > 1 else "")
+        ax_mean.plot(alphas, [r["return_mean"] for r in sub], marker="o", label=label)
+        ax_var.plot(alphas, [r["return_variance"] for r in sub], marker="o", label=label)
     for ax, label in ((ax_mean, "return mean"), (ax_var, "return variance")):
         ax.set_xlabel("CVaR alpha (1 = risk-neutral)")
         ax.set_ylabel(label)

@@ -53,51 +53,34 @@ OmegaConf.register_new_resolver("run_folder", run_folder, replace=True)
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> float:
-    # Check every value before any work, and find the checkpoint to continue from.
+    # Check every value and build every component before any work (no real step, no file):
+    # a bad value exits with status 2 and one message naming the key.
     try:
         hydra_cfg = HydraConfig.get()
         cfg, run_dir, state = utils.resolve_resume(
             cfg, hydra_cfg.runtime.output_dir, list(hydra_cfg.overrides.task)
         )
         utils.validate_config(cfg)
+        trainer, generators = build_components(cfg, run_dir)
     except utils.ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+
+    # Only now the run folder: its config and the logger (TorchRL CSV / wandb offline / none),
+    # continuing the logger's counters on resume.
     run_dir.mkdir(parents=True, exist_ok=True)
     if state is None:
         # The run's own config (Hydra's .hydra/config.yaml is rewritten by every invocation).
         OmegaConf.save(cfg, run_dir / utils.RUN_CONFIG)
-
-    # Logger (TorchRL CSV / wandb offline / none), continuing its counters on resume.
     logger = utils.make_logger(cfg.logger, run_dir, state)
     if logger is not None and state is None:
         logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
-
-    # Seed once, here; every component samples from its own generator (all checkpointed).
-    if cfg.num_threads is not None:
-        torch.set_num_threads(cfg.num_threads)
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    random.seed(cfg.seed)
-    generators = utils.make_generators(cfg.seed, cfg.device)
-
-    # Real environment (shapes of everything below come from its specs).
-    env = utils.make_env(cfg.env, cfg.device)
-
-    # Warm-up agent: collects D, then warm-starts the planner (Eq. 12) and keeps learning.
-    agent = utils.make_warmup_agent(cfg.warmup, env, cfg.device, generators["warmup"], cfg.seed)
-
-    # MC-dropout world model and the imagined env built on it.
-    world_model = utils.make_world_model(cfg.world_model, env, cfg.device)
-    model_env = utils.make_model_env(cfg.world_model, env, world_model, generators["model_env"])
-
-    # Risk-aware planner (CVaR of the imagined returns, CMA-ES over action sequences).
-    planner = utils.make_planner(cfg.planner, model_env, agent, generators["planner"])
+    trainer.logger = logger
 
     # Algorithm 1, resumable: checkpoint after the warm-up and after every iteration.
-    trainer = utils.make_trainer(cfg, env, world_model, planner, agent, generators, logger, run_dir)
     if state is not None:
         trainer.load_state_dict(state)
+        utils.restore_global_rng(state)
         print(f"resuming {run_dir} after iteration {trainer.iteration}", file=sys.stderr)
     trainer.train()
 
@@ -107,6 +90,64 @@ def main(cfg: DictConfig) -> float:
     if logger is not None:
         logger.close()
     return results["iterations"][-1]["return_mean"]
+
+
+def build_components(cfg: DictConfig, run_dir: Path) -> tuple:
+    """Seed, then env, warm-up agent, world model, planner and trainer (no real step yet)."""
+    # Seed once, here; every component samples from its own generator (all checkpointed).
+    if cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    random.seed(cfg.seed)
+    generators = utils.make_generators(cfg.seed, cfg.device)
+
+    # Real environment (shapes of everything below come from its specs).
+    env = utils.build("env", utils.make_env, cfg.env, cfg.device)
+
+    # Warm-up agent: collects D, then warm-starts the planner (Eq. 12) and keeps learning.
+    agent = utils.build(
+        "warmup",
+        utils.make_warmup_agent,
+        cfg.warmup,
+        env,
+        cfg.device,
+        generators["warmup"],
+        cfg.seed,
+    )
+
+    # MC-dropout world model and the imagined env built on it.
+    world_model = utils.build(
+        "world_model", utils.make_world_model, cfg.world_model, env, cfg.device
+    )
+    model_env = utils.build(
+        "world_model.model_env",
+        utils.make_model_env,
+        cfg.world_model,
+        env,
+        world_model,
+        generators["model_env"],
+    )
+
+    # Risk-aware planner (CVaR of the imagined returns, CMA-ES over action sequences).
+    planner = utils.build(
+        "planner", utils.make_planner, cfg.planner, model_env, agent, generators["planner"]
+    )
+
+    # The logger comes later, once the run folder exists.
+    trainer = utils.build(
+        "trainer",
+        utils.make_trainer,
+        cfg,
+        env,
+        world_model,
+        planner,
+        agent,
+        generators,
+        None,
+        run_dir,
+    )
+    return trainer, generators
 
 
 if __name__ == "__main__":

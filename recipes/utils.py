@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import EnvBase
@@ -61,6 +63,27 @@ def validate_config(cfg: DictConfig) -> None:
     integer("trainer.rollouts_per_iteration", 1)
     integer("trainer.baseline_episodes", 0)
     integer("world_model.fit.epochs", 1)
+    if cfg.trainer.get("max_episode_steps") is not None:
+        integer("trainer.max_episode_steps", 1)
+    if cfg.trainer.get("policy_updates") is not None:
+        integer("trainer.policy_updates", 0)
+    if "frames_per_batch" in cfg.warmup:
+        integer("warmup.frames_per_batch", 1)
+    if cfg.warmup.get("name") in WARMUPS:
+        from torchrl_ramco.warmup.base import warmup_agent_class
+
+        try:  # PPO takes no gradient-step count: fail now, not after the first iteration
+            warmup_agent_class(cfg.warmup.name).check_num_updates(cfg.trainer.get("policy_updates"))
+        except ValueError as err:
+            errors.append(f"trainer.policy_updates: {err}")
+    try:
+        _dtype(cfg.world_model.get("dtype", "float32"))
+    except ConfigError as err:
+        errors.append(str(err))
+    if cfg.logger.get("backend") == "csv":
+        unknown = sorted(set(cfg.logger) - {"backend", "exp_name"})
+        if unknown:
+            errors.append(f"logger: unknown keys {unknown} for the csv backend")
     if cfg.get("num_threads") is not None:
         integer("num_threads", 1)
     check("env.name", cfg.env.get("name") in ENVS, f"must be one of {list(ENVS)}")
@@ -93,7 +116,8 @@ def resolve_resume(
 ) -> tuple[DictConfig, Path, dict | None]:
     """Pick the run folder and the checkpoint to continue from.
 
-    ``resume=false``: a new run in Hydra's output folder. ``resume=true``: the checkpoint of the
+    ``resume=false``: a new run in Hydra's output folder, refused if that folder holds a
+    checkpoint unless ``overwrite=true``. ``resume=true``: the checkpoint of the
     output folder (the same command line names the same folder), or a new run if it has none.
     ``resume=<run folder>``: that folder's checkpoint and the config the run started with
     (``ramco_config.yaml``; Hydra's own ``.hydra/config.yaml`` is rewritten on every call).
@@ -105,10 +129,12 @@ def resolve_resume(
     if resume is False or resume is None:
         run_dir = Path(output_dir)
         if find_checkpoint(run_dir) is not None:
-            warnings.warn(
-                f"{run_dir} holds a checkpoint; starting over (resume=true continues)",
-                stacklevel=2,
-            )
+            if not cfg.get("overwrite", False):
+                raise ConfigError(
+                    f"{run_dir} already holds a run ({CHECKPOINT_NAME}): pass resume=true to "
+                    "continue it, overwrite=true to start it over, or hydra.run.dir=<new folder>"
+                )
+            warnings.warn(f"overwrite=true: starting {run_dir} over", stacklevel=2)
         return cfg, run_dir, None
     if resume is True:
         run_dir = Path(output_dir)
@@ -125,6 +151,20 @@ def resolve_resume(
     if saved.is_file():
         cfg = OmegaConf.merge(OmegaConf.load(saved), {"resume": str(run_dir)})
     return cfg, run_dir, load_checkpoint(ckpt)
+
+
+def build(section: str, factory: Any, *args: Any) -> Any:
+    """Call a factory; a ``ValueError``/``TypeError`` of its constructor becomes a ConfigError.
+
+    Constructors name the bad argument (= YAML key) in their message; this prefixes the section,
+    so that ``warmup.frames_per_batch=0`` reads ``warmup: frames_per_batch must be ...``.
+    """
+    try:
+        return factory(*args)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as err:
+        raise ConfigError(f"invalid configuration: {section}: {err}") from err
 
 
 # ------------------------------------------------------------------------------- factories
@@ -225,7 +265,7 @@ def make_planner(
 
 def make_trainer(cfg: DictConfig, env, world_model, planner, agent, generators, logger, run_dir):
     """``RAMCOTrainer`` with the ``trainer`` section and the model's fit/validation sections."""
-    return RAMCOTrainer(
+    trainer = RAMCOTrainer(
         env,
         world_model,
         planner,
@@ -239,6 +279,37 @@ def make_trainer(cfg: DictConfig, env, world_model, planner, agent, generators, 
         progress=bool(cfg.progress),
         **_container(cfg.trainer),
     )
+    trainer.extra_state = capture_global_rng  # the global RNGs go into every checkpoint
+    return trainer
+
+
+# ------------------------------------------------------------------------------ global RNG
+def capture_global_rng() -> dict[str, Any]:
+    """The process-global torch / NumPy / Python RNG states (the recipe seeds them once).
+
+    The trainer checkpoints only its components' own generators; the recipe registers this as
+    ``trainer.extra_state`` so that each checkpoint also holds the global states.
+    """
+    state: dict[str, Any] = {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+    }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_global_rng(checkpoint: dict[str, Any]) -> None:
+    """Restore the states :func:`capture_global_rng` saved in a checkpoint's ``"extra"``."""
+    state = checkpoint.get("extra")
+    if state is None:
+        return
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
 
 
 # --------------------------------------------------------------------------------- outputs
@@ -257,6 +328,7 @@ def write_outputs(trainer: RAMCOTrainer, cfg: DictConfig, run_dir: Path) -> dict
         if math.isnan(summary["baseline_return"])
         else summary["baseline_return"],
         title=f"RAMCO on {cfg.env.name}, {cfg.warmup.name} warm-up",
+        phases=[e["phase"] for e in episodes],
     )
     ramco = [e["return"] for e in trainer.episodes if e["phase"] == "ramco"]
     plot_return_histogram(ramco, run_dir / "return_histogram.png")

@@ -75,3 +75,16 @@ def test_object_rngs_of_an_env():
     assert torch.equal(env.rollout(5)["observation"][0], first[0])
     with pytest.raises(KeyError, match="no generator attribute"):
         ckpt.restore_object_rngs(env, {"_missing": None})
+
+
+def test_generators_only_capture_leaves_global_rngs_alone():
+    gen = torch.Generator().manual_seed(3)
+    state = ckpt.capture_rng_state({"g": gen}, include_global=False)
+    assert set(state) == {"generators"}
+    a = torch.rand(2, generator=gen)
+    torch.manual_seed(7)
+    expected = torch.rand(3)
+    torch.manual_seed(7)
+    ckpt.restore_rng_state(state, {"g": gen})
+    assert torch.equal(torch.rand(3), expected)  # global stream not rewound
+    assert torch.equal(torch.rand(2, generator=gen), a)

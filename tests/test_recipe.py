@@ -103,17 +103,23 @@ def test_default_folder_and_summary_table(tmp_path):
 
 
 def test_joblib_multirun_and_sweep_collection(tmp_path):
-    # Two jobs in parallel (the default launcher: joblib, n_jobs=2): the CVaR planner at the
-    # paper's alpha and the risk-neutral CEM baseline (alpha = 1).
+    # Two jobs in parallel (the default launcher: joblib, n_jobs=2): the sweep over
+    # planner.alpha, at the paper's alpha and risk-neutral (alpha = 1); folders named by it.
     sweep = tmp_path / "sweep"
     run(
-        ["-m", f"hydra.sweep.dir={sweep}", "experiment=smoke", "logger=none", "planner=cvar,cem"],
+        [
+            "-m",
+            f"hydra.sweep.dir={sweep}",
+            "experiment=smoke",
+            "logger=none",
+            "planner.alpha=0.05,1.0",
+        ],
         tmp_path,
     )
     names = sorted(p.parent.name for p in sweep.glob("*/results.json"))
     assert names == [
-        "experiment=smoke,logger=none,planner=cem",
-        "experiment=smoke,logger=none,planner=cvar",
+        "experiment=smoke,logger=none,planner.alpha=0.05",
+        "experiment=smoke,logger=none,planner.alpha=1.0",
     ]
     proc = subprocess.run(
         [sys.executable, str(ROOT / "recipes" / "collect_sweep.py"), str(sweep)],
@@ -175,6 +181,10 @@ def test_paper_presets_compose_and_validate(preset):
         ("trainer.rollouts_per_iteration=0", "trainer.rollouts_per_iteration"),
         ("device=banana", "device"),
         ("device=cuda:0", "device"),
+        ("warmup.frames_per_batch=0", "warmup.frames_per_batch"),
+        ("world_model.dtype=bad", "world_model.dtype"),
+        ("trainer.max_episode_steps=0", "trainer.max_episode_steps"),
+        ("+logger.bad_key=1", "logger:"),
     ],
 )
 def test_invalid_config_names_the_key(override, key):
@@ -182,6 +192,45 @@ def test_invalid_config_names_the_key(override, key):
         pytest.skip("CUDA is available here")
     with pytest.raises(utils.ConfigError, match=f"{key} "):
         utils.validate_config(_compose([override]))
+
+
+def test_ppo_with_policy_updates_is_rejected_by_validation():
+    with pytest.raises(utils.ConfigError, match="trainer.policy_updates: num_updates must be None"):
+        utils.validate_config(_compose(["warmup=ppo", "trainer.policy_updates=5"]))
+    utils.validate_config(_compose(["warmup=ppo", "trainer.policy_updates=0"]))
+    utils.validate_config(_compose(["warmup=sac", "trainer.policy_updates=5"]))
+
+
+def test_constructor_errors_become_config_errors():
+    cfg = _compose(["warmup=sac", "warmup.lr=-1"])
+    utils.validate_config(cfg)  # not a key the config check knows: the constructor names it
+    import ramco
+
+    with pytest.raises(utils.ConfigError, match="warmup: lr must be"):
+        ramco.build_components(cfg, Path("unused"))
+
+
+def test_existing_run_folder_is_not_overwritten(tmp_path):
+    (tmp_path / "checkpoint.pt").write_bytes(b"")
+    cfg = _compose([])
+    with pytest.raises(utils.ConfigError, match="resume=true .* overwrite=true"):
+        utils.resolve_resume(cfg, str(tmp_path))
+    with pytest.warns(UserWarning, match="overwrite=true"):
+        _, run_dir, state = utils.resolve_resume(_compose(["overwrite=true"]), str(tmp_path))
+    assert run_dir == tmp_path and state is None
+    _, _, state = utils.resolve_resume(cfg, str(tmp_path / "fresh"))
+    assert state is None
+
+
+def test_constructor_error_fails_before_any_file(tmp_path):
+    # Raised by a constructor while every component is built (validate_config does not know
+    # warmup.lr): exit status 2, one line, and no run file (config, logger folder, checkpoint).
+    # The config-check path is the alpha test below; frames_per_batch etc. are tested in-process.
+    proc = run(["warmup=sac", "warmup.lr=-1", "hydra.run.dir=run"], tmp_path, check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert "invalid configuration: warmup: lr must be" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".hydra", "ramco.log"]
 
 
 def test_invalid_config_fails_before_any_work(tmp_path):
@@ -259,3 +308,23 @@ def test_resume_by_run_folder_uses_its_own_config(tmp_path):
     again = results(tmp_path / "first")
     assert again["alpha"] == 0.5 and again["ramco_returns"] == first["ramco_returns"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["first"]
+
+
+def test_sweep_collection_keeps_unlike_runs_apart(tmp_path):
+    import collect_sweep
+
+    jobs = [("env=antx,seed=0", [1.0]), ("env=antx,seed=1", [3.0]), ("env=eidos,seed=0", [10.0])]
+    for k, (overrides, returns) in enumerate(jobs):
+        job = tmp_path / str(k)
+        (job / ".hydra").mkdir(parents=True)
+        items = [*overrides.split(","), "planner.alpha=0.05", "hydra.job.chdir=false"]
+        (job / ".hydra" / "overrides.yaml").write_text("".join(f"- {o}\n" for o in items))
+        result = {"alpha": 0.05, "planning_horizon": 5, "ramco_returns": returns}
+        (job / "results.json").write_text(json.dumps(result))
+    rows = collect_sweep.collect(tmp_path)
+    # Seeds pooled, envs apart: one AntX row over 2 runs, one Eidos row.
+    assert [(r["group"], r["runs"], r["return_mean"]) for r in rows] == [
+        ("env=antx", 2, 2.0),
+        ("env=eidos", 1, 10.0),
+    ]
+    assert "| 0.05 | 5 | 2 | 2 |" in collect_sweep.to_markdown(rows)

@@ -89,6 +89,21 @@ def test_resume_from_checkpoint_equals_uninterrupted(tmp_path):
     assert [e["return"] for e in resumed.episodes] == [e["return"] for e in full.episodes]
 
 
+def test_load_state_dict_leaves_global_rng_to_the_application(tmp_path):
+    trainer = make_trainer(iterations=1, checkpoint_path=tmp_path / "ckpt.pt")
+    trainer.extra_state = lambda: {"saved_by": "the application"}
+    trainer.train()
+    state = load_checkpoint(tmp_path / "ckpt.pt")
+    assert state["extra"] == {"saved_by": "the application"}
+    assert set(state["rng"]) == {"generators"}
+    fresh = make_trainer(iterations=1)  # (seeds and draws the global RNG itself)
+    torch.manual_seed(11)
+    expected = torch.rand(3)
+    torch.manual_seed(11)
+    fresh.load_state_dict(state)
+    assert torch.equal(torch.rand(3), expected)  # not rewound to the checkpoint's global state
+
+
 def test_batched_env_plans_all_rows_in_one_call():
     trainer = make_trainer(batch=(2,), iterations=1, rollouts_per_iteration=2)
     calls = []
@@ -114,11 +129,26 @@ def test_batched_env_plans_all_rows_in_one_call():
         ({"fit_kwargs": {"epochs": 1, "epoch": 2}}, "fit_kwargs"),
         ({"fit_kwargs": {"batch_size": 4}}, "epochs"),
         ({"validation_kwargs": {"horizon": [1]}}, "validation_kwargs"),
+        ({"max_episode_steps": 0}, "max_episode_steps"),
     ],
 )
 def test_invalid_arguments_name_the_key(kwargs, key):
     with pytest.raises(ValueError, match=key):
         make_trainer(**kwargs)
+
+
+def test_ppo_policy_updates_rejected_at_construction():
+    # PPO's update takes no gradient-step count: refused before any real step, not after C
+    # rollouts (the agent validates the value through ``check_num_updates``).
+    from torchrl_ramco.warmup.ppo import PPOWarmup
+
+    base = make_trainer()
+    ppo = PPOWarmup(base.env, hidden_sizes=[8], frames_per_batch=40, minibatch_size=20, seed=0)
+    kwargs = dict(warmup_frames=40, num_iterations=1, fit_kwargs={"epochs": 1}, progress=False)
+    with pytest.raises(ValueError, match="policy_updates: num_updates must be None"):
+        RAMCOTrainer(base.env, base.world_model, base.planner, ppo, policy_updates=5, **kwargs)
+    trainer = RAMCOTrainer(base.env, base.world_model, base.planner, ppo, **kwargs)
+    assert trainer.real_steps == 0 and trainer.policy_updates is None
 
 
 class _FallbackPolicy:
@@ -148,3 +178,14 @@ def test_executed_actions_are_projected_onto_the_spec():
     td = policy(TensorDict({"observation": torch.zeros(2, 4)}, batch_size=[2]))
     assert torch.equal(td["action"], torch.tensor([[1.0, -1.0], [0.0, 0.0]]))
     assert policy.num_fallbacks == 1
+
+
+def test_learning_curve_marks_each_phase(tmp_path):
+    from torchrl_ramco.trainers.plots import plot_learning_curve
+
+    path = plot_learning_curve(
+        [10, 20, 30], [1.0, 2.0, 3.0], tmp_path / "c.png", phases=["warmup", "ramco", "update"]
+    )
+    assert path.stat().st_size > 0
+    with pytest.raises(ValueError, match="phases"):
+        plot_learning_curve([10, 20], [1.0, 2.0], tmp_path / "d.png", phases=["warmup"])

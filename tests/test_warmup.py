@@ -5,7 +5,7 @@ import torch
 from torchrl.envs import GymEnv
 
 from torchrl_ramco.envs.eidos import EidosEnv
-from torchrl_ramco.warmup.base import WarmupAgent, make_warmup_agent
+from torchrl_ramco.warmup.base import WarmupAgent, make_warmup_agent, warmup_agent_class
 
 TINY = {
     "random": {"frames_per_batch": 40},
@@ -246,3 +246,55 @@ def test_sac_beats_random_on_pendulum():
     sac_last = sum(a.episode_returns[-5:]) / 5
     random_mean = sum(r.episode_returns) / len(r.episode_returns)
     assert sac_last > -800 and sac_last > random_mean + 300, (sac_last, random_mean)
+
+
+def _saved_bytes(state):
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    return buffer.tell()
+
+
+def test_sac_checkpoint_scales_with_filled_rows_not_capacity():
+    small = agent("sac", eidos(), buffer_size=200)
+    huge = agent("sac", eidos(), buffer_size=200_000)
+    for a in (small, huge):
+        a.collect(80, progress=False)
+    # A full-capacity storage of 200k rows would be ~100x the 80 filled rows.
+    assert _saved_bytes(huge.state_dict()) < 1.2 * _saved_bytes(small.state_dict())
+    fewer = agent("sac", eidos(), buffer_size=200_000)
+    fewer.collect(40, progress=False)
+    rows_40 = _saved_bytes(fewer.state_dict()["replay_buffer"])
+    rows_80 = _saved_bytes(huge.state_dict()["replay_buffer"])
+    # 40 more filled rows add their own bytes (and nothing else) to the file.
+    forty_rows = huge.replay_buffer[:40].bytes()
+    assert 0.9 * forty_rows < rows_80 - rows_40 < 1.2 * forty_rows
+    # The restored buffer holds the same rows, cursor and capacity.
+    restored = agent("sac", eidos(), seed=5, buffer_size=200_000)
+    restored.load_state_dict(huge.state_dict())
+    assert len(restored.replay_buffer) == 80
+    assert (restored.replay_buffer[:80] == huge.replay_buffer[:80]).all()
+    assert restored.replay_buffer._writer._cursor == huge.replay_buffer._writer._cursor
+    assert restored.replay_buffer.storage.max_size == 200_000
+
+
+def test_sac_wrapped_buffer_round_trip_keeps_storage_order():
+    a = agent("sac", eidos(), buffer_size=60)
+    a.collect(80, progress=False)  # wrapped: cursor 20 of 60
+    b = agent("sac", eidos(), seed=9, buffer_size=60)
+    b.load_state_dict(a.state_dict())
+    assert len(b.replay_buffer) == 60
+    assert (b.replay_buffer[:60] == a.replay_buffer[:60]).all()
+    assert b.replay_buffer._writer._cursor == a.replay_buffer._writer._cursor == 20
+    data = a.collect(20, progress=False)
+    b.collect(20, progress=False)
+    assert data.numel() == 20 and (b.replay_buffer[:60] == a.replay_buffer[:60]).all()
+
+
+@pytest.mark.parametrize("name, ok, bad", [("ppo", [None, 0], [5, 1]), ("sac", [None, 0, 5], [-1])])
+def test_check_num_updates_before_any_work(name, ok, bad):
+    cls = warmup_agent_class(name)
+    for value in ok:
+        cls.check_num_updates(value)
+    for value in bad:
+        with pytest.raises(ValueError, match="num_updates"):
+            cls.check_num_updates(value)

@@ -116,16 +116,22 @@ def find_checkpoint(run_dir: str | os.PathLike) -> Path | None:
     return candidate if candidate.is_file() else None
 
 
-def capture_rng_state(generators: Mapping[str, torch.Generator] | None = None) -> dict[str, Any]:
+def capture_rng_state(
+    generators: Mapping[str, torch.Generator] | None = None, *, include_global: bool = True
+) -> dict[str, Any]:
     """Capture the state of every random number generator a run reads.
 
     Args:
         generators: named :class:`torch.Generator` objects owned by the run's components
             (planner, model fitting, warm-up agent, ...).
+        include_global: also capture the process-global torch / NumPy / Python states. The
+            trainer passes False (library code leaves the global RNGs to the application; the
+            recipe checkpoints them itself).
 
     Returns:
-        A mapping with the torch global CPU (and CUDA, if initialised) state, NumPy's and
-        Python's global states, and ``"generators"``: one state tensor per named generator.
+        A mapping with ``"generators"``: one state tensor per named generator, and with
+        ``include_global`` the torch global CPU (and CUDA, if initialised) state, NumPy's and
+        Python's global states.
 
     Examples:
         >>> g = torch.Generator().manual_seed(0)
@@ -136,13 +142,13 @@ def capture_rng_state(generators: Mapping[str, torch.Generator] | None = None) -
         True
     """
     state: dict[str, Any] = {
-        "torch": torch.get_rng_state(),
-        "numpy": np.random.get_state(),
-        "python": random.getstate(),
         "generators": {name: gen.get_state() for name, gen in (generators or {}).items()},
     }
-    if torch.cuda.is_available() and torch.cuda.is_initialized():
-        state["cuda"] = torch.cuda.get_rng_state_all()
+    if include_global:
+        state.update(torch=torch.get_rng_state(), numpy=np.random.get_state())
+        state["python"] = random.getstate()
+        if torch.cuda.is_available() and torch.cuda.is_initialized():
+            state["cuda"] = torch.cuda.get_rng_state_all()
     return state
 
 
@@ -150,6 +156,8 @@ def restore_rng_state(
     state: Mapping[str, Any], generators: Mapping[str, torch.Generator] | None = None
 ) -> None:
     """Restore RNG states captured by :func:`capture_rng_state`.
+
+    The global states are restored only if they were captured (``include_global=True``).
 
     Args:
         state: the captured mapping.
@@ -160,9 +168,10 @@ def restore_rng_state(
         KeyError: if a generator given here was not captured (a run built differently from the
             one that wrote the checkpoint).
     """
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
+    if "torch" in state:
+        torch.set_rng_state(state["torch"])
+        np.random.set_state(state["numpy"])
+        random.setstate(state["python"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
     saved = state.get("generators", {})

@@ -17,6 +17,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 __all__ = ["plot_learning_curve", "plot_return_histogram"]
 
+#: Legend label, marker and colour of each episode phase of ``RAMCOTrainer.episodes``.
+_PHASE_STYLE = {
+    "warmup": ("warm-up agent", "o", "C0"),
+    "ramco": ("RAMCO (planner)", "^", "C1"),
+    "update": ("PPO update (own rollouts)", "s", "C2"),
+}
+
 
 def plot_learning_curve(
     steps: Sequence[float],
@@ -26,6 +33,7 @@ def plot_learning_curve(
     warmup_steps: float | None = None,
     baseline_return: float | None = None,
     title: str = "RAMCO learning curve",
+    phases: Sequence[str] | None = None,
 ) -> Path:
     """Real episode return against real environment steps (as the paper's Fig. 8, 10-12).
 
@@ -36,6 +44,9 @@ def plot_learning_curve(
         warmup_steps: if given, the warm-up phase ``[0, warmup_steps]`` is shaded.
         baseline_return: if given, a horizontal line (e.g. the random policy's mean return).
         title: figure title.
+        phases: ``(num_episodes,)`` the phase of each episode (``"warmup"``, ``"ramco"``,
+            ``"update"``: PPO's own update rollouts, or any name); each phase gets its own
+            marker, colour and legend entry, on a thin line through all episodes in order.
 
     Returns:
         The written path.
@@ -43,16 +54,34 @@ def plot_learning_curve(
     Examples:
         >>> import tempfile
         >>> p = plot_learning_curve([100, 200, 300], [1.0, 2.0, 4.0],
-        ...                         f"{tempfile.mkdtemp()}/curve.png", warmup_steps=200)
+        ...                         f"{tempfile.mkdtemp()}/curve.png", warmup_steps=200,
+        ...                         phases=["warmup", "warmup", "ramco"])
         >>> p.is_file()
         True
     """
     if len(steps) != len(returns):
         raise ValueError(f"steps ({len(steps)}) and returns ({len(returns)}) differ in length")
+    if phases is not None and len(phases) != len(steps):
+        raise ValueError(f"phases ({len(phases)}) and steps ({len(steps)}) differ in length")
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     if warmup_steps is not None and warmup_steps > 0:
-        ax.axvspan(0, warmup_steps, color="0.85", label="warm-up")
-    ax.plot(steps, returns, marker="o", markersize=3, linewidth=1.2, label="episode return")
+        ax.axvspan(0, warmup_steps, color="0.85", label="warm-up phase")
+    if phases is None:
+        ax.plot(steps, returns, marker="o", markersize=3, linewidth=1.2, label="episode return")
+    else:
+        ax.plot(steps, returns, color="0.6", linewidth=0.8, zorder=1)
+        for k, phase in enumerate(dict.fromkeys(phases)):
+            label, marker, color = _PHASE_STYLE.get(phase, (phase, "o", f"C{4 + k}"))
+            idx = [i for i, p in enumerate(phases) if p == phase]
+            ax.scatter(
+                [steps[i] for i in idx],
+                [returns[i] for i in idx],
+                marker=marker,
+                s=16,
+                color=color,
+                label=label,
+                zorder=2,
+            )
     if baseline_return is not None:
         ax.axhline(baseline_return, color="C3", linestyle="--", label="random policy")
     ax.set_xlabel("real environment steps")

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -149,14 +149,23 @@ class RAMCOTrainer:
         _check_int("baseline_episodes", baseline_episodes, 0)
         if policy_updates is not None:
             _check_int("policy_updates", policy_updates, 0)
+        check_num_updates = getattr(warmup_agent, "check_num_updates", None)
+        if check_num_updates is not None:
+            # Fail here, not after the warm-up and C rollouts (PPO takes only None or 0).
+            try:
+                check_num_updates(policy_updates)
+            except ValueError as err:
+                raise ValueError(f"policy_updates: {err}") from None
         self.fit_kwargs = _check_kwargs("fit_kwargs", fit_kwargs, fit_world_model, _FIT_RESERVED)
         if "epochs" not in self.fit_kwargs:
             raise ValueError("fit_kwargs must set 'epochs' (model epochs per iteration)")
         self.validation_kwargs = _check_kwargs(
             "validation_kwargs", validation_kwargs, multi_step_validation, _VALIDATION_RESERVED
         )
-        self.max_episode_steps = int(max_episode_steps or getattr(env, "max_steps", 1000))
-        _check_int("max_episode_steps", self.max_episode_steps, 1)
+        if max_episode_steps is None:
+            max_episode_steps = int(getattr(env, "max_steps", 1000))
+        _check_int("max_episode_steps", max_episode_steps, 1)
+        self.max_episode_steps = max_episode_steps
 
         self.env, self.world_model, self.planner, self.agent = (
             env,
@@ -175,6 +184,9 @@ class RAMCOTrainer:
         if generator is not None:
             self.generators.setdefault("fit", generator)
         self.logger, self.progress = logger, progress
+        #: Optional ``() -> picklable`` whose value is saved as ``state["extra"]`` in every
+        #: checkpoint (the recipe stores the global RNG states there); restored by the caller.
+        self.extra_state: Callable[[], Any] | None = None
         self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
         # The optimiser lives across iterations (and in the checkpoint): Alg. 1 retrains the
         # same model on the growing D rather than starting over.
@@ -369,9 +381,11 @@ class RAMCOTrainer:
             "model_optimizer": self.model_optimizer.state_dict(),
             "agent": self.agent.state_dict(),
             "planner": self.planner.state_dict() if hasattr(self.planner, "state_dict") else {},
-            "rng": capture_rng_state(self.generators),
+            # The trainer's own generators only: global RNGs belong to the application.
+            "rng": capture_rng_state(self.generators, include_global=False),
             "env_rng": capture_object_rngs(self.env),
             "logger": self.logger.state_dict() if self.logger is not None else None,
+            "extra": None if self.extra_state is None else self.extra_state(),
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:

@@ -170,6 +170,28 @@ class WarmupAgent(abc.ABC):
     ) -> dict[str, float]:
         """Algorithm 1's last line: update the warm-up policy with the new data of D."""
 
+    @classmethod
+    def check_num_updates(cls, num_updates: int | None) -> None:
+        """Raise ``ValueError`` unless :meth:`update` accepts ``num_updates``.
+
+        Callers (the trainer, the recipe's config check) ask before any real step, so that an
+        unsupported value fails at construction instead of after a warm-up and C rollouts.
+
+        Args:
+            num_updates: None (the agent's default) or an int >= 0 (gradient steps).
+
+        Examples:
+            >>> from torchrl_ramco.warmup.ppo import PPOWarmup
+            >>> PPOWarmup.check_num_updates(5)  # doctest: +ELLIPSIS
+            Traceback (most recent call last):
+            ...
+            ValueError: num_updates must be None ... got 5.
+        """
+        if num_updates is None:
+            return
+        if isinstance(num_updates, bool) or not isinstance(num_updates, int) or num_updates < 0:
+            raise ValueError(f"num_updates must be an int >= 0, got {num_updates!r}.")
+
     def _extra_state_dict(self) -> dict[str, Any]:
         return {}
 
@@ -321,6 +343,27 @@ def _check_hidden_sizes(value: Any) -> list[int]:
     return sizes
 
 
+def warmup_agent_class(name: str) -> type[WarmupAgent]:
+    """The warm-up agent class of a name: ``"random"``, ``"sac"`` or ``"ppo"``.
+
+    Examples:
+        >>> warmup_agent_class("ppo").__name__
+        'PPOWarmup'
+    """
+    from torchrl_ramco.warmup.ppo import PPOWarmup
+    from torchrl_ramco.warmup.random_agent import RandomWarmup
+    from torchrl_ramco.warmup.sac import SACWarmup
+
+    classes: dict[str, type[WarmupAgent]] = {
+        "random": RandomWarmup,
+        "sac": SACWarmup,
+        "ppo": PPOWarmup,
+    }
+    if name not in classes:
+        raise ValueError(f"name must be one of {sorted(classes)}, got {name!r}.")
+    return classes[name]
+
+
 def make_warmup_agent(
     name: Literal["random", "sac", "ppo"],
     env: EnvBase,
@@ -355,18 +398,7 @@ def make_warmup_agent(
         ...
         TypeError: unknown hyperparameter(s) for warm-up agent 'sac': ['learning_rate'] ...
     """
-    from torchrl_ramco.warmup.ppo import PPOWarmup
-    from torchrl_ramco.warmup.random_agent import RandomWarmup
-    from torchrl_ramco.warmup.sac import SACWarmup
-
-    classes: dict[str, type[WarmupAgent]] = {
-        "random": RandomWarmup,
-        "sac": SACWarmup,
-        "ppo": PPOWarmup,
-    }
-    if name not in classes:
-        raise ValueError(f"name must be one of {sorted(classes)}, got {name!r}.")
-    cls = classes[name]
+    cls = warmup_agent_class(name)
     params = inspect.signature(cls.__init__).parameters
     allowed = {k for k in params if k not in ("self", "env", "device", "generator", "seed")}
     unknown = sorted(set(hyperparameters) - allowed)

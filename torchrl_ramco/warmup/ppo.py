@@ -222,16 +222,21 @@ class PPOWarmup(WarmupAgent):
             ``real_frames`` (the real env steps spent, ``update_frames``) and, when positive,
             the mean ``loss_objective``, ``loss_critic``, ``loss_entropy`` of the last batch.
         """
-        if num_updates not in (None, 0) or isinstance(num_updates, bool):
-            raise ValueError(
-                "num_updates must be None (update_frames real frames of its own) or 0 (frozen) "
-                f"for the on-policy PPO warm-up agent, got {num_updates!r}."
-            )
+        self.check_num_updates(num_updates)
         self.last_update_transitions = None
         if self.update_frames == 0 or num_updates == 0:
             return {"real_frames": 0.0}
         self.last_update_transitions = self.collect(self.update_frames, progress=progress)
         return {**self.last_losses, "real_frames": float(self.update_frames)}
+
+    @classmethod
+    def check_num_updates(cls, num_updates: int | None) -> None:
+        """PPO accepts only None (``update_frames`` frames of its own) or 0 (frozen policy)."""
+        if num_updates not in (None, 0) or isinstance(num_updates, bool):
+            raise ValueError(
+                "num_updates must be None (update_frames real frames of its own) or 0 (frozen) "
+                f"for the on-policy PPO warm-up agent, got {num_updates!r}."
+            )
 
     def _extra_state_dict(self) -> dict[str, Any]:
         return {

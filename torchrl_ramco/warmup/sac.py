@@ -210,8 +210,7 @@ class SACWarmup(WarmupAgent):
         """
         if num_updates is None:
             num_updates = int(self.utd_ratio * data.numel())
-        if isinstance(num_updates, bool) or not isinstance(num_updates, int) or num_updates < 0:
-            raise ValueError(f"num_updates must be an int >= 0, got {num_updates!r}.")
+        self.check_num_updates(num_updates)
         self.last_update_transitions = None
         self.replay_buffer.extend(self._env_keys(data.reshape(-1), strict=False).to(self.device))
         with _global_rng_from(self.generator, self.device):
@@ -222,12 +221,43 @@ class SACWarmup(WarmupAgent):
         return {
             "loss_module": self.loss_module.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "replay_buffer": self.replay_buffer.state_dict(),
+            "replay_buffer": self._replay_state_dict(),
             "num_updates": self.num_updates,
         }
 
     def _load_extra_state_dict(self, state: dict[str, Any]) -> None:
         self.loss_module.load_state_dict(state["loss_module"])
         self.optimizer.load_state_dict(state["optimizer"])
-        self.replay_buffer.load_state_dict(state["replay_buffer"])
+        self._load_replay_state_dict(state["replay_buffer"])
         self.num_updates = int(state["num_updates"])
+
+    def _replay_state_dict(self) -> dict[str, Any]:
+        """The replay buffer's state with only its filled rows, not its whole capacity.
+
+        ``ReplayBuffer.state_dict`` holds the ``LazyTensorStorage`` at full ``buffer_size``
+        (1e6 rows: ~140 MB on Eidos-10 for a few hundred transitions); here ``"_storage"`` is
+        replaced by ``{"rows": the first len(buffer) rows (a copy), "len": len(buffer)}``.
+        Writer (cursor, write count), sampler and counters are kept as TorchRL saves them.
+        """
+        state = self.replay_buffer.state_dict()
+        storage = self.replay_buffer.storage
+        n = len(storage)
+        # A clone: saving a view would serialise the whole underlying storage again.
+        rows = storage.get(slice(0, n)).clone() if n else None
+        state["_storage"] = {"rows": rows, "len": n}
+        return state
+
+    def _load_replay_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`_replay_state_dict`: the same rows at the same storage indices."""
+        state = dict(state)
+        saved = state.pop("_storage")
+        rb = self.replay_buffer
+        rb.empty()
+        if saved["rows"] is None:
+            return
+        # Rows 0..n-1 in storage order (a wrapped buffer is full, so its order is kept too);
+        # then TorchRL restores writer cursor, sampler and counters onto the filled storage.
+        rb.extend(saved["rows"].to(self.device))
+        rb.load_state_dict({**state, "_storage": rb.storage.state_dict()})
+        if len(rb) != saved["len"]:
+            raise ValueError(f"replay buffer restored {len(rb)} rows, expected {saved['len']}.")
