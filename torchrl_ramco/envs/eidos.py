@@ -185,7 +185,7 @@ class EidosEnv(EnvBase):
         self._true_state = torch.zeros(*bs, state_dim, device=self.device)
         self._step_count = torch.zeros(*bs, 1, dtype=torch.long, device=self.device)
         self._generator = torch.Generator(device=self.device)
-        # Reads (never seeds) the global RNG: seeding torch once in the caller makes runs repeat.
+        # Reads (never seeds) the global RNG: seed torch once in the caller for repeatable runs.
         self._generator.manual_seed(int(torch.randint(0, 2**62, ()).item()))
 
     @property
