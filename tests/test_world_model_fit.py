@@ -2,41 +2,12 @@ import math
 
 import pytest
 import torch
+from rollout_data import random_rollouts
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.modules.world_model_fit import FitResult, _split, fit_world_model
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # Tiny matmuls on a shared machine: torch's intra-op threads only add waiting (10x here).
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
-def _rollouts(step, obs_dim, action_dim, num_traj, T, generator, s0_scale=1.0):
-    """Random-policy trajectories ``(num_traj, T)`` of ``s' = step(s, a)``."""
-    s = torch.randn(num_traj, obs_dim, generator=generator).clamp(-1, 1) * s0_scale
-    obs, act, nxt = [], [], []
-    for _ in range(T):
-        a = torch.rand(num_traj, action_dim, generator=generator) * 2 - 1
-        n = step(s, a)
-        obs.append(s)
-        act.append(a)
-        nxt.append(n)
-        s = n
-    return TensorDict(
-        {
-            "observation": torch.stack(obs, 1),
-            "action": torch.stack(act, 1),
-            ("next", "observation"): torch.stack(nxt, 1),
-        },
-        batch_size=[num_traj, T],
-    )
 
 
 def _linear_system(obs_dim=4, action_dim=2, seed=0):
@@ -88,7 +59,8 @@ def _least_squares_mse(train, test, model):
 def test_learns_linear_system():
     g = torch.Generator().manual_seed(0)
     step = _linear_system()
-    train, test = _rollouts(step, 4, 2, 20, 50, g), _rollouts(step, 4, 2, 10, 100, g)
+    train = random_rollouts(step, 20, 50, g, obs_dim=4)
+    test = random_rollouts(step, 10, 100, g, obs_dim=4)
     model = DropoutWorldModel(4, 2, hidden_sizes=(64, 64))
     result = fit_world_model(
         model, train, epochs=20, batch_size=64, lr=3e-3, generator=g, progress=False
@@ -106,7 +78,8 @@ def test_learns_linear_system():
 def test_beats_least_squares_on_nonlinear_system():
     g = torch.Generator().manual_seed(0)
     step = _tanh_system()
-    train, test = _rollouts(step, 4, 2, 20, 50, g), _rollouts(step, 4, 2, 10, 100, g)
+    train = random_rollouts(step, 20, 50, g, obs_dim=4)
+    test = random_rollouts(step, 10, 100, g, obs_dim=4)
     # Dropout on the hidden layers only: a dropped *input* feature is information lost, which
     # puts a floor under the error that hides the nonlinearity at this data size (measured:
     # dropout on all three inputs leaves the error at 0.8x the baseline after 20 epochs).
@@ -339,9 +312,7 @@ def test_reward_head_is_trained_from_next_reward():
 
 
 def test_normalizer_is_fit_on_the_training_split_only():
-    data = _rollouts(
-        _linear_system(), 4, 2, num_traj=10, T=10, generator=torch.Generator().manual_seed(0)
-    )
+    data = random_rollouts(_linear_system(), 10, 10, torch.Generator().manual_seed(0), obs_dim=4)
     rows = data.reshape(-1)
     rows.set("observation", rows["observation"].clone())
     rows["observation"][:5] += 100.0  # outliers: wherever they land, they move the statistics

@@ -1,6 +1,6 @@
 import pytest
 import torch
-from tensordict import TensorDict
+from rollout_data import random_rollouts
 
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.modules.world_model_fit import fit_world_model
@@ -13,15 +13,6 @@ from torchrl_ramco.modules.world_model_validation import (
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # Tiny matmuls on a shared machine: torch's intra-op threads only add waiting.
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _linear(obs_dim=3, action_dim=2, seed=0):
     g = torch.Generator().manual_seed(seed)
     q, _ = torch.linalg.qr(torch.randn(obs_dim, obs_dim, generator=g))
@@ -29,32 +20,12 @@ def _linear(obs_dim=3, action_dim=2, seed=0):
     return lambda s, a: s @ A.T + a @ B.T
 
 
-def _rollouts(step, num_traj, T, generator, obs_dim=3, action_dim=2):
-    s = torch.randn(num_traj, obs_dim, generator=generator)
-    obs, act, nxt = [], [], []
-    for _ in range(T):
-        a = torch.rand(num_traj, action_dim, generator=generator) * 2 - 1
-        n = step(s, a)
-        obs.append(s)
-        act.append(a)
-        nxt.append(n)
-        s = n
-    return TensorDict(
-        {
-            "observation": torch.stack(obs, 1),
-            "action": torch.stack(act, 1),
-            ("next", "observation"): torch.stack(nxt, 1),
-        },
-        batch_size=[num_traj, T],
-    )
-
-
 def _fitted_model(step, epochs):
     g = torch.Generator().manual_seed(0)
     model = DropoutWorldModel(3, 2, hidden_sizes=(64, 64))
     fit_world_model(
         model,
-        _rollouts(step, 20, 50, g),
+        random_rollouts(step, 20, 50, g, clamp_s0=False),
         epochs=epochs,
         batch_size=64,
         lr=3e-3,
@@ -72,7 +43,7 @@ def imperfect():
 
 def test_horizon_one_equals_one_step_eq6(imperfect):
     step, model = imperfect
-    traj = _rollouts(step, 4, 30, torch.Generator().manual_seed(1))
+    traj = random_rollouts(step, 4, 30, torch.Generator().manual_seed(1), clamp_s0=False)
     table = multi_step_validation(
         model, traj, horizons=(1,), num_samples=5, generator=torch.Generator().manual_seed(3)
     )
@@ -86,7 +57,7 @@ def test_vectorised_windows_match_naive_loop():
     # (trajectory, start) must reproduce the batched rollout to float precision.
     step = _linear()
     model = DropoutWorldModel(3, 2, hidden_sizes=(16, 16), dropout=0.0)
-    traj = _rollouts(step, 3, 12, torch.Generator().manual_seed(2))
+    traj = random_rollouts(step, 3, 12, torch.Generator().manual_seed(2), clamp_s0=False)
     horizons = (1, 4, 12)
     table = multi_step_validation(model, traj, horizons=horizons, num_samples=2)
     for h, got in zip(horizons, table.mse_raw):
@@ -105,7 +76,7 @@ def test_perfect_model_gives_zero_error():
     # Known system s' = s; a model whose last layer is zero predicts delta = 0 under every
     # dropout mask, i.e. exactly the identity dynamics.
     g = torch.Generator().manual_seed(0)
-    traj = _rollouts(lambda s, a: s, 3, 40, g)
+    traj = random_rollouts(lambda s, a: s, 3, 40, g, clamp_s0=False)
     model = DropoutWorldModel(3, 2, hidden_sizes=(16, 16))
     with torch.no_grad():
         model.layers[-1].weight.zero_()
@@ -116,7 +87,7 @@ def test_perfect_model_gives_zero_error():
 
 def test_error_grows_with_horizon(imperfect):
     step, model = imperfect
-    traj = _rollouts(step, 5, 60, torch.Generator().manual_seed(1))
+    traj = random_rollouts(step, 5, 60, torch.Generator().manual_seed(1), clamp_s0=False)
     table = multi_step_validation(
         model,
         traj,
@@ -141,7 +112,7 @@ def test_error_grows_with_horizon(imperfect):
 
 def test_long_horizons_are_skipped_with_warning(imperfect):
     step, model = imperfect
-    traj = _rollouts(step, 2, 20, torch.Generator().manual_seed(1))
+    traj = random_rollouts(step, 2, 20, torch.Generator().manual_seed(1), clamp_s0=False)
     with pytest.warns(UserWarning, match="exceed the trajectory length 20"):
         table = multi_step_validation(model, traj, horizons=(1, 5, 10, 50, 100))
     assert table.horizons == [1, 5, 10]
@@ -154,7 +125,7 @@ def test_long_horizons_are_skipped_with_warning(imperfect):
 
 def test_table_str_and_dict(imperfect):
     step, model = imperfect
-    traj = _rollouts(step, 2, 12, torch.Generator().manual_seed(1))
+    traj = random_rollouts(step, 2, 12, torch.Generator().manual_seed(1), clamp_s0=False)
     table = multi_step_validation(model, traj, horizons=(1, 10), generator=torch.Generator())
     assert isinstance(table, ValidationTable)
     text = str(table)
@@ -165,7 +136,7 @@ def test_table_str_and_dict(imperfect):
 
 def test_plots_are_written(imperfect, tmp_path):
     step, model = imperfect
-    traj = _rollouts(step, 2, 30, torch.Generator().manual_seed(1))
+    traj = random_rollouts(step, 2, 30, torch.Generator().manual_seed(1), clamp_s0=False)
     table = multi_step_validation(model, traj, horizons=(1, 5, 10), generator=torch.Generator())
     for path in (
         plot_multi_step_error(table, tmp_path / "a" / "multi.png"),
