@@ -1,6 +1,7 @@
 from torchrl_ramco.envs.antx import AntXEnv
 from torchrl_ramco.envs.eidos import EidosEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
+from torchrl_ramco.envs.oracle import EidosOracleEnv
 from torchrl_ramco.envs.registration import ANTX_ID, EIDOS_ID, register_gymnasium_envs
 
 __all__ = [
@@ -9,5 +10,6 @@ __all__ = [
     "DropoutModelEnv",
     "EIDOS_ID",
     "EidosEnv",
+    "EidosOracleEnv",
     "register_gymnasium_envs",
 ]
