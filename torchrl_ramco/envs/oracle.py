@@ -10,13 +10,21 @@ never emit ``done`` and never reset mid-horizon (``any_done``/``maybe_reset`` ar
 
 from __future__ import annotations
 
+import math
+import os
+
+import mujoco
+import numpy as np
 import torch
+from mujoco.batch import Batch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.model_based import ModelBasedEnvBase
 
+from torchrl_ramco.envs._antx_model import NUM_SUBSTEPS, antx_model
+from torchrl_ramco.envs.antx import AntXEnv, antx_reward
 from torchrl_ramco.envs.eidos import EidosEnv
 
 _DONE_KEYS = ("done", "terminated", "truncated")
@@ -137,3 +145,113 @@ class EidosOracleEnv(_OracleEnvBase):
         state = world.unobserve(observation.to(world.dynamics_w1.dtype))
         next_state, reward = world.step(state, action.to(state.dtype).clamp(-1.0, 1.0))
         return world.observe(next_state), reward
+
+
+class AntXOracleEnv(_OracleEnvBase):
+    """AntX's own MuJoCo physics as a batch-unlocked model env (paper sec. 5.1).
+
+    Each row's observation ``qpos (15) + qvel (14)`` is written, in float64, into one simulation
+    of a :class:`mujoco.batch.Batch` of the AntX model; the row's action becomes the control
+    (MuJoCo clamps it to [-1, 1]) and the same 20 RK4 substeps of 0.01 s as
+    :class:`~torchrl_ramco.envs.antx.AntXEnv` advance all rows at once. The reward is
+    :func:`~torchrl_ramco.envs.antx.antx_reward` on the action as given, in the env's dtype, as
+    the real env computes it. Rows of any batch shape are flattened; one batch of the largest
+    row count seen so far is kept and a smaller call steps its first rows.
+
+    Exactness. Every row restarts from the model defaults (``mj_resetData``) with only qpos
+    and qvel set, so the step is a deterministic function of ``(observation, action)``. The
+    rest of the real simulation's integration state is not in the observation: ``time`` and
+    ``act`` do not enter the ant's dynamics (no time-dependent terms, no actuator
+    activations), and the ``mj_forward`` that AntX's reset runs after writing the state leaves
+    the stored state unchanged (a non-persistent batch recomputes every derived quantity at the
+    next step), so neither is replicated. The constraint solver's warm start
+    ``qacc_warmstart`` does change the result: the solver stops at its tolerance, so the
+    solution depends slightly on where it started. Measured with MuJoCo 4.1 in float64:
+
+    * from an observation right after reset (the real warm start is zero, as here) one step
+      is bit-identical to the real env's;
+    * from later observations the next observation differs from the real one (6,400 random
+      steps of 64 ants): median 1.6e-15, 99.9th percentile 5e-14, but 5 steps (0.08 %) up to
+      5.5e-7; restoring the real ``qacc_warmstart`` made every step bit-identical (30 steps
+      checked), but the warm start is not part of the observation;
+    * with a float32 ``AntXEnv`` the oracle starts from the float32-rounded observation, not
+      the real float64 state: the next observation agrees with the real one to about 1e-6
+      (median), at most about 1e-5 (1,600 random steps), the reward to about 2e-6.
+
+    One batch of the largest row count is kept: stepping a 200-row prefix of a 1000-row batch
+    costs about 10 % more than an exact 200-row batch (one thread, 0.6-0.8 ms per row and
+    step on a shared machine).
+
+    Args:
+        env: the real :class:`~torchrl_ramco.envs.antx.AntXEnv` (its specs, dtype, device
+            and ``dt``; any batch size).
+        num_threads: threads of the MuJoCo batch; ``None`` uses ``min(rows, CPUs)`` for the
+            largest row count seen.
+
+    Raises:
+        ValueError: if ``env`` is not an ``AntXEnv``, or ``num_threads`` is not an int >= 1.
+
+    Examples:
+        >>> env = AntXEnv(num_threads=1, dtype=torch.float64)
+        >>> _ = env.set_seed(0)
+        >>> oracle = AntXOracleEnv(env, num_threads=1)
+        >>> td = env.reset()
+        >>> real = env.step(td.set("action", torch.full((8,), 0.5, dtype=torch.float64)))
+        >>> start = oracle.reset(td.select("observation").expand(3))
+        >>> action = torch.full((3, 8), 0.5, dtype=torch.float64)
+        >>> imagined = oracle.step(start.set("action", action))["next"]
+        >>> bool((imagined["observation"] == real["next", "observation"]).all())
+        True
+        >>> bool((imagined["reward"] == real["next", "reward"]).all())
+        True
+    """
+
+    def __init__(self, env: AntXEnv, num_threads: int | None = None) -> None:
+        if not isinstance(env, AntXEnv):
+            raise ValueError(f"env must be an AntXEnv, got {type(env).__name__}")
+        if num_threads is not None and (
+            isinstance(num_threads, bool)
+            or not isinstance(num_threads, int | np.integer)
+            or num_threads < 1
+        ):
+            raise ValueError(f"num_threads must be an integer >= 1 or None, got {num_threads!r}")
+        # ModelBasedEnvBase holds an nn.Module world model; the physics lives in the batch.
+        super().__init__(env, nn.Identity())
+        self.num_threads = num_threads
+        self.dt = env.dt
+        self._dtype = env.dtype
+        self._model = antx_model()
+        self._batch: Batch | None = None
+
+    def _sims(self, n: int) -> Batch:
+        """The cached batch, rebuilt with ``n`` simulations when ``n`` exceeds its size."""
+        if self._batch is None or self._batch.nsim < n:
+            threads = self.num_threads
+            if threads is None:
+                cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+                threads = min(n, cpus or os.cpu_count() or 1)
+            self._batch = Batch(self._model, n, nthread=threads)
+        return self._batch
+
+    def _next(
+        self, observation: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        batch_shape = observation.shape[:-1]
+        obs = observation.to(self._dtype)
+        act = action.to(self._dtype)
+        n = math.prod(batch_shape)
+        if n == 0:
+            return obs.clone(), antx_reward(obs, act, obs, self.dt)
+        sims = self._sims(n)
+        ids = None if n == sims.nsim else np.arange(n)
+        rows = slice(None, n)
+        state = obs.detach().reshape(n, -1).cpu().numpy().astype(np.float64)
+        sims.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        sims.bind("qpos")[rows] = state[:, : self._model.nq]
+        sims.bind("qvel")[rows] = state[:, self._model.nq :]
+        sims.bind("ctrl")[rows] = act.detach().reshape(n, -1).cpu().numpy()
+        sims.step(ids, nstep=NUM_SUBSTEPS)
+        next_state = np.concatenate([sims.bind("qpos")[rows], sims.bind("qvel")[rows]], axis=-1)
+        next_obs = torch.from_numpy(next_state).to(self._dtype).reshape(obs.shape)
+        next_obs = next_obs.to(self.device)
+        return next_obs, antx_reward(obs, act, next_obs, self.dt)
