@@ -26,9 +26,18 @@ trainer:
   warmup_frames: 2000          # paper: 2e4 (AntX); original code: 6e4 (Eidos)
   num_iterations: 3            # I of Algorithm 1
   rollouts_per_iteration: 2    # C: real controlled episodes per iteration (original: 2)
-  baseline_episodes: 3         # random-policy episodes measured for comparison (not added to D)
+  baseline_episodes: 3         # real episodes of each baseline controller (not added to D)
   policy_updates: null         # gradient steps of the warm-up agent per iteration (null: its default)
   max_episode_steps: null      # null: the env's own episode length (100)
+
+# Baseline controllers measured before the warm-up and reported next to RAMCO (summary table,
+# results.json, episodes.csv, learning curve): random, zero (action), greedy_h1 (the planner
+# below with horizon 1 on the true dynamics), oracle (the planner below on the true dynamics).
+# null: the env's defaults, all four on Eidos (fully observed), random and zero on AntX, whose
+# MuJoCo oracle would cost ~35 s per real step at the default planner (estimated from its
+# 0.6-0.8 ms per simulated step; greedy_h1 ~7 s): opt in with
+# baselines=[random,zero,greedy_h1,oracle].
+baselines: null
 
 hydra:
   job:

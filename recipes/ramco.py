@@ -6,7 +6,8 @@
     python recipes/ramco.py -m planner.alpha=0.05,0.25,1.0 planner.planning_horizon=5,10
     python recipes/ramco.py resume=true                  # continue the run of this command line
 
-Reads top to bottom: config check, logger, seed, env, warm-up agent, world model, planner, loop.
+Reads top to bottom: config check, logger, seed, env, warm-up agent, world model, planner,
+baselines, loop.
 Every stage's factory is in recipes/utils.py, its config section in conf/.
 """
 
@@ -93,7 +94,7 @@ def main(cfg: DictConfig) -> float:
 
 
 def build_components(cfg: DictConfig, run_dir: Path) -> tuple:
-    """Seed, then env, warm-up agent, world model, planner and trainer (no real step yet)."""
+    """Seed, then env, warm-up agent, world model, planner, baselines, trainer (no real step)."""
     # Seed once, here; every component samples from its own generator (all checkpointed).
     if cfg.num_threads is not None:
         torch.set_num_threads(cfg.num_threads)
@@ -134,6 +135,10 @@ def build_components(cfg: DictConfig, run_dir: Path) -> tuple:
         "planner", utils.make_planner, cfg.planner, model_env, agent, generators["planner"]
     )
 
+    # Baselines RAMCO must beat: random and zero actions, the same planner on the true dynamics
+    # (oracle) and greedy on it (horizon 1). Run before the warm-up, not added to D.
+    baselines = utils.make_baselines(cfg, env, agent, generators)
+
     # The logger comes later, once the run folder exists.
     trainer = utils.build(
         "trainer",
@@ -143,6 +148,7 @@ def build_components(cfg: DictConfig, run_dir: Path) -> tuple:
         world_model,
         planner,
         agent,
+        baselines,
         generators,
         None,
         run_dir,

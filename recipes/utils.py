@@ -7,6 +7,7 @@ typo fails at construction, before any real step. Shapes come from the env specs
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import random
@@ -28,7 +29,20 @@ ENVS = ("eidos", "antx")
 WARMUPS = ("random", "sac", "ppo")
 PLANNERS = ("cvar",)
 LOGGERS = ("csv", "wandb", "none")
-GENERATORS = ("fit", "planner", "model_env", "warmup")
+# Appended names keep the seeds of the earlier ones.
+GENERATORS = ("fit", "planner", "model_env", "warmup", "random", "greedy_h1", "oracle")
+#: Baseline controllers by name: built by make_baselines, run before the warm-up, not in D.
+#: greedy_h1 and oracle are the run's planner (horizon 1 / as configured) on the env's oracle.
+BASELINES = ("random", "zero", "greedy_h1", "oracle")
+#: Controllers of no skill: the verdict compares RAMCO with the best of them.
+TRIVIAL_BASELINES = ("random", "zero", "greedy_h1")
+#: ``baselines: null``: these, per env. AntX's oracle steps MuJoCo for every candidate, particle,
+#: horizon step and CMA-ES step (0.6-0.8 ms each on one thread: about 35 s per real step at the
+#: default planner, 7 s for greedy_h1), so its planner baselines are opt-in.
+DEFAULT_BASELINES = {
+    "eidos": ("random", "zero", "greedy_h1", "oracle"),
+    "antx": ("random", "zero"),
+}
 RUN_CONFIG = "ramco_config.yaml"  # the config a run started with, for resume=<run folder>
 
 
@@ -86,6 +100,16 @@ def validate_config(cfg: DictConfig) -> None:
             errors.append(f"logger: unknown keys {unknown} for the csv backend")
     if cfg.get("num_threads") is not None:
         integer("num_threads", 1)
+    baselines = cfg.get("baselines")
+    if baselines is not None:
+        names = list(baselines) if OmegaConf.is_list(baselines) else None
+        check(
+            "baselines",
+            names is not None
+            and all(n in BASELINES for n in names)
+            and len(set(names)) == len(names),
+            f"must be null or a list of distinct names of {list(BASELINES)}",
+        )
     check("env.name", cfg.env.get("name") in ENVS, f"must be one of {list(ENVS)}")
     check("warmup.name", cfg.warmup.get("name") in WARMUPS, f"must be one of {list(WARMUPS)}")
     check("planner.name", cfg.planner.get("name") in PLANNERS, f"must be one of {list(PLANNERS)}")
@@ -263,13 +287,72 @@ def make_planner(
     return CVaRPlanner(model_env, warm_start_policy=policy, generator=generator, **kwargs)
 
 
-def make_trainer(cfg: DictConfig, env, world_model, planner, agent, generators, logger, run_dir):
+def make_oracle_env(env_name: str, env: EnvBase) -> EnvBase:
+    """The env's oracle model env (its true dynamics, batch-unlocked), for the planner baselines."""
+    from torchrl_ramco.envs.oracle import AntXOracleEnv, EidosOracleEnv
+
+    return {"eidos": EidosOracleEnv, "antx": AntXOracleEnv}[env_name](env)
+
+
+def make_baselines(
+    cfg: DictConfig, env: EnvBase, agent: Any, generators: dict[str, torch.Generator]
+) -> dict[str, Any]:
+    """The baseline controllers named by ``cfg.baselines`` (``null``: the env's defaults).
+
+    ``greedy_h1`` and ``oracle`` are built by :func:`make_planner` from the ``planner`` section
+    (so they follow every planner change), on the env's oracle model env, each with its own
+    generator; ``greedy_h1`` with ``planning_horizon=1``.
+    """
+    from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy
+
+    env_name = cfg.env.name
+    names = cfg.get("baselines")
+    if names is None:
+        names = list(DEFAULT_BASELINES[env_name])
+        if any(n in ("greedy_h1", "oracle") for n in names):
+            try:  # a partially observed Eidos has no oracle: the defaults then go without
+                make_oracle_env(env_name, env)
+            except ValueError:
+                names = [n for n in names if n not in ("greedy_h1", "oracle")]
+    oracle_env = None
+
+    def planner_on_oracle(name: str, overrides: dict[str, Any]) -> Any:
+        nonlocal oracle_env
+        if oracle_env is None:
+            oracle_env = build("baselines", make_oracle_env, env_name, env)
+        planner_cfg = OmegaConf.merge(cfg.planner, overrides)
+        return build(
+            f"baselines.{name}", make_planner, planner_cfg, oracle_env, agent, generators[name]
+        )
+
+    factories = {
+        "random": lambda: UniformPolicy(env.action_spec, generators["random"]),
+        "zero": lambda: build("baselines.zero", ZeroPolicy, env.action_spec),
+        "greedy_h1": lambda: planner_on_oracle("greedy_h1", {"planning_horizon": 1}),
+        "oracle": lambda: planner_on_oracle("oracle", {}),
+    }
+    return {name: factories[name]() for name in names}
+
+
+def forward_displacement_fn(env_name: str) -> Any:
+    """The per-episode forward displacement of an env with a position (AntX), else None."""
+    from torchrl_ramco.trainers.baselines import forward_displacement
+
+    # AntX: x = observation[..., 0], the torso's qpos[0]; Eidos has no position.
+    return {"antx": forward_displacement}.get(env_name)
+
+
+def make_trainer(
+    cfg: DictConfig, env, world_model, planner, agent, baselines, generators, logger, run_dir
+):
     """``RAMCOTrainer`` with the ``trainer`` section and the model's fit/validation sections."""
     trainer = RAMCOTrainer(
         env,
         world_model,
         planner,
         agent,
+        baselines=baselines,
+        forward_displacement=forward_displacement_fn(cfg.env.name),
         fit_kwargs=_container(cfg.world_model.fit),
         validation_kwargs=_container(cfg.world_model.validation),
         generator=generators["fit"],
@@ -314,19 +397,18 @@ def restore_global_rng(checkpoint: dict[str, Any]) -> None:
 
 # --------------------------------------------------------------------------------- outputs
 def write_outputs(trainer: RAMCOTrainer, cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
-    """Plots and ``results.json`` in the run folder; returns the results."""
+    """Plots, ``episodes.csv`` and ``results.json`` in the run folder; returns the results."""
     from torchrl_ramco.modules.world_model_validation import plot_multi_step_error
 
     summary = trainer.summary()
+    baselines = summary["baselines"]
     episodes = [e for e in trainer.episodes if e["phase"] != "baseline"]
     plot_learning_curve(
         [e["steps"] for e in episodes],
         [e["return"] for e in episodes],
         run_dir / "learning_curve.png",
         warmup_steps=trainer.warmup_frames,
-        baseline_return=None
-        if math.isnan(summary["baseline_return"])
-        else summary["baseline_return"],
+        baselines={name: b["return_mean"] for name, b in baselines.items()},
         title=f"RAMCO on {cfg.env.name}, {cfg.warmup.name} warm-up",
         phases=[e["phase"] for e in episodes],
     )
@@ -334,10 +416,13 @@ def write_outputs(trainer: RAMCOTrainer, cfg: DictConfig, run_dir: Path) -> dict
     plot_return_histogram(ramco, run_dir / "return_histogram.png")
     if trainer.validation is not None:
         plot_multi_step_error(trainer.validation, run_dir / "multi_step_error.png")
+    write_episodes_csv(trainer.episodes, run_dir / "episodes.csv")
+    random_baseline = baselines.get("random", {"return_mean": math.nan, "returns": []})
     results = {
         **summary,
         "ramco_returns": ramco,
-        "baseline_returns": [e["return"] for e in trainer.episodes if e["phase"] == "baseline"],
+        "baseline_return": random_baseline["return_mean"],  # the random policy's
+        "baseline_returns": random_baseline["returns"],
         "env": cfg.env.name,
         "warmup": cfg.warmup.name,
         "alpha": float(cfg.planner.alpha),
@@ -349,26 +434,127 @@ def write_outputs(trainer: RAMCOTrainer, cfg: DictConfig, run_dir: Path) -> dict
     return results
 
 
+EPISODE_COLUMNS = (
+    "algorithm",
+    "phase",
+    "iteration",
+    "episode",
+    "real_steps",
+    "return",
+    "forward_m",
+)
+
+
+def write_episodes_csv(episodes: list[dict[str, Any]], path: Path) -> Path:
+    """One row per real episode: ``algorithm`` is ``ramco`` or the baseline's name.
+
+    ``phase``: ``baseline``, ``warmup``, ``ramco`` (controlled rollouts) or ``update`` (PPO's
+    own); ``iteration``: -1 before the first; ``episode``: index within (algorithm, phase,
+    iteration); ``real_steps``: transitions in D when it ended (0 for baselines, not in D);
+    ``forward_m``: forward displacement in metres (empty without a position, e.g. Eidos).
+    """
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(EPISODE_COLUMNS)
+        for e in episodes:
+            forward = e.get("forward_m", math.nan)
+            writer.writerow(
+                [
+                    e.get("algorithm", "random" if e["phase"] == "baseline" else "ramco"),
+                    e["phase"],
+                    e["iteration"],
+                    e.get("episode", ""),
+                    e["steps"],
+                    repr(float(e["return"])),
+                    "" if math.isnan(forward) else repr(float(forward)),
+                ]
+            )
+    return path
+
+
 def format_summary(results: dict[str, Any]) -> str:
-    """The summary table printed at the end of a run (Markdown)."""
+    """The summary table printed at the end of a run (Markdown), and a one-line verdict.
+
+    The verdict compares RAMCO's last iteration with the best measured controller of no skill
+    (:data:`TRIVIAL_BASELINES`), and quotes the planner on the true dynamics when it was run.
+    """
+    baselines = results.get("baselines", {})
+    iterations = results["iterations"]
+    forward = any(
+        not math.isnan(v)
+        for v in [b["forward_m"] for b in baselines.values()]
+        + [r.get("forward_m", math.nan) for r in iterations]
+    )
+    head = "| controller | return mean | return std | episodes |"
+    rule = "|---|--:|--:|--:|"
+    if forward:
+        head, rule = head + " forward m |", rule + "--:|"
+    head, rule = head + " ms per action |", rule + "--:|"
+
+    def row(name: str, mean: float, std: str, n: Any, fwd: float, ms: float) -> str:
+        cells = [name, f"{mean:.3f}", std, str(n)]
+        if forward:
+            cells.append("" if math.isnan(fwd) else f"{fwd:.3f}")
+        cells.append("" if math.isnan(ms) else f"{ms:.1f}")
+        return "| " + " | ".join(cells) + " |"
+
     lines = [
         f"RAMCO on {results['env']} with {results['warmup']} warm-up: "
         f"{results['real_steps']} real steps, {results['wall_seconds']:.0f} s, "
         f"{results['fallbacks']} planner fallbacks",
-        "| phase | return mean | return std | planner ms/step |",
-        "|---|--:|--:|--:|",
-        f"| random policy (measured) | {results['baseline_return']:.3f} | "
-        f"{_std(results['baseline_returns'])} | |",
-        f"| warm-up, all episodes | {results['warmup_return']:.3f} | | |",
-        f"| warm-up, last episodes | {results['warmup_return_last']:.3f} | | |",
+        head,
+        rule,
     ]
-    for row in results["iterations"]:
-        std = f"{row['return_std']:.3f}" if row["episodes"] > 1 else ""
+    for name, b in baselines.items():
+        n = len(b["returns"])
+        std = f"{b['return_std']:.3f}" if n > 1 else ""
         lines.append(
-            f"| RAMCO iteration {int(row['iteration'])} | {row['return_mean']:.3f} | {std} | "
-            f"{row['planner_ms_per_step']:.1f} |"
+            row(
+                f"{name} (baseline)",
+                b["return_mean"],
+                std,
+                n,
+                b["forward_m"],
+                b["planner_ms_per_step"],
+            )
         )
+    lines.append(row("warm-up, all episodes", results["warmup_return"], "", "", math.nan, math.nan))
+    lines.append(
+        row("warm-up, last episodes", results["warmup_return_last"], "", "", math.nan, math.nan)
+    )
+    for r in iterations:
+        std = f"{r['return_std']:.3f}" if r["episodes"] > 1 else ""
+        lines.append(
+            row(
+                f"RAMCO iteration {int(r['iteration'])}",
+                r["return_mean"],
+                std,
+                int(r["episodes"]),
+                r.get("forward_m", math.nan),
+                r["planner_ms_per_step"],
+            )
+        )
+    lines.append(verdict(results))
     return "\n".join(lines)
+
+
+def verdict(results: dict[str, Any]) -> str:
+    """One line: RAMCO's last iteration against the best trivial baseline (measured values)."""
+    baselines = results.get("baselines", {})
+    trivial = {n: b["return_mean"] for n, b in baselines.items() if n in TRIVIAL_BASELINES}
+    last = results["iterations"][-1]["return_mean"] if results["iterations"] else math.nan
+    if not trivial:
+        line = f"verdict: RAMCO (last iteration) {last:.1f}; no trivial baseline was measured"
+    else:
+        best = max(trivial, key=trivial.get)
+        beats = "beats it" if last > trivial[best] else "does NOT beat it"
+        line = (
+            f"verdict: RAMCO (last iteration) vs best trivial controller ({best}): "
+            f"{last:.1f} vs {trivial[best]:.1f} — {beats}"
+        )
+    if "oracle" in baselines:
+        line += f"; planner on the true dynamics (oracle): {baselines['oracle']['return_mean']:.1f}"
+    return line
 
 
 # --------------------------------------------------------------------------------- helpers
@@ -383,13 +569,6 @@ def has_reward_fn(env: EnvBase) -> bool:
     except NotImplementedError:
         return False
     return True
-
-
-def _std(values: list[float]) -> str:
-    if len(values) < 2:
-        return ""
-    mean = sum(values) / len(values)
-    return f"{math.sqrt(sum((v - mean) ** 2 for v in values) / len(values)):.3f}"
 
 
 def _container(cfg: Any) -> dict[str, Any]:

@@ -6,8 +6,9 @@ its path, so they work on headless machines and inside Hydra multiruns.
 
 from __future__ import annotations
 
+import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -31,7 +32,7 @@ def plot_learning_curve(
     path: str | os.PathLike,
     *,
     warmup_steps: float | None = None,
-    baseline_return: float | None = None,
+    baselines: Mapping[str, float] | None = None,
     title: str = "RAMCO learning curve",
     phases: Sequence[str] | None = None,
 ) -> Path:
@@ -42,7 +43,9 @@ def plot_learning_curve(
         returns: ``(num_episodes,)`` undiscounted real episode returns.
         path: output image file (``.png``, ``.pdf``, ...).
         warmup_steps: if given, the warm-up phase ``[0, warmup_steps]`` is shaded.
-        baseline_return: if given, a horizontal line (e.g. the random policy's mean return).
+        baselines: ``{name: mean return}`` of reference controllers (random, zero action, the
+            planner on the true dynamics, ...): one dashed horizontal line each, named in the
+            legend. NaN values are skipped.
         title: figure title.
         phases: ``(num_episodes,)`` the phase of each episode (``"warmup"``, ``"ramco"``,
             ``"update"``: PPO's own update rollouts, or any name); each phase gets its own
@@ -55,7 +58,8 @@ def plot_learning_curve(
         >>> import tempfile
         >>> p = plot_learning_curve([100, 200, 300], [1.0, 2.0, 4.0],
         ...                         f"{tempfile.mkdtemp()}/curve.png", warmup_steps=200,
-        ...                         phases=["warmup", "warmup", "ramco"])
+        ...                         phases=["warmup", "warmup", "ramco"],
+        ...                         baselines={"random": 0.5, "zero": 3.0})
         >>> p.is_file()
         True
     """
@@ -82,8 +86,12 @@ def plot_learning_curve(
                 label=label,
                 zorder=2,
             )
-    if baseline_return is not None:
-        ax.axhline(baseline_return, color="C3", linestyle="--", label="random policy")
+    styles = ("--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
+    for k, (name, value) in enumerate((baselines or {}).items()):
+        if not math.isnan(value):
+            ax.axhline(
+                value, color=f"C{(3 + k) % 10}", linestyle=styles[k % len(styles)], label=name
+            )
     ax.set_xlabel("real environment steps")
     ax.set_ylabel("episode return")
     ax.set_title(title)

@@ -2,8 +2,9 @@
 
 ``RAMCOTrainer`` composes the pieces of this package, each built and configured by its caller:
 
-1. *Baseline*: a few real episodes under uniformly random actions, for comparison only (they
-   are not added to D).
+1. *Baselines*: a few real episodes of each baseline controller (random and zero actions, a
+   planner on the true dynamics, ...: :mod:`~torchrl_ramco.trainers.baselines`), for comparison
+   only (they are not added to D).
 2. *Warm-up* (sec. 4.2.1): the warm-up agent collects ``warmup_frames`` real transitions; all
    of them initialise the dataset D.
 3. *For each iteration* ``i < num_iterations``:
@@ -42,6 +43,7 @@ from torchrl_ramco.trainers._helpers import (
     _returns,
     _rewrite_csv,
 )
+from torchrl_ramco.trainers.baselines import UniformPolicy
 from torchrl_ramco.trainers.checkpoint import (
     capture_object_rngs,
     capture_rng_state,
@@ -49,7 +51,7 @@ from torchrl_ramco.trainers.checkpoint import (
     restore_rng_state,
     save_checkpoint,
 )
-from torchrl_ramco.trainers.rollout import controlled_rollouts, random_rollouts
+from torchrl_ramco.trainers.rollout import controlled_rollouts
 
 __all__ = ["RAMCOTrainer", "TRANSITION_KEYS"]
 
@@ -83,7 +85,16 @@ class RAMCOTrainer:
             original code 6e4 on Eidos).
         num_iterations: iterations I of Algorithm 1.
         rollouts_per_iteration: C, real controlled episodes per iteration (original: 2).
-        baseline_episodes: real random-action episodes for the comparison (0 to skip).
+        baselines: the baseline controllers by name (see :mod:`~torchrl_ramco.trainers.
+            baselines`), each a TensorDict policy or planner run through
+            :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts`; default
+            ``{"random": UniformPolicy(env.action_spec, generator)}``. ``"ramco"`` is reserved.
+        baseline_episodes: real episodes of *each* baseline (0 to skip them all).
+        forward_displacement: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` forward
+            displacement in metres (e.g. :func:`~torchrl_ramco.trainers.baselines.
+            forward_displacement` on AntX), recorded as ``"forward_m"`` of every episode;
+            ``None`` (envs without a position): NaN. Warm-up and PPO-update episodes get it
+            only from an unbatched env (the agents' data interleave the envs of a batch).
         policy_updates: ``num_updates`` passed to ``warmup_agent.update`` after each iteration
             (``None``: the agent's default; ``0``: the warm-up policy is frozen).
         fit_kwargs: keyword arguments of :func:`~torchrl_ramco.modules.world_model_fit.
@@ -132,7 +143,9 @@ class RAMCOTrainer:
         warmup_frames: int,
         num_iterations: int,
         rollouts_per_iteration: int = 2,
+        baselines: Mapping[str, Callable[[TensorDictBase], TensorDictBase]] | None = None,
         baseline_episodes: int = 2,
+        forward_displacement: Callable[[TensorDictBase], torch.Tensor] | None = None,
         policy_updates: int | None = None,
         fit_kwargs: Mapping[str, Any] | None = None,
         validation_kwargs: Mapping[str, Any] | None = None,
@@ -180,6 +193,15 @@ class RAMCOTrainer:
         )
         self.policy_updates = policy_updates
         self.generator = generator
+        if baselines is None:
+            baselines = {"random": UniformPolicy(env.action_spec, generator)}
+        for name in baselines:
+            if not isinstance(name, str) or not name or name == "ramco":
+                raise ValueError(
+                    f"baselines: names must be non-empty strings but 'ramco', got {name!r}"
+                )
+        self.baselines = dict(baselines)
+        self.forward_displacement = forward_displacement
         self.generators = dict(generators or {})
         if generator is not None:
             self.generators.setdefault("fit", generator)
@@ -221,16 +243,70 @@ class RAMCOTrainer:
         return self.summary()
 
     def _baseline(self) -> None:
-        with torch.no_grad():
-            td = random_rollouts(
+        for name, controller in self.baselines.items():
+            rollouts, policy = controlled_rollouts(
                 self.env,
+                controller,
                 self.baseline_episodes,
                 max_steps=self.max_episode_steps,
-                generator=self.generator,
+                progress=self.progress,
+                description=f"baseline {name}",
             )
-        for ret in _returns(td):
-            self.episodes.append({"phase": "baseline", "iteration": -1, "steps": 0, "return": ret})
-            self._log({"baseline/episode_return": ret}, step=0)
+            ms = sum(policy.planning_ms) / len(policy.planning_ms)
+            forward = self._forward(rollouts)
+            for k, ret in enumerate(_returns(rollouts)):
+                self._record(name, "baseline", -1, k, 0, ret, forward[k], ms_per_step=ms)
+                self._log({f"baseline/{name}/episode_return": ret}, step=0)
+
+    def _record(
+        self,
+        algorithm: str,
+        phase: str,
+        iteration: int,
+        episode: int,
+        steps: int,
+        ret: float,
+        forward_m: float,
+        **extra: float,
+    ) -> None:
+        self.episodes.append(
+            {
+                "algorithm": algorithm,
+                "phase": phase,
+                "iteration": iteration,
+                "episode": episode,
+                "steps": steps,
+                "return": ret,
+                "forward_m": forward_m,
+                **extra,
+            }
+        )
+
+    def _forward(self, rollouts: TensorDictBase) -> list[float]:
+        """Forward displacement of each ``(num_episodes, T)`` episode (NaN without a function)."""
+        if self.forward_displacement is None:
+            return [math.nan] * rollouts.shape[0]
+        return [float(d) for d in self.forward_displacement(rollouts)]
+
+    def _segment_forward(self, data: TensorDictBase, ends: list[int]) -> list[float]:
+        """Forward displacement of the episodes of an agent's flat data ending at ``ends``.
+
+        Only an unbatched env's data are in time order (a batch's are ordered by env, then
+        time) and only done-flag ends delimit episodes: otherwise NaN.
+        """
+        flat = data.reshape(-1)
+        done = int(flat.get(("next", "done")).sum())
+        if (
+            self.forward_displacement is None
+            or math.prod(self.env.batch_size) > 1
+            or done != len(ends)
+        ):
+            return [math.nan] * len(ends)
+        starts = [0, *ends[:-1]]
+        return [
+            float(self.forward_displacement(flat[a:b].unsqueeze(0))[0])
+            for a, b in zip(starts, ends)
+        ]
 
     def _warmup(self) -> None:
         data = self.agent.collect(self.warmup_frames, progress=self.progress)
@@ -238,8 +314,9 @@ class RAMCOTrainer:
         self.real_steps = self.dataset.shape[0]
         returns = [float(r) for r in self.agent.episode_returns]
         ends = _episode_ends(data, len(returns), self.real_steps)
-        for ret, end in zip(returns, ends):
-            self.episodes.append({"phase": "warmup", "iteration": -1, "steps": end, "return": ret})
+        forward = self._segment_forward(data, ends)
+        for k, (ret, end) in enumerate(zip(returns, ends)):
+            self._record("ramco", "warmup", -1, k, end, ret, forward[k])
             self._log({"warmup/episode_return": ret}, step=end)
         self._log(_prefixed("warmup/", getattr(self.agent, "last_losses", {}) or {}))
         self._log({"steps/real": self.real_steps, "time/wall_seconds": self._elapsed()})
@@ -270,12 +347,11 @@ class RAMCOTrainer:
         self.num_fallbacks += fallbacks
 
         returns = _returns(rollouts)
+        forward = self._forward(rollouts)
         batch = max(1, math.prod(self.env.batch_size))
         for k, ret in enumerate(returns):
             end = self.real_steps + (k // batch + 1) * batch * rollouts.shape[-1]
-            self.episodes.append(
-                {"phase": "ramco", "iteration": iteration, "steps": end, "return": ret}
-            )
+            self._record("ramco", "ramco", iteration, k, end, ret, forward[k])
             self._log({"rollout/episode_return": ret}, step=end)
 
         self.validation = multi_step_validation(
@@ -294,6 +370,7 @@ class RAMCOTrainer:
             "episodes": float(len(returns)),
             "return_mean": sum(returns) / len(returns),
             "return_std": float(torch.tensor(returns).std(unbiased=False)),
+            "forward_m": sum(forward) / len(forward),
             "planner_ms_per_step": sum(policy.planning_ms) / len(policy.planning_ms),
             "fallbacks": float(fallbacks),
             "model_train_loss": fit.to_dict()["train_loss"],
@@ -324,37 +401,51 @@ class RAMCOTrainer:
         self.real_steps = self.dataset.shape[0]
         returns = [float(r) for r in self.agent.episode_returns[returns_before:]]
         ends = _episode_ends(extra, len(returns), self.real_steps - start)
-        for ret, end in zip(returns, ends):
-            self.episodes.append(
-                {
-                    "phase": "update",
-                    "iteration": self.iteration,
-                    "steps": start + end,
-                    "return": ret,
-                }
-            )
+        forward = self._segment_forward(extra, ends)
+        for k, (ret, end) in enumerate(zip(returns, ends)):
+            self._record("ramco", "update", self.iteration, k, start + end, ret, forward[k])
             self._log({"policy/episode_return": ret}, step=start + end)
 
     # ------------------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:
-        """Returns of each phase: random baseline, warm-up, and RAMCO per iteration.
+        """Returns of each phase: the baselines, warm-up, and RAMCO per iteration.
 
         Returns:
-            ``{"baseline_return", "warmup_return", "warmup_return_last", "iterations",
-            "real_steps", "fallbacks", "wall_seconds"}``; ``warmup_return_last`` is the mean of
-            the last ``rollouts_per_iteration`` warm-up episodes (the trained end of warm-up),
-            ``iterations`` one row per iteration (return mean / std, planner ms per step, ...).
+            ``{"baselines", "warmup_return", "warmup_return_last", "iterations",
+            "real_steps", "fallbacks", "wall_seconds"}``; ``baselines`` maps each baseline's
+            name to ``{"return_mean", "return_std", "returns", "forward_m",
+            "planner_ms_per_step"}`` (``forward_m``: mean forward displacement, NaN without a
+            position); ``warmup_return_last`` is the mean of the last
+            ``rollouts_per_iteration`` warm-up episodes (the trained end of warm-up),
+            ``iterations`` one row per iteration (return mean / std, forward displacement,
+            planner ms per step, ...).
         """
 
-        def mean(phase: str, last: int | None = None) -> float:
-            values = [e["return"] for e in self.episodes if e["phase"] == phase]
-            values = values[-last:] if last else values
+        def mean(values: list[float]) -> float:
             return sum(values) / len(values) if values else math.nan
 
+        warmup = [e["return"] for e in self.episodes if e["phase"] == "warmup"]
+        baselines = {}
+        for name in dict.fromkeys(
+            e.get("algorithm", "random") for e in self.episodes if e["phase"] == "baseline"
+        ):
+            rows = [
+                e
+                for e in self.episodes
+                if e["phase"] == "baseline" and e.get("algorithm", "random") == name
+            ]
+            returns = [e["return"] for e in rows]
+            baselines[name] = {
+                "return_mean": mean(returns),
+                "return_std": float(torch.tensor(returns).std(unbiased=False)),
+                "returns": returns,
+                "forward_m": mean([e.get("forward_m", math.nan) for e in rows]),
+                "planner_ms_per_step": mean([e.get("ms_per_step", math.nan) for e in rows]),
+            }
         return {
-            "baseline_return": mean("baseline"),
-            "warmup_return": mean("warmup"),
-            "warmup_return_last": mean("warmup", self.rollouts_per_iteration),
+            "baselines": baselines,
+            "warmup_return": mean(warmup),
+            "warmup_return_last": mean(warmup[-self.rollouts_per_iteration :]),
             "iterations": [dict(row) for row in self.iterations],
             "real_steps": self.real_steps,
             "fallbacks": self.num_fallbacks,

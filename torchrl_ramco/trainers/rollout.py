@@ -22,6 +22,7 @@ from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
 from torchrl_ramco.modules.world_model import NonFinitePredictionError
+from torchrl_ramco.trainers.baselines import UniformPolicy
 
 __all__ = ["PlannerPolicy", "controlled_rollouts", "random_rollouts"]
 
@@ -172,13 +173,7 @@ def random_rollouts(
     """
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
-    spec = env.action_spec
-    low, high = spec.space.low, spec.space.high
-
-    def uniform(td: TensorDictBase) -> TensorDictBase:
-        u = torch.rand(spec.shape, generator=generator, device=low.device, dtype=low.dtype)
-        return td.set("action", low + (high - low) * u)
-
+    uniform = UniformPolicy(env.action_spec, generator)
     batch = max(1, math.prod(env.batch_size))
     episodes = []
     for _ in range(math.ceil(num_episodes / batch)):
