@@ -222,6 +222,24 @@ def test_action_within_asymmetric_box():
     assert action[0].item() < 0.05 and action[1].item() > 0.9
 
 
+@pytest.mark.parametrize("optimizer", ["cmaes", "sep_cmaes"])
+def test_squash_box_handling_reaches_the_bounds_project_stays_inside(optimizer):
+    # Far from the goal the best plan is the corner a = (-1, +1) at every step (a linear
+    # objective). Searching unbounded and scoring the clip lets the mean leave the box, so the
+    # executed action is exactly the corner; projected samples average to a point inside.
+    env = PointMassModelEnv(start=(30.0, -30.0))
+    actions = {}
+    for mode in ("squash", "project"):
+        planner = _small(
+            env, num_particles=1, optim_steps=10, optimizer=optimizer, box_handling=mode
+        )
+        actions[mode] = planner(env.reset())["action"]
+        assert env.action_spec.is_in(actions[mode])
+        assert planner.last_info["return_mean"].item() < 0
+    torch.testing.assert_close(actions["squash"], torch.tensor([-1.0, 1.0]))
+    assert (actions["project"].abs() < 1.0).all()
+
+
 def test_input_tensordict_not_mutated():
     env = PointMassModelEnv()
     td = env.reset().expand(2).clone()
@@ -340,6 +358,7 @@ def test_shift_warm_start_bookkeeping():
         ({"optimizer": "adam"}, "optimizer"),
         ({"fast_path": True}, "fast_path"),
         ({"solution": "median"}, "solution"),
+        ({"box_handling": "reflect"}, "box_handling"),
     ],
 )
 def test_invalid_arguments(kwargs, match):

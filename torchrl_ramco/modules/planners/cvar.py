@@ -56,8 +56,16 @@ class CVaRPlanner(MPCPlannerBase):
     the worst case. The first action of the solution is returned (``solution``, below);
     :meth:`MPCPlannerBase.forward` projects it onto the action spec and writes ``action_key``.
 
-    The search runs in box coordinates ``u in [-1, 1]`` (``a = centre + half * u``, spread 0.5);
-    an unbounded spec uses ``a = u`` with unit spread (as TorchRL's ``CEMPlanner``).
+    The search runs in box coordinates ``u`` (``a = centre + half * clip(u, -1, 1)``, spread
+    0.5); an unbounded spec uses ``a = u`` with unit spread (as TorchRL's ``CEMPlanner``). How the
+    optimiser meets the box is ``box_handling``: by default (``"squash"``) it searches all of
+    ``R^(H*A)`` and every candidate is scored and executed at its clip onto the box, so the mean
+    and step size may leave the box and a coordinate saturates exactly at a bound. The paper
+    does not say how CMA-ES meets the action box; saturated plans are common (on Eidos 97 % of
+    the coordinates of a long-optimised plan lie on a bound), and projecting the samples
+    (``"project"``, the distribution kept inside) leaves the mean short of the bounds: on
+    Eidos-10 with the true dynamics (H=5, N=200, G=5) ``"project"`` scores 44.7 per episode,
+    below greedy H=1 (56.1), and ``"squash"`` 62.8 (``benchmarks/planner_quality.py``).
 
     Two rollout paths (see :mod:`~torchrl_ramco.modules.planners._rollout`): on a
     :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv` a pure-tensor fast path (one
@@ -93,6 +101,10 @@ class CVaRPlanner(MPCPlannerBase):
             uses the moment-matched step of Eq. 9 (the original planned with ``K = 1``).
         action_key: where the base class writes the action.
         reward_key: reward entry of the generic path's rollouts.
+        box_handling: ``"squash"`` (default): the optimiser is unbounded and each candidate is
+            scored at its clip onto the action box; ``"project"``: the optimiser clips its
+            samples onto the box and updates with the clipped ones (this project's behaviour
+            before issue 8; see above). Ignored for an unbounded spec.
         solution: ``"mean"``: the optimiser's final mean, re-scored on the same particles for
             ``last_info`` (the original code and TorchRL's ``CEMPlanner``); robust to noisy
             scores, where the best evaluated candidate is biased by lucky draws (winner's
@@ -149,6 +161,7 @@ class CVaRPlanner(MPCPlannerBase):
         action_key: NestedKey = "action",
         reward_key: NestedKey = ("next", "reward"),
         solution: Literal["mean", "best"] | None = None,
+        box_handling: Literal["squash", "project"] = "squash",
         risk_kwargs: dict[str, Any] | None = None,
         warm_start_advance_state: bool = True,
         warm_start_num_samples: int = 5,
@@ -200,10 +213,13 @@ class CVaRPlanner(MPCPlannerBase):
             )
         if solution not in (None, "mean", "best"):
             raise ValueError(f"solution must be 'mean', 'best' or None, got {solution!r}")
+        if box_handling not in ("squash", "project"):
+            raise ValueError(f"box_handling must be 'squash' or 'project', got {box_handling!r}")
         if solution is None:
             solution = "best" if optimizer == "random_shooting" else "mean"
         super().__init__(env=env, action_key=action_key)
         self.solution = solution
+        self.box_handling = box_handling
         self.planning_horizon = planning_horizon
         self.optim_steps = optim_steps
         self.num_candidates = num_candidates
@@ -397,6 +413,8 @@ class CVaRPlanner(MPCPlannerBase):
             best_loss = torch.where(ok, m_loss, best_loss)
             best_mu = torch.where(ok, m_ret.mean(-1), best_mu)
             best_sd = torch.where(ok, m_ret.std(-1, correction=0), best_sd)
+        if self.bounded:
+            best_u = best_u.clamp(-1.0, 1.0)  # the plan as executed (an unbounded search)
         fallback = ~torch.isfinite(best_loss)
         # Non-finite candidates never win; with none finite use the fallback plan.
         best_u = torch.where(fallback[:, None], fallback_plan.reshape(b, -1), best_u)
@@ -415,7 +433,8 @@ class CVaRPlanner(MPCPlannerBase):
 
     def _make_optimizer(self, mean: Tensor) -> Any:
         dim = mean.shape[-1]
-        lower, upper = (-1.0, 1.0) if self.bounded else (None, None)
+        project = self.bounded and self.box_handling == "project"
+        lower, upper = (-1.0, 1.0) if project else (None, None)
         kwargs = dict(self.optimizer_kwargs)
         if not callable(self.optimizer) and self.optimizer in _SPREAD_KWARG:
             kwargs.setdefault(_SPREAD_KWARG[self.optimizer], self.initial_spread)
