@@ -246,6 +246,8 @@ class AntXOracleEnv(_OracleEnvBase):
         ids = None if n == sims.nsim else np.arange(n)
         rows = slice(None, n)
         state = obs.detach().reshape(n, -1).cpu().numpy().astype(np.float64)
+        # A full reset, not only qpos/qvel: the previous call's warm start (another particle's)
+        # must not leak into this one, so each row is a function of (observation, action).
         sims.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
         sims.bind("qpos")[rows] = state[:, : self._model.nq]
         sims.bind("qvel")[rows] = state[:, self._model.nq :]
