@@ -1,5 +1,6 @@
 """The Hydra recipe as users run it: subprocesses of ``python recipes/ramco.py ...``."""
 
+import csv
 import json
 import math
 import os
@@ -61,6 +62,11 @@ def results(folder):
     return json.loads((Path(folder) / "results.json").read_text())
 
 
+def episodes(folder):
+    with open(Path(folder) / "episodes.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
 @pytest.mark.parametrize("warmup", ["random", "sac", "ppo"])
 def test_every_env_with_every_warmup(tmp_path, warmup):
     sweep = tmp_path / "sweep"
@@ -85,6 +91,16 @@ def test_every_env_with_every_warmup(tmp_path, warmup):
         assert res["real_steps"] == 200 + 20 + extra
         assert len(res["ramco_returns"]) == 1 and math.isfinite(res["ramco_returns"][0])
         assert math.isfinite(res["baseline_return"])
+        # The env's default baselines, one smoke episode each; Eidos has no position.
+        antx = res["env"] == "antx"
+        names = ["random", "zero"] if antx else ["random", "zero", "greedy_h1", "oracle"]
+        assert list(res["baselines"]) == names
+        rows = episodes(folder)
+        assert [r["algorithm"] for r in rows if r["phase"] == "baseline"] == names
+        assert {r["algorithm"] for r in rows if r["phase"] != "baseline"} == {"ramco"}
+        assert [r["phase"] for r in rows].count("ramco") == 1
+        assert all(r["forward_m"] != "" for r in rows if r["phase"] != "warmup") == antx
+        assert all(r["forward_m"] == "" for r in rows) == (not antx)
         for plot in ("learning_curve.png", "return_histogram.png", "multi_step_error.png"):
             assert (folder / plot).stat().st_size > 0
         scalars = next(folder.glob("RAMCO_*/scalars"))
@@ -96,8 +112,12 @@ def test_every_env_with_every_warmup(tmp_path, warmup):
 def test_default_folder_and_summary_table(tmp_path):
     proc = run(["experiment=smoke", "logger=wandb"], tmp_path)
     folder = tmp_path / "outputs" / "experiment=smoke,logger=wandb"
-    assert "| random policy (measured) |" in proc.stdout
+    for name in ("random", "zero", "greedy_h1", "oracle"):
+        assert f"| {name} (baseline) |" in proc.stdout
     assert "| RAMCO iteration 0 |" in proc.stdout
+    res = results(folder)
+    best = max(("random", "zero", "greedy_h1"), key=lambda n: res["baselines"][n]["return_mean"])
+    assert f"verdict: RAMCO (last iteration) vs best trivial controller ({best}): " in proc.stdout
     assert (folder / "results.json").is_file()
     assert list((folder / "wandb").glob("offline-run-*"))  # wandb stayed offline
 
@@ -185,6 +205,8 @@ def test_paper_presets_compose_and_validate(preset):
         ("world_model.dtype=bad", "world_model.dtype"),
         ("trainer.max_episode_steps=0", "trainer.max_episode_steps"),
         ("+logger.bad_key=1", "logger:"),
+        ("baselines=[random,banana]", "baselines"),
+        ("baselines=[zero,zero]", "baselines"),
     ],
 )
 def test_invalid_config_names_the_key(override, key):
@@ -242,6 +264,30 @@ def test_invalid_config_fails_before_any_work(tmp_path):
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".hydra", "ramco.log"]
 
 
+def test_unknown_baseline_exits_2_with_the_valid_names(tmp_path):
+    proc = run(["baselines=[random,banana]", "hydra.run.dir=run"], tmp_path, check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert "['random', 'zero', 'greedy_h1', 'oracle']" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_antx_planner_baselines_are_opt_in(tmp_path):
+    # AntX's MuJoCo oracle is off by default (see conf/config.yaml); named, it runs.
+    run(
+        [
+            "experiment=smoke",
+            "env=antx",
+            "logger=none",
+            "baselines=[zero,greedy_h1,oracle]",
+            "hydra.run.dir=run",
+        ],
+        tmp_path,
+    )
+    rows = [r for r in episodes(tmp_path / "run") if r["phase"] == "baseline"]
+    assert [r["algorithm"] for r in rows] == ["zero", "greedy_h1", "oracle"]
+    assert all(math.isfinite(float(r["forward_m"])) for r in rows)
+
+
 def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
     common = [
         "experiment=smoke",
@@ -270,6 +316,9 @@ def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
     resumed = results(tmp_path / "killed")
     assert resumed["ramco_returns"] == full["ramco_returns"]
     assert resumed["baseline_return"] == full["baseline_return"]
+    for name, baseline in full["baselines"].items():
+        assert resumed["baselines"][name]["returns"] == baseline["returns"]
+    assert episodes(tmp_path / "killed") == episodes(tmp_path / "full")
     assert resumed["validation"] == full["validation"]
     # No transition lost or duplicated: D of the resumed run is D of the uninterrupted one.
     d_full = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)["dataset"]
