@@ -301,7 +301,9 @@ def make_baselines(
 
     ``greedy_h1`` and ``oracle`` are built by :func:`make_planner` from the ``planner`` section
     (so they follow every planner change), on the env's oracle model env, each with its own
-    generator; ``greedy_h1`` with ``planning_horizon=1``.
+    generator; ``greedy_h1`` with ``planning_horizon=1``. Both plan with one particle: the
+    oracle's dynamics are deterministic, so ``M`` particles would be ``M`` identical copies (the
+    same scores for ``M`` times the cost).
     """
     from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy
 
@@ -320,7 +322,7 @@ def make_baselines(
         nonlocal oracle_env
         if oracle_env is None:
             oracle_env = build("baselines", make_oracle_env, env_name, env)
-        planner_cfg = OmegaConf.merge(cfg.planner, overrides)
+        planner_cfg = OmegaConf.merge(cfg.planner, {"num_particles": 1, **overrides})
         return build(
             f"baselines.{name}", make_planner, planner_cfg, oracle_env, agent, generators[name]
         )

@@ -331,21 +331,26 @@ def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
 
 
 @pytest.mark.slow
-def test_default_run_beats_random_policy(tmp_path):
-    """`python recipes/ramco.py` (the `make demo` defaults) on Eidos-10 beats random actions.
+def test_default_run_beats_greedy_and_nears_the_oracle(tmp_path):
+    """`python recipes/ramco.py` (the `make demo` defaults) on Eidos-10 against the baselines.
 
-    Margin: an Eidos-10 reward lies in (-1, 1), so a 100-step return in (-100, 100). Under random
-    actions the return measured over 50 episodes of this world has mean 0.3, std 1.6 and maximum
-    3.3. Requiring every RAMCO episode to exceed the best measured random episode *and* the mean
-    RAMCO return to exceed the random mean by 20 (over 12 random-episode standard deviations)
-    cannot pass by luck of the episode draws, yet leaves room below the ~45 the defaults reach.
+    The planner knows Eidos' reward network, so a controller that learns nothing can already
+    plan greedily on it: ``greedy_h1`` (H = 1, no model in the return) scored 61.8 and the same
+    planner on the true dynamics (``oracle``, H = 5) 62.7 (3 episodes each, std <= 0.2). What
+    the learned model adds is the gap between the two, so the test asks for both: the mean of
+    the last iteration's episodes beats ``greedy_h1``'s mean (the model must help, not hurt: an
+    untrained model at H = 5 scores below greedy, see docs/recipes.md) and lies within 5 % of
+    the oracle's (the model's error costs at most 5 %). Random actions score about 0 and are
+    checked as before. The margins are those of issue 8; measured: RAMCO 62.8 at iteration 2.
     """
     proc = run(["hydra.run.dir=demo", "progress=false"], tmp_path, timeout=1500)
     res = results(tmp_path / "demo")
-    ramco, baseline = res["ramco_returns"], res["baseline_returns"]
-    assert len(ramco) == 6 and len(baseline) == 3
-    assert min(ramco) > max(baseline), proc.stdout
-    assert sum(ramco) / len(ramco) > sum(baseline) / len(baseline) + 20, proc.stdout
+    base = res["baselines"]
+    last = res["iterations"][-1]["return_mean"]
+    assert len(res["ramco_returns"]) == 6 and len(base["random"]["returns"]) == 3
+    assert min(res["ramco_returns"]) > max(base["random"]["returns"]), proc.stdout
+    assert last > base["greedy_h1"]["return_mean"], proc.stdout
+    assert last >= 0.95 * base["oracle"]["return_mean"], proc.stdout
 
 
 def test_resume_by_run_folder_uses_its_own_config(tmp_path):

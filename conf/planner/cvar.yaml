@@ -11,7 +11,7 @@ risk_measure: gaussian_cvar
 discount: 0.95
 num_samples: 1
 solution: null             # null: final mean for CMA-ES/CEM, best candidate for random shooting
-box_handling: squash       # unbounded search scored at the clip onto the box; project: clip samples
+box_handling: null         # null: squash (unbounded search scored at the clip onto the box), project for random_shooting
 shift_warm_start: true
 warm_start_advance_state: true
 warm_start_num_samples: 5

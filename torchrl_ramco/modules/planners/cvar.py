@@ -60,7 +60,8 @@ class CVaRPlanner(MPCPlannerBase):
     0.5); an unbounded spec uses ``a = u`` with unit spread (as TorchRL's ``CEMPlanner``). How the
     optimiser meets the box is ``box_handling``: by default (``"squash"``) it searches all of
     ``R^(H*A)`` and every candidate is scored and executed at its clip onto the box, so the mean
-    and step size may leave the box and a coordinate saturates exactly at a bound. The paper
+    and step size may leave the box and a coordinate saturates exactly at a bound (random
+    shooting samples uniformly in the box instead). The paper
     does not say how CMA-ES meets the action box; saturated plans are common (on Eidos 97 % of
     the coordinates of a long-optimised plan lie on a bound), and projecting the samples
     (``"project"``, the distribution kept inside) leaves the mean short of the bounds: on
@@ -101,10 +102,11 @@ class CVaRPlanner(MPCPlannerBase):
             uses the moment-matched step of Eq. 9 (the original planned with ``K = 1``).
         action_key: where the base class writes the action.
         reward_key: reward entry of the generic path's rollouts.
-        box_handling: ``"squash"`` (default): the optimiser is unbounded and each candidate is
-            scored at its clip onto the action box; ``"project"``: the optimiser clips its
-            samples onto the box and updates with the clipped ones (this project's behaviour
-            before issue 8; see above). Ignored for an unbounded spec.
+        box_handling: ``"squash"``: the optimiser is unbounded and each candidate is scored at
+            its clip onto the action box; ``"project"``: the optimiser clips its samples onto
+            the box and updates with the clipped ones (this project's behaviour before issue 8;
+            see above). ``None`` (default): ``"project"`` for ``"random_shooting"`` (uniform
+            samples in the box), else ``"squash"``. Ignored for an unbounded spec.
         solution: ``"mean"``: the optimiser's final mean, re-scored on the same particles for
             ``last_info`` (the original code and TorchRL's ``CEMPlanner``); robust to noisy
             scores, where the best evaluated candidate is biased by lucky draws (winner's
@@ -161,7 +163,7 @@ class CVaRPlanner(MPCPlannerBase):
         action_key: NestedKey = "action",
         reward_key: NestedKey = ("next", "reward"),
         solution: Literal["mean", "best"] | None = None,
-        box_handling: Literal["squash", "project"] = "squash",
+        box_handling: Literal["squash", "project"] | None = None,
         risk_kwargs: dict[str, Any] | None = None,
         warm_start_advance_state: bool = True,
         warm_start_num_samples: int = 5,
@@ -213,8 +215,12 @@ class CVaRPlanner(MPCPlannerBase):
             )
         if solution not in (None, "mean", "best"):
             raise ValueError(f"solution must be 'mean', 'best' or None, got {solution!r}")
-        if box_handling not in ("squash", "project"):
-            raise ValueError(f"box_handling must be 'squash' or 'project', got {box_handling!r}")
+        if box_handling not in (None, "squash", "project"):
+            raise ValueError(
+                f"box_handling must be 'squash', 'project' or None, got {box_handling!r}"
+            )
+        if box_handling is None:
+            box_handling = "project" if optimizer == "random_shooting" else "squash"
         if solution is None:
             solution = "best" if optimizer == "random_shooting" else "mean"
         super().__init__(env=env, action_key=action_key)
