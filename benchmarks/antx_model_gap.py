@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import time
 from pathlib import Path
@@ -267,7 +266,7 @@ def make_probe(test: TensorDict, num_states: int, num_actions: int, horizon: int
 
 
 def seq_return(traj_x: torch.Tensor, acts: torch.Tensor) -> torch.Tensor:
-    """Undiscounted return of a sequence from its x trajectory ``(..., T+1)``, acts ``(..., T, 8)``."""
+    """Undiscounted return from the x trajectory ``(..., T+1)`` and actions ``(..., T, 8)``."""
     fwd = (traj_x[..., -1] - traj_x[..., 0]) / DT
     return fwd + acts.shape[-2] - 0.5 * acts.pow(2).sum((-1, -2))
 
@@ -279,9 +278,9 @@ def action_response(model, probe: dict, seed: int) -> dict:
     out = {}
     g = torch.Generator().manual_seed(seed)
     # one step, first action of each sequence
-    true_dx = (traj[:, :, 1, X] - traj[:, :, 0, X])
+    true_dx = traj[:, :, 1, X] - traj[:, :, 0, X]
     for mode in ("mean", "fresh"):
-        pdx = (predict(model, obs, acts[:, :, 0].reshape(-1, 8), mode, g)[:, X] - obs[:, X])
+        pdx = predict(model, obs, acts[:, :, 0].reshape(-1, 8), mode, g)[:, X] - obs[:, X]
         pdx = pdx.reshape(s, n)
         out[f"1step_{mode}"] = {
             "true_spread_dx": float(true_dx.std(1).mean()),
@@ -293,7 +292,9 @@ def action_response(model, probe: dict, seed: int) -> dict:
             "overall_r2_dx": r2(pdx, true_dx),
         }
     true_dvx = traj[:, :, 1, VX] - traj[:, :, 0, VX]
-    pdvx = predict(model, obs, acts[:, :, 0].reshape(-1, 8))[:, VX].reshape(s, n) - states[:, None, VX]
+    pdvx = (
+        predict(model, obs, acts[:, :, 0].reshape(-1, 8))[:, VX].reshape(s, n) - states[:, None, VX]
+    )
     out["1step_mean"]["true_spread_dvx"] = float(true_dvx.std(1).mean())
     out["1step_mean"]["pred_spread_dvx"] = float(pdvx.std(1).mean())
     out["1step_mean"]["within_state_corr_dvx"] = float(corr(pdvx, true_dvx).mean())
@@ -367,7 +368,9 @@ def _action_learnability(a: torch.Tensor, y: torch.Tensor, quadratic: bool) -> f
     out = []
     for i in range(s):
         ftr, ytr, fte, yte = f[i, :cut], y[i, :cut], f[i, cut:], y[i, cut:]
-        w = torch.linalg.solve(ftr.T @ ftr + 1e-3 * torch.eye(f.shape[-1], dtype=f.dtype), ftr.T @ ytr)
+        w = torch.linalg.solve(
+            ftr.T @ ftr + 1e-3 * torch.eye(f.shape[-1], dtype=f.dtype), ftr.T @ ytr
+        )
         out.append(1 - (fte @ w - yte).pow(2).mean() / yte.var(correction=0))
     return float(torch.stack(out).mean())
 
@@ -483,8 +486,10 @@ def oracle_view(model, orc: dict, seed: int, m: int = 10) -> dict:
                 a = plan[:, k].to(model.dtype)[:, None].expand(s, o.shape[1], 8)
                 # one-step prediction from the TRUE state of the walking trajectory
                 t_obs = traj[:, k].to(model.dtype)[:, None].expand_as(o)
-                one.append(model(t_obs, a, mode=mode, masks=masks)[..., X].double()
-                           - t_obs[..., X].double())
+                one.append(
+                    model(t_obs, a, mode=mode, masks=masks)[..., X].double()
+                    - t_obs[..., X].double()
+                )
                 o = model(o, a, mode=mode, masks=masks)
         pdisp = o[..., X].double() - x0
         pred_ret = pdisp / DT + h - 0.5 * plan.pow(2).sum((-1, -2))[:, None]
@@ -613,8 +618,13 @@ def main() -> None:
     p.add_argument("--episode-alpha", type=float, nargs="+", default=[1.0])
     p.add_argument("--episode-m", type=int, default=10)
     p.add_argument("--episode-k", type=int, default=1)
-    p.add_argument("--episode-ctrl", type=float, nargs="+", default=[0.5],
-                   help="control-cost weight of the PLANNING reward (the env's is 0.5)")
+    p.add_argument(
+        "--episode-ctrl",
+        type=float,
+        nargs="+",
+        default=[0.5],
+        help="control-cost weight of the PLANNING reward (the env's is 0.5)",
+    )
     p.add_argument("--no-planner", action="store_true")
     p.add_argument("--oracle-states", type=int, default=10)
     p.add_argument("--oracle-episode-steps", type=int, default=0)
@@ -723,8 +733,16 @@ def main() -> None:
 
 def print_row(name: str, row: dict) -> None:
     print(f"\n== {name}: fit {row['fit']['fit_s']:.0f} s, {json.dumps(row['fit'])}")
-    for key in ("one_step", "multi_step", "response", "fast_path_check", "oracle_view", "walking_view", "planner",
-                "episodes"):
+    for key in (
+        "one_step",
+        "multi_step",
+        "response",
+        "fast_path_check",
+        "oracle_view",
+        "walking_view",
+        "planner",
+        "episodes",
+    ):
         if key in row:
             print(f"  {key}: {json.dumps(row[key])}")
 
@@ -739,16 +757,25 @@ def print_table(results: dict) -> None:
         ("R2 x5", lambda r: r["multi_step"]["r2_disp_x_5"]),
         ("R2 x10", lambda r: r["multi_step"]["r2_disp_x_10"]),
         ("corr a->dx", lambda r: r["response"]["1step_mean"]["within_state_corr_dx"]),
-        ("spread p/t", lambda r: r["response"]["1step_mean"]["pred_spread_dx"]
-         / r["response"]["1step_mean"]["true_spread_dx"]),
+        (
+            "spread p/t",
+            lambda r: (
+                r["response"]["1step_mean"]["pred_spread_dx"]
+                / r["response"]["1step_mean"]["true_spread_dx"]
+            ),
+        ),
         ("corr5 disp", lambda r: r["response"]["5step_mean"]["within_state_corr_disp"]),
         ("pick pred", lambda r: r["response"]["5step_mean"]["pred_return_of_pick"]),
         ("pick true", lambda r: r["response"]["5step_mean"]["true_return_of_pick"]),
         ("orc pred", lambda r: r["oracle_view"]["mean"]["pred_return"]),
         ("orc R2 dx", lambda r: r["oracle_view"]["mean"]["one_step_r2_dx"]),
         ("walk R2 dx", lambda r: r["walking_view"]["r2_dx"]),
-        ("walk plan p/t", lambda r: r["walking_view"]["plan_disp_pred_mean"]
-         / r["walking_view"]["plan_disp_true_mean"]),
+        (
+            "walk plan p/t",
+            lambda r: (
+                r["walking_view"]["plan_disp_pred_mean"] / r["walking_view"]["plan_disp_true_mean"]
+            ),
+        ),
         ("plan pred", lambda r: r.get("planner", {}).get("alpha1.0_M10_K1", {}).get("pred_return")),
         ("plan real", lambda r: r.get("planner", {}).get("alpha1.0_M10_K1", {}).get("real_return")),
         ("ep return", lambda r: next(iter(r.get("episodes", {}).values()), {}).get("return_mean")),
