@@ -550,25 +550,26 @@ def consistency_check(model, probe: dict, seed: int) -> dict:
     """The planner's fast path vs DropoutModelEnv.rollout, same masks and actions."""
     states = probe["states"][:4].to(torch.float32)
     acts = probe["actions"][:4, :8].to(torch.float32)  # (b, N, H, A)
+    b, nc = acts.shape[:2]
     ref = AntXEnv(num_threads=1)
     gen = torch.Generator().manual_seed(seed)
     menv = DropoutModelEnv.from_env(ref, model, generator=gen)
     m = 3
-    masks = model.sample_masks((4, m), generator=gen)
+    masks = model.sample_masks((b, m), generator=gen)
     w = torch.ones(acts.shape[2])
     with torch.no_grad():
         fast = _rollout.fast_returns(menv, states, acts, masks, w, m)
-        base = TensorDict({"observation": states}, batch_size=(4,))
-        base = base.unsqueeze(-1).unsqueeze(-1).expand(4, 8, m).to_tensordict()
+        base = TensorDict({"observation": states}, batch_size=(b,))
+        base = base.unsqueeze(-1).unsqueeze(-1).expand(b, nc, m).to_tensordict()
         for key, mk in zip(menv.mask_keys, masks):
-            base.set(key, mk.unsqueeze(1).expand(4, 8, *mk.shape[1:]))
+            base.set(key, mk.unsqueeze(1).expand(b, nc, *mk.shape[1:]))
         slow = _rollout.generic_returns(menv, base, acts, w, ("next", "reward"))
         # by hand: model forward + antx_reward
-        o = states[:, None, None].expand(4, 8, m, 29)
-        hand = torch.zeros(4, 8, m)
+        o = states[:, None, None].expand(b, nc, m, 29)
+        hand = torch.zeros(b, nc, m)
         hm = tuple(mk.unsqueeze(1) for mk in masks)
         for t in range(acts.shape[2]):
-            a = acts[:, :, None, t].expand(4, 8, m, 8)
+            a = acts[:, :, None, t].expand(b, nc, m, 8)
             o2 = model(o, a, mode="fixed", masks=hm).to(torch.float32)
             hand += antx_reward(o, a, o2).squeeze(-1)
             o = o2
