@@ -182,9 +182,10 @@ def run_antx(episodes: bool) -> dict:
         ("reference cmaes 200x30 squash", dict(n=200, g=30)),
     ]
     for name, kw in rows:
-        value, sec = objective(oracle, obs, kw.pop("n"), kw.pop("g"), **kw)
+        n, g = kw.pop("n"), kw.pop("g")
+        value, sec = objective(oracle, obs, n, g, **kw)
         table.append({"planner": name, "objective": float(value.mean())})
-        print(f"| {name} | {name.split()[1]} | {float(value.mean()):.3f} | {1e3 * sec:.0f} |")
+        print(f"| {name} | {n}x{g} | {float(value.mean()):.3f} | {1e3 * sec:.0f} |")
     out = {"objective": table}
     if episodes:
         print("\n## AntX, true dynamics: one 100-step MPC episode (seed 0)\n")

@@ -353,6 +353,46 @@ def test_default_run_beats_greedy_and_nears_the_oracle(tmp_path):
     assert last >= 0.95 * base["oracle"]["return_mean"], proc.stdout
 
 
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,  # only the bar itself may fail: a crash of the run is an error
+    reason="issue 8, not reached: the MC-dropout model does not learn which actions move the "
+    "ant (docs/recipes.md, 'AntX: why RAMCO does not walk'); remove this mark when it passes",
+)
+def test_antx_walks_after_the_paper_warmup(tmp_path):
+    """RAMCO on AntX with the paper's 2e4 random warm-up walks, over 3 seeds (issue 8's bar).
+
+    Margin: a zero-action policy scores 99.9 per 100-step episode (alive bonus, no control
+    cost) and stays within 0.1 m; the planner on the true dynamics scores 771 and 148 m. Every
+    seed's last-iteration mean must reach 150 per episode and 6 m forward, which standing
+    still cannot reach and a walking gait must. Budget: the issue asks for at most 10
+    iterations; 4 (of C = 2 episodes) is the most that fits a 15-minute slow test here (3 seeds,
+    2 at a time, ~1 min per iteration and job). The full 10-iteration runs are reported in
+    docs/recipes.md (all three seeds stay at 97-106, 1-3 m).
+    """
+    sweep = tmp_path / "sweep"
+    args = [
+        "-m",
+        "env=antx",
+        "seed=0,1,2",
+        "trainer.warmup_frames=20000",
+        "trainer.num_iterations=4",
+        "trainer.baseline_episodes=1",
+        "progress=false",
+        f"hydra.sweep.dir={sweep}",
+    ]
+    proc = run(args, tmp_path, timeout=1500, check=False)
+    folders = [p.parent for p in sweep.glob("*/results.json")]
+    if proc.returncode != 0 or len(folders) != 3:  # not the bar: must not count as the xfail
+        raise RuntimeError(f"sweep failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    for folder in folders:
+        res = results(folder)
+        last = res["iterations"][-1]
+        assert last["return_mean"] >= 150, (folder.name, last)
+        assert last["forward_m"] >= 6, (folder.name, last)
+
+
 def test_resume_by_run_folder_uses_its_own_config(tmp_path):
     run(["experiment=smoke", "logger=none", "planner.alpha=0.5", "hydra.run.dir=first"], tmp_path)
     first = results(tmp_path / "first")
