@@ -364,12 +364,11 @@ def test_antx_walks_after_the_paper_warmup(tmp_path):
     """RAMCO on AntX with the paper's 2e4 random warm-up walks, over 3 seeds (issue 8's bar).
 
     Margin: a zero-action policy scores 99.9 per 100-step episode (alive bonus, no control
-    cost) and stays within 0.1 m; the planner on the true dynamics scores 771 and 148 m. Every
+    cost) and stays within 0.2 m; the planner on the true dynamics scores 771 and 148 m. Every
     seed's last-iteration mean must reach 150 per episode and 6 m forward, which standing
-    still cannot reach and a walking gait must. Budget: the issue asks for at most 10
-    iterations; 4 (of C = 2 episodes) is the most that fits a 15-minute slow test here (3 seeds,
-    2 at a time, ~1 min per iteration and job). The full 10-iteration runs are reported in
-    docs/recipes.md (all three seeds stay at 97-106, 1-3 m).
+    still cannot reach and a walking gait must. Budget: the issue's 10 iterations of C = 2
+    episodes (3 seeds, 2 at a time: ~6 min per seed here, ~12 min in all). Measured
+    (docs/recipes.md): last iterations 102.3, 102.2, 97.5 per episode, 1.2, 1.0, 0.0 m.
     """
     sweep = tmp_path / "sweep"
     args = [
@@ -377,7 +376,7 @@ def test_antx_walks_after_the_paper_warmup(tmp_path):
         "env=antx",
         "seed=0,1,2",
         "trainer.warmup_frames=20000",
-        "trainer.num_iterations=4",
+        "trainer.num_iterations=10",
         "trainer.baseline_episodes=1",
         "progress=false",
         f"hydra.sweep.dir={sweep}",
