@@ -16,7 +16,8 @@ the budget (N x G: the paper's 500 x 5, the demo's 200 x 5, 100 x 10, 50 x 20), 
 handling (``project``: samples clipped onto the box; ``squash``: unbounded search scored at the
 clip), the returned solution (final ``mean`` or ``best`` candidate) and the warm-start shift.
 ``--antx`` adds the objective on AntX through ``AntXOracleEnv`` at fewer rows (MuJoCo steps
-cost ~1 ms each here), ``--antx-episodes`` one 100-step AntX episode per box handling.
+cost ~1 ms each here) and from 8 states, so differences below ~1 are noise there;
+``--antx-episodes`` one 100-step AntX episode per box handling.
 
 Usage::
 
@@ -179,7 +180,9 @@ def run_antx(episodes: bool) -> dict:
         ("cmaes 200x5 project", dict(n=200, g=5, box_handling="project")),
         ("cmaes 200x5 squash", dict(n=200, g=5)),
         ("cmaes 50x20 squash", dict(n=50, g=20)),
-        ("reference cmaes 200x30 squash", dict(n=200, g=30)),
+        ("long cmaes 200x30 project", dict(n=200, g=30, box_handling="project")),
+        ("long cmaes 200x30 squash", dict(n=200, g=30)),
+        ("long cmaes 200x30 squash best", dict(n=200, g=30, solution="best")),
     ]
     for name, kw in rows:
         n, g = kw.pop("n"), kw.pop("g")

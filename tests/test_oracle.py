@@ -83,17 +83,21 @@ def test_rollout_never_resets(kind):
     torch.testing.assert_close(roll["observation"][:, 0], start["observation"], rtol=0, atol=0)
 
 
-def test_eidos_step_matches_real_env():
-    real = make_real("eidos", batch_size=(4,))
+def assert_steps_match(real, num_steps, **tolerance):
+    """From the real env's states, ``num_steps`` oracle steps equal the real env's steps."""
     oracle = make_oracle(real)
     td = real_start(real)
-    for t in range(3):
+    for t in range(num_steps):
         action = random_action(oracle, (4,), seed=t)
         nxt = real.step(td.clone().set("action", action))["next"]
         imagined = oracle.step(oracle.reset(td).set("action", action))["next"]
-        torch.testing.assert_close(imagined["observation"], nxt["observation"])
-        torch.testing.assert_close(imagined["reward"], nxt["reward"])
+        torch.testing.assert_close(imagined["observation"], nxt["observation"], **tolerance)
+        torch.testing.assert_close(imagined["reward"], nxt["reward"], **tolerance)
         td = nxt.exclude("reward")
+
+
+def test_eidos_step_matches_real_env():
+    assert_steps_match(make_real("eidos", batch_size=(4,)), 3)
 
 
 def test_antx_step_from_reset_matches_real_env():
@@ -116,16 +120,9 @@ def test_antx_step_from_reset_matches_real_env():
 
 def test_antx_step_mid_episode_matches_real_env():
     # qacc_warmstart is not in the observation: later steps agree to the solver's tolerance
-    real = make_real("antx", batch_size=(4,), dtype=torch.float64)
-    oracle = make_oracle(real)
-    td = real_start(real)
-    for t in range(5):
-        action = random_action(oracle, (4,), seed=t)
-        nxt = real.step(td.clone().set("action", action))["next"]
-        imagined = oracle.step(oracle.reset(td).set("action", action))["next"]
-        torch.testing.assert_close(imagined["observation"], nxt["observation"], rtol=0, atol=1e-9)
-        torch.testing.assert_close(imagined["reward"], nxt["reward"], rtol=0, atol=1e-8)
-        td = nxt.exclude("reward")
+    assert_steps_match(
+        make_real("antx", batch_size=(4,), dtype=torch.float64), 5, rtol=0, atol=1e-9
+    )
 
 
 def test_antx_batch_prefix_matches_fresh_batch():

@@ -66,6 +66,16 @@ def antx_reward(
     return forward + 1.0 - 0.5 * action.pow(2).sum(-1, keepdim=True)
 
 
+def _check_num_threads(num_threads: int | None) -> None:
+    """``num_threads`` of a MuJoCo batch: ``None`` or an integer >= 1."""
+    if num_threads is not None and (
+        isinstance(num_threads, bool)
+        or not isinstance(num_threads, int | np.integer)
+        or num_threads < 1
+    ):
+        raise ValueError(f"num_threads must be an integer >= 1 or None, got {num_threads!r}")
+
+
 class AntXEnv(EnvBase):
     """AntX, the real-world-inspired ant of RAMCO (Yu & Rosendo 2021, sec. 5.1, Table 1).
 
@@ -136,12 +146,7 @@ class AntXEnv(EnvBase):
             raise ValueError(f"batch_size must be a sequence of ints, got {batch_size!r}") from err
         if any(b < 1 for b in batch_size):
             raise ValueError(f"batch_size must hold positive sizes, got {tuple(batch_size)}")
-        if num_threads is not None and (
-            isinstance(num_threads, bool)
-            or not isinstance(num_threads, int | np.integer)
-            or num_threads < 1
-        ):
-            raise ValueError(f"num_threads must be an integer >= 1 or None, got {num_threads!r}")
+        _check_num_threads(num_threads)
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
         if not (math.isfinite(reset_noise_scale) and reset_noise_scale >= 0):

@@ -24,7 +24,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.model_based import ModelBasedEnvBase
 
 from torchrl_ramco.envs._antx_model import NUM_SUBSTEPS, antx_model
-from torchrl_ramco.envs.antx import AntXEnv, antx_reward
+from torchrl_ramco.envs.antx import AntXEnv, _check_num_threads, antx_reward
 from torchrl_ramco.envs.eidos import EidosEnv
 
 _DONE_KEYS = ("done", "terminated", "truncated")
@@ -209,12 +209,7 @@ class AntXOracleEnv(_OracleEnvBase):
     def __init__(self, env: AntXEnv, num_threads: int | None = None) -> None:
         if not isinstance(env, AntXEnv):
             raise ValueError(f"env must be an AntXEnv, got {type(env).__name__}")
-        if num_threads is not None and (
-            isinstance(num_threads, bool)
-            or not isinstance(num_threads, int | np.integer)
-            or num_threads < 1
-        ):
-            raise ValueError(f"num_threads must be an integer >= 1 or None, got {num_threads!r}")
+        _check_num_threads(num_threads)
         # ModelBasedEnvBase holds an nn.Module world model; the physics lives in the batch.
         super().__init__(env, nn.Identity())
         self.num_threads = num_threads
