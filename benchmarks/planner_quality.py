@@ -15,8 +15,10 @@ Rows vary the optimiser (``cmaes``, ``sep_cmaes``, ``cem``, ``random_shooting``)
 the budget (N x G: the paper's 500 x 5, the demo's 200 x 5, 100 x 10, 50 x 20), the box
 handling (``project``: samples clipped onto the box; ``squash``: unbounded search scored at the
 clip), the returned solution (final ``mean`` or ``best`` candidate) and the warm-start shift.
-``--antx`` adds the objective on AntX through ``AntXOracleEnv`` at fewer rows (MuJoCo steps
-cost ~1 ms each here) and from 8 states, so differences below ~1 are noise there;
+An ablation plays the demo's planner on an untrained world model (what Eidos' known reward
+is worth without any model). ``--antx`` adds the objective on AntX through ``AntXOracleEnv``
+at fewer rows (MuJoCo steps cost ~1 ms each here) and from 8 states, so differences below ~1
+are noise there;
 ``--antx-episodes`` one 100-step AntX episode per box handling.
 
 Usage::
@@ -163,7 +165,49 @@ def run_eidos(quick: bool) -> dict:
         cells = [f"{r['return']:.1f}" for r in res] + ([""] if len(res) == 1 else [])
         print(f"| {name} | {' | '.join(cells)} | {mean:.1f} | {sec:.3f} |")
         episodes.append({"planner": name, "returns": [r["return"] for r in res], "mean": mean})
-    return {"reference_objective": ref_mean, "objective": table, "episodes": episodes}
+    untrained = untrained_model_episodes() if not quick else []
+    return {
+        "reference_objective": ref_mean,
+        "objective": table,
+        "episodes": episodes,
+        "untrained_model_episodes": untrained,
+    }
+
+
+def untrained_model_episodes() -> list[float]:
+    """Ablation: the demo's planner (H=5, 200x5, M=10, alpha=0.05) on an *untrained* model.
+
+    Eidos' planner knows the true reward, so part of any RAMCO return needs no model at all;
+    this is that part at H = 5 (read it against greedy H = 1 and the fitted model's return).
+    """
+    from torchrl_ramco.envs.model_based import DropoutModelEnv
+    from torchrl_ramco.modules.world_model import DropoutWorldModel
+
+    returns = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)  # the untrained weights
+        model_env = DropoutModelEnv.from_env(
+            EidosEnv(),
+            DropoutWorldModel(10, 10, hidden_sizes=(200, 200)),
+            generator=torch.Generator().manual_seed(seed),
+        )
+        kw = dict(num_particles=10, alpha=0.05)
+        planner_kw = dict(planning_horizon=HORIZON, optim_steps=5, num_candidates=200)
+        planner = CVaRPlanner(
+            model_env, discount=DISCOUNT, generator=torch.Generator().manual_seed(seed),
+            **planner_kw, **kw,
+        )  # fmt: skip
+        env = EidosEnv()
+        env.set_seed(seed)
+        td, total = env.reset(), 0.0
+        for _ in range(100):
+            td = env.step(td.set("action", planner(td.clone())["action"]))
+            total += float(td["next", "reward"])
+            td = td["next"]
+        returns.append(total)
+    print(f"\nuntrained model, H={HORIZON}, 200x5, M=10, alpha=0.05 (seeds 0, 1): "
+          f"{returns[0]:.1f}, {returns[1]:.1f}")  # fmt: skip
+    return returns
 
 
 def run_antx(episodes: bool) -> dict:
