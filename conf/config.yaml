@@ -34,9 +34,8 @@ trainer:
 # results.json, episodes.csv, learning curve): random, zero (action), greedy_h1 (the planner
 # below with horizon 1 on the true dynamics), oracle (the planner below on the true dynamics).
 # null: the env's defaults, all four on Eidos (fully observed), random and zero on AntX, whose
-# MuJoCo oracle would cost ~35 s per real step at the default planner (estimated from its
-# 0.6-0.8 ms per simulated step; greedy_h1 ~7 s): opt in with
-# baselines=[random,zero,greedy_h1,oracle].
+# MuJoCo oracle costs 3.5-6 s per real step at the default planner (one particle; 0.6-0.8 ms
+# per simulated step): opt in with baselines=[random,zero,greedy_h1,oracle].
 baselines: null
 
 hydra:

@@ -30,6 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 _HERE = str(Path(__file__).resolve().parent)
 sys.path.insert(0, _HERE)
 os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_HERE, os.environ.get("PYTHONPATH")) if p)
+import outputs  # noqa: E402
 import utils  # noqa: E402
 
 
@@ -85,8 +86,8 @@ def main(cfg: DictConfig) -> float:
         print(f"resuming {run_dir} after iteration {trainer.iteration}", file=sys.stderr)
     trainer.train()
 
-    results = utils.write_outputs(trainer, cfg, run_dir)
-    print(utils.format_summary(results))
+    results = outputs.write_outputs(trainer, cfg, run_dir)
+    print(outputs.format_summary(results))
     print(f"run folder: {run_dir}")
     if logger is not None:
         logger.close()
