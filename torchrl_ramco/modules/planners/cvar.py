@@ -61,12 +61,14 @@ class CVaRPlanner(MPCPlannerBase):
     optimiser meets the box is ``box_handling``: by default (``"squash"``) it searches all of
     ``R^(H*A)`` and every candidate is scored and executed at its clip onto the box, so the mean
     and step size may leave the box and a coordinate saturates exactly at a bound (random
-    shooting samples uniformly in the box instead). The paper
-    does not say how CMA-ES meets the action box; saturated plans are common (on Eidos 97 % of
-    the coordinates of a long-optimised plan lie on a bound), and projecting the samples
-    (``"project"``, the distribution kept inside) leaves the mean short of the bounds: on
-    Eidos-10 with the true dynamics (H=5, N=200, G=5) ``"project"`` scores 44.7 per episode,
-    below greedy H=1 (56.1), and ``"squash"`` 62.8 (``benchmarks/planner_quality.py``).
+    shooting samples uniformly in the box instead). The paper does not say how CMA-ES meets the
+    action box; saturated plans are common (on Eidos 97 % of the coordinates of a long-optimised
+    plan lie on a bound), and projecting the samples (``"project"``, the distribution kept
+    inside) leaves the mean short of the bounds: on Eidos-10 with the true dynamics (H=5, N=200,
+    G=5) ``"project"`` scores 44.7 per episode, below greedy H=1 with the same projection
+    (56.2), and ``"squash"`` 62.8 (``benchmarks/planner_quality.py``). For long optimisation
+    (G >> 5) of an interior optimum, ``"squash"``'s mean can drift out of the box along flat
+    directions (AntX, G=30); prefer ``"project"`` or ``solution="best"`` there (docs/planner.md).
 
     Two rollout paths (see :mod:`~torchrl_ramco.modules.planners._rollout`): on a
     :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv` a pure-tensor fast path (one
