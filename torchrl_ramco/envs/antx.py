@@ -76,6 +76,12 @@ def _check_num_threads(num_threads: int | None) -> None:
         raise ValueError(f"num_threads must be an integer >= 1 or None, got {num_threads!r}")
 
 
+def _default_num_threads(num_sims: int) -> int:
+    """Threads of a MuJoCo batch of ``num_sims`` simulations: one per sim, at most the CPUs."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    return min(num_sims, cpus or os.cpu_count() or 1)
+
+
 class AntXEnv(EnvBase):
     """AntX, the real-world-inspired ant of RAMCO (Yu & Rosendo 2021, sec. 5.1, Table 1).
 
@@ -166,8 +172,7 @@ class AntXEnv(EnvBase):
         self.mujoco_version = mujoco.__version__
         self.num_envs = math.prod(batch_size)
         if num_threads is None:
-            cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-            num_threads = min(self.num_envs, cpus or os.cpu_count() or 1)
+            num_threads = _default_num_threads(self.num_envs)
         self.num_threads = int(num_threads)
 
         self._model = antx_model()

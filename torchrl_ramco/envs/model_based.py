@@ -19,7 +19,52 @@ _MODES = ("fixed", "fresh", "mean")
 _DONE_KEYS = ("done", "terminated", "truncated")
 
 
-class DropoutModelEnv(ModelBasedEnvBase):
+class _ImaginedEnvBase(ModelBasedEnvBase):
+    """A model env whose rollouts start from a real observation and never end.
+
+    Shared by :class:`DropoutModelEnv` and the oracle envs (:mod:`~torchrl_ramco.envs.oracle`):
+    :meth:`reset` needs an ``"observation"`` in its input, ``done``/``terminated``/``truncated``
+    are always ``False`` and :meth:`any_done`/:meth:`maybe_reset` are no-ops (as TorchRL's
+    ``DreamerEnv``), so a planner's ``env.rollout`` never resets mid-horizon.
+    """
+
+    def _set_done_spec(self) -> None:
+        batch, device = self.batch_size, self.device
+        flag = Categorical(2, (*batch, 1), dtype=torch.bool, device=device)
+        self.full_done_spec = Composite(
+            {k: flag.clone() for k in _DONE_KEYS}, shape=batch, device=device
+        )
+
+    def any_done(self, tensordict: TensorDictBase) -> bool:
+        """Always ``False``: imagined rollouts never terminate (no reset mid-horizon)."""
+        return False
+
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """No-op: imagined rollouts need no partial resets."""
+        return tensordict
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        if tensordict is None or "observation" not in tensordict.keys():
+            raise ValueError(
+                f"{type(self).__name__}.reset needs a tensordict with an 'observation' entry: "
+                "imagined rollouts start from a real state"
+            )
+        batch_shape = tensordict.batch_size
+        obs = tensordict.get("observation")
+        out = TensorDict(
+            {"observation": obs.to(self.observation_spec["observation"].dtype)},
+            batch_size=batch_shape,
+            device=self.device,
+        )
+        return out.update(self._done_td(batch_shape))
+
+    def _done_td(self, batch_shape: torch.Size) -> TensorDictBase:
+        shape = (*batch_shape, 1)
+        flags = {k: torch.zeros(shape, dtype=torch.bool, device=self.device) for k in _DONE_KEYS}
+        return TensorDict(flags, batch_size=batch_shape)
+
+
+class DropoutModelEnv(_ImaginedEnvBase):
     """A batch-unlocked TorchRL env that steps a :class:`DropoutWorldModel` (Eq. 1, 9).
 
     Each row of the input tensordict is one imagined particle. Rewards come from a known
@@ -142,11 +187,7 @@ class DropoutModelEnv(ModelBasedEnvBase):
         self.observation_spec = Composite(observation=obs_spec, shape=batch, device=device)
         self.action_spec = action_spec.clone().to(device).expand(*batch, act_dim)
         self.reward_spec = Unbounded((*batch, 1), dtype=obs_spec.dtype, device=device)
-        self.full_done_spec = Composite(
-            {k: Categorical(2, (*batch, 1), dtype=torch.bool, device=device) for k in _DONE_KEYS},
-            shape=batch,
-            device=device,
-        )
+        self._set_done_spec()
         self._frozen: tuple[Tensor, ...] | None = None
         self.mask_keys: tuple[tuple[str, str], ...] = ()
         """Tensordict keys of the per-row dropout masks (``mode="fixed"`` only)."""
@@ -244,16 +285,6 @@ class DropoutModelEnv(ModelBasedEnvBase):
         """Whether :meth:`freeze_masks` is in effect."""
         return self._frozen is not None
 
-    # imagination never ends -------------------------------------------------------------
-
-    def any_done(self, tensordict: TensorDictBase) -> bool:
-        """Always ``False``: imagined rollouts never terminate (no reset mid-horizon)."""
-        return False
-
-    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """No-op: imagined rollouts need no partial resets."""
-        return tensordict
-
     # reset / step -------------------------------------------------------------------------
 
     def _mask_batch(self, batch_shape: torch.Size) -> tuple[int, ...]:
@@ -261,19 +292,7 @@ class DropoutModelEnv(ModelBasedEnvBase):
         return (*batch_shape, *k)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        if tensordict is None or "observation" not in tensordict.keys():
-            raise ValueError(
-                "DropoutModelEnv.reset needs a tensordict with an 'observation' entry: "
-                "imagined rollouts start from a real state"
-            )
-        batch_shape = tensordict.batch_size
-        obs = tensordict.get("observation")
-        out = TensorDict(
-            {"observation": obs.to(self.observation_spec["observation"].dtype)},
-            batch_size=batch_shape,
-            device=self.device,
-        )
-        out.update(self._done_td(batch_shape))
+        out = super()._reset(tensordict)
         if self.mask_keys:
             out.update(self._masks_td(tensordict))
         return out
@@ -361,11 +380,6 @@ class DropoutModelEnv(ModelBasedEnvBase):
             device=self.device,
         )
         return out.update(self._done_td(batch_shape))
-
-    def _done_td(self, batch_shape: torch.Size) -> TensorDictBase:
-        shape = (*batch_shape, 1)
-        flags = {k: torch.zeros(shape, dtype=torch.bool, device=self.device) for k in _DONE_KEYS}
-        return TensorDict(flags, batch_size=batch_shape)
 
     def _set_seed(self, seed: int | None) -> None:
         """Seeds :attr:`generator` (creating one if needed); the global RNG is left alone."""

@@ -11,7 +11,6 @@ never emit ``done`` and never reset mid-horizon (``any_done``/``maybe_reset`` ar
 from __future__ import annotations
 
 import math
-import os
 
 import mujoco
 import numpy as np
@@ -19,19 +18,22 @@ import torch
 from mujoco.batch import Batch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
-from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase
-from torchrl.envs.model_based import ModelBasedEnvBase
 
 from torchrl_ramco.envs._antx_model import NUM_SUBSTEPS, antx_model
-from torchrl_ramco.envs.antx import AntXEnv, _check_num_threads, antx_reward
+from torchrl_ramco.envs.antx import (
+    AntXEnv,
+    _check_num_threads,
+    _default_num_threads,
+    antx_reward,
+)
 from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.envs.model_based import _ImaginedEnvBase
 
-_DONE_KEYS = ("done", "terminated", "truncated")
 
-
-class _OracleEnvBase(ModelBasedEnvBase):
-    """Specs from a real env, reset from a given observation, no ``done`` (shared by oracles).
+class _OracleEnvBase(_ImaginedEnvBase):
+    """Specs from a real env; reset from a given observation, never done (shared by oracles).
 
     Subclasses implement :meth:`_next` ``(observation, action) -> (next_observation, reward)``.
     """
@@ -46,48 +48,18 @@ class _OracleEnvBase(ModelBasedEnvBase):
         self.observation_spec = Composite(observation=obs_spec.clone(), shape=())
         self.action_spec = act_spec.clone()
         self.reward_spec = Unbounded((1,), dtype=obs_spec.dtype, device=self.device)
-        flag = Categorical(2, (1,), dtype=torch.bool, device=self.device)
-        self.full_done_spec = Composite({k: flag.clone() for k in _DONE_KEYS}, shape=())
-
-    def any_done(self, tensordict: TensorDictBase) -> bool:
-        """Always ``False``: imagined rollouts never terminate."""
-        return False
-
-    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """No-op: imagined rollouts need no partial resets."""
-        return tensordict
-
-    def _flags(self, batch_shape: torch.Size) -> dict[str, torch.Tensor]:
-        zeros = torch.zeros((*batch_shape, 1), dtype=torch.bool, device=self.device)
-        return {k: zeros.clone() for k in _DONE_KEYS}
-
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        if tensordict is None or "observation" not in tensordict.keys():
-            raise ValueError(
-                f"{type(self).__name__}.reset needs a tensordict with an 'observation' entry: "
-                "imagined rollouts start from a real state"
-            )
-        obs = tensordict.get("observation")
-        out = {"observation": obs.to(self.observation_spec["observation"].dtype)}
-        return TensorDict(
-            {**out, **self._flags(tensordict.batch_size)},
-            batch_size=tensordict.batch_size,
-            device=self.device,
-        )
+        self._set_done_spec()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get("observation")
         next_obs, reward = self._next(obs, tensordict.get(self.action_key))
         dtype = self.observation_spec["observation"].dtype
-        return TensorDict(
-            {
-                "observation": next_obs.to(dtype),
-                "reward": reward.to(self.reward_spec.dtype),
-                **self._flags(tensordict.batch_size),
-            },
+        out = TensorDict(
+            {"observation": next_obs.to(dtype), "reward": reward.to(self.reward_spec.dtype)},
             batch_size=tensordict.batch_size,
             device=self.device,
         )
+        return out.update(self._done_td(tensordict.batch_size))
 
     def _next(
         self, observation: torch.Tensor, action: torch.Tensor
@@ -221,10 +193,7 @@ class AntXOracleEnv(_OracleEnvBase):
     def _sims(self, n: int) -> Batch:
         """The cached batch, rebuilt with ``n`` simulations when ``n`` exceeds its size."""
         if self._batch is None or self._batch.nsim < n:
-            threads = self.num_threads
-            if threads is None:
-                cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-                threads = min(n, cpus or os.cpu_count() or 1)
+            threads = self.num_threads or _default_num_threads(n)
             self._batch = Batch(self._model, n, nthread=threads)
         return self._batch
 
