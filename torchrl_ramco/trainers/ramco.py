@@ -425,15 +425,12 @@ class RAMCOTrainer:
             return sum(values) / len(values) if values else math.nan
 
         warmup = [e["return"] for e in self.episodes if e["phase"] == "warmup"]
+        by_name: dict[str, list[dict[str, Any]]] = {}
+        for e in self.episodes:
+            if e["phase"] == "baseline":
+                by_name.setdefault(e.get("algorithm", "random"), []).append(e)
         baselines = {}
-        for name in dict.fromkeys(
-            e.get("algorithm", "random") for e in self.episodes if e["phase"] == "baseline"
-        ):
-            rows = [
-                e
-                for e in self.episodes
-                if e["phase"] == "baseline" and e.get("algorithm", "random") == name
-            ]
+        for name, rows in by_name.items():
             returns = [e["return"] for e in rows]
             baselines[name] = {
                 "return_mean": mean(returns),
