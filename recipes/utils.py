@@ -302,20 +302,20 @@ def make_baselines(
     from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy
 
     env_name = cfg.env.name
-    names = cfg.get("baselines")
-    if names is None:
-        names = list(DEFAULT_BASELINES[env_name])
-        if any(n in ("greedy_h1", "oracle") for n in names):
-            try:  # a partially observed Eidos has no oracle: the defaults then go without
-                make_oracle_env(env_name, env)
-            except ValueError:
-                names = [n for n in names if n not in ("greedy_h1", "oracle")]
+    default = cfg.get("baselines") is None
+    names = list(DEFAULT_BASELINES[env_name] if default else cfg.baselines)
+    on_oracle = ("greedy_h1", "oracle")
     oracle_env = None
+    if any(n in on_oracle for n in names):
+        if not default:
+            oracle_env = build("baselines", make_oracle_env, env_name, env)
+        else:
+            try:  # a partially observed Eidos has no oracle: the defaults then go without
+                oracle_env = make_oracle_env(env_name, env)
+            except ValueError:
+                names = [n for n in names if n not in on_oracle]
 
     def planner_on_oracle(name: str, overrides: dict[str, Any]) -> Any:
-        nonlocal oracle_env
-        if oracle_env is None:
-            oracle_env = build("baselines", make_oracle_env, env_name, env)
         planner_cfg = OmegaConf.merge(cfg.planner, {"num_particles": 1, **overrides})
         return build(
             f"baselines.{name}", make_planner, planner_cfg, oracle_env, agent, generators[name]
