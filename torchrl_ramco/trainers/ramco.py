@@ -51,6 +51,13 @@ from torchrl_ramco.trainers.checkpoint import (
     restore_rng_state,
     save_checkpoint,
 )
+from torchrl_ramco.trainers.episodes import (
+    baseline_summary,
+    episode_row,
+    mean,
+    rollout_forward,
+    segment_forward,
+)
 from torchrl_ramco.trainers.rollout import controlled_rollouts
 
 __all__ = ["RAMCOTrainer", "TRANSITION_KEYS"]
@@ -253,60 +260,16 @@ class RAMCOTrainer:
                 description=f"baseline {name}",
             )
             ms = sum(policy.planning_ms) / len(policy.planning_ms)
-            forward = self._forward(rollouts)
+            forward = rollout_forward(self.forward_displacement, rollouts)
             for k, ret in enumerate(_returns(rollouts)):
-                self._record(name, "baseline", -1, k, 0, ret, forward[k], ms_per_step=ms)
+                self.episodes.append(
+                    episode_row(name, "baseline", -1, k, 0, ret, forward[k], ms_per_step=ms)
+                )
                 self._log({f"baseline/{name}/episode_return": ret}, step=0)
 
-    def _record(
-        self,
-        algorithm: str,
-        phase: str,
-        iteration: int,
-        episode: int,
-        steps: int,
-        ret: float,
-        forward_m: float,
-        **extra: float,
-    ) -> None:
-        self.episodes.append(
-            {
-                "algorithm": algorithm,
-                "phase": phase,
-                "iteration": iteration,
-                "episode": episode,
-                "steps": steps,
-                "return": ret,
-                "forward_m": forward_m,
-                **extra,
-            }
-        )
-
-    def _forward(self, rollouts: TensorDictBase) -> list[float]:
-        """Forward displacement of each ``(num_episodes, T)`` episode (NaN without a function)."""
-        if self.forward_displacement is None:
-            return [math.nan] * rollouts.shape[0]
-        return [float(d) for d in self.forward_displacement(rollouts)]
-
     def _segment_forward(self, data: TensorDictBase, ends: list[int]) -> list[float]:
-        """Forward displacement of the episodes of an agent's flat data ending at ``ends``.
-
-        Only an unbatched env's data are in time order (a batch's are ordered by env, then
-        time) and only done-flag ends delimit episodes: otherwise NaN.
-        """
-        flat = data.reshape(-1)
-        done = int(flat.get(("next", "done")).sum())
-        if (
-            self.forward_displacement is None
-            or math.prod(self.env.batch_size) > 1
-            or done != len(ends)
-        ):
-            return [math.nan] * len(ends)
-        starts = [0, *ends[:-1]]
-        return [
-            float(self.forward_displacement(flat[a:b].unsqueeze(0))[0])
-            for a, b in zip(starts, ends)
-        ]
+        batched = math.prod(self.env.batch_size) > 1
+        return segment_forward(self.forward_displacement, data, ends, batched)
 
     def _warmup(self) -> None:
         data = self.agent.collect(self.warmup_frames, progress=self.progress)
@@ -316,7 +279,7 @@ class RAMCOTrainer:
         ends = _episode_ends(data, len(returns), self.real_steps)
         forward = self._segment_forward(data, ends)
         for k, (ret, end) in enumerate(zip(returns, ends)):
-            self._record("ramco", "warmup", -1, k, end, ret, forward[k])
+            self.episodes.append(episode_row("ramco", "warmup", -1, k, end, ret, forward[k]))
             self._log({"warmup/episode_return": ret}, step=end)
         self._log(_prefixed("warmup/", getattr(self.agent, "last_losses", {}) or {}))
         self._log({"steps/real": self.real_steps, "time/wall_seconds": self._elapsed()})
@@ -347,11 +310,11 @@ class RAMCOTrainer:
         self.num_fallbacks += fallbacks
 
         returns = _returns(rollouts)
-        forward = self._forward(rollouts)
+        forward = rollout_forward(self.forward_displacement, rollouts)
         batch = max(1, math.prod(self.env.batch_size))
         for k, ret in enumerate(returns):
             end = self.real_steps + (k // batch + 1) * batch * rollouts.shape[-1]
-            self._record("ramco", "ramco", iteration, k, end, ret, forward[k])
+            self.episodes.append(episode_row("ramco", "ramco", iteration, k, end, ret, forward[k]))
             self._log({"rollout/episode_return": ret}, step=end)
 
         self.validation = multi_step_validation(
@@ -403,7 +366,8 @@ class RAMCOTrainer:
         ends = _episode_ends(extra, len(returns), self.real_steps - start)
         forward = self._segment_forward(extra, ends)
         for k, (ret, end) in enumerate(zip(returns, ends)):
-            self._record("ramco", "update", self.iteration, k, start + end, ret, forward[k])
+            row = episode_row("ramco", "update", self.iteration, k, start + end, ret, forward[k])
+            self.episodes.append(row)
             self._log({"policy/episode_return": ret}, step=start + end)
 
     # ------------------------------------------------------------------------------ results
@@ -420,25 +384,8 @@ class RAMCOTrainer:
             ``iterations`` one row per iteration (return mean / std, forward displacement,
             planner ms per step, ...).
         """
-
-        def mean(values: list[float]) -> float:
-            return sum(values) / len(values) if values else math.nan
-
         warmup = [e["return"] for e in self.episodes if e["phase"] == "warmup"]
-        by_name: dict[str, list[dict[str, Any]]] = {}
-        for e in self.episodes:
-            if e["phase"] == "baseline":
-                by_name.setdefault(e.get("algorithm", "random"), []).append(e)
-        baselines = {}
-        for name, rows in by_name.items():
-            returns = [e["return"] for e in rows]
-            baselines[name] = {
-                "return_mean": mean(returns),
-                "return_std": float(torch.tensor(returns).std(unbiased=False)),
-                "returns": returns,
-                "forward_m": mean([e.get("forward_m", math.nan) for e in rows]),
-                "planner_ms_per_step": mean([e.get("ms_per_step", math.nan) for e in rows]),
-            }
+        baselines = baseline_summary(self.episodes)
         return {
             "baselines": baselines,
             "warmup_return": mean(warmup),
