@@ -1,0 +1,147 @@
+"""Argument checks shared by every constructor of the package (one home, one wording).
+
+Each check raises ``ValueError`` naming the argument and the value it got, and returns the
+value converted to its canonical type, so a constructor can write
+``self.horizon = check_int("planning_horizon", planning_horizon, minimum=1)``. Booleans are
+never accepted as numbers, and strings never as anything but choices: ``alpha="0.5"`` is a
+typo in a config file, not a float.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import Any
+
+import torch
+
+__all__ = ["check_choice", "check_device", "check_float", "check_int", "check_optional_int"]
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def check_int(name: str, value: Any, minimum: int | None = None) -> int:
+    """An ``int`` (not a bool, not a float) ``>= minimum``.
+
+    Examples:
+        >>> check_int("num_particles", 10, minimum=1)
+        10
+        >>> check_int("num_particles", 0, minimum=1)
+        Traceback (most recent call last):
+        ...
+        ValueError: num_particles must be an int >= 1, got 0
+    """
+    bound = "" if minimum is None else f" >= {minimum}"
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{name} must be an int{bound}, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be an int{bound}, got {value!r}")
+    return int(value)
+
+
+def check_optional_int(name: str, value: Any, minimum: int | None = None) -> int | None:
+    """``None`` or :func:`check_int`."""
+    if value is None:
+        return None
+    bound = "" if minimum is None else f" >= {minimum}"
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or (minimum is not None and value < minimum)
+    ):
+        raise ValueError(f"{name} must be None or an int{bound}, got {value!r}")
+    return int(value)
+
+
+def check_float(
+    name: str,
+    value: Any,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """A finite real number (int or float, or a one-element tensor) in a range.
+
+    ``low``/``high`` are inclusive unless ``low_open``/``high_open``; ``None`` is unbounded.
+    The message writes the range in interval notation.
+
+    Examples:
+        >>> check_float("alpha", 0.05, 0.0, 1.0, low_open=True)
+        0.05
+        >>> check_float("alpha", "0.5", 0.0, 1.0, low_open=True)
+        Traceback (most recent call last):
+        ...
+        ValueError: alpha must be a float in (0, 1], got '0.5'
+    """
+    if isinstance(value, torch.Tensor) and value.numel() == 1 and value.is_floating_point():
+        value = float(value)
+    ok = _is_real(value) and math.isfinite(value)
+    if ok and low is not None:
+        ok = value > low if low_open else value >= low
+    if ok and high is not None:
+        ok = value < high if high_open else value <= high
+    if not ok:
+        raise ValueError(f"{name} must be a float{_interval(low, high, low_open, high_open)}, "
+                         f"got {value!r}")  # fmt: skip
+    return float(value)
+
+
+def _interval(low: float | None, high: float | None, low_open: bool, high_open: bool) -> str:
+    if low is None and high is None:
+        return " (finite)"
+    if high is None:
+        return f" {'>' if low_open else '>='} {_num(low)}"
+    if low is None:
+        return f" {'<' if high_open else '<='} {_num(high)}"
+    left, right = "(" if low_open else "[", ")" if high_open else "]"
+    return f" in {left}{_num(low)}, {_num(high)}{right}"
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else repr(x)
+
+
+def check_choice(name: str, value: Any, choices: Iterable[Any]) -> Any:
+    """``value`` must be one of ``choices`` (the message lists them).
+
+    Examples:
+        >>> check_choice("mode", "fixed", ("fixed", "fresh", "mean"))
+        'fixed'
+        >>> check_choice("mode", "fix", ("fixed", "fresh", "mean"))
+        Traceback (most recent call last):
+        ...
+        ValueError: mode must be one of 'fixed', 'fresh', 'mean', got 'fix'
+    """
+    choices = tuple(choices)
+    if value not in choices:
+        listed = ", ".join(repr(c) for c in choices)
+        raise ValueError(f"{name} must be one of {listed}, got {value!r}")
+    return value
+
+
+def check_device(device: Any, name: str = "device") -> torch.device:
+    """A ``torch.device`` this machine can allocate on (``None``: CPU).
+
+    Every component with a ``device`` argument (envs, model envs, planners) calls this, so a
+    missing CUDA build or device gives one message, before any work.
+
+    Raises:
+        ValueError: for a malformed device, or one this machine lacks (e.g. ``"cuda"`` on a
+            CPU-only build).
+
+    Examples:
+        >>> check_device("cpu")
+        device(type='cpu')
+    """
+    if device is None:
+        return torch.device("cpu")
+    try:
+        device = torch.device(device)
+        torch.empty(0, device=device)
+    except (RuntimeError, TypeError, AssertionError) as err:
+        raise ValueError(f"{name} {device!r} is not usable here: {err}") from err
+    return device
