@@ -15,7 +15,14 @@ from typing import Any
 
 import torch
 
-__all__ = ["check_choice", "check_device", "check_float", "check_int", "check_optional_int"]
+__all__ = [
+    "check_bool",
+    "check_choice",
+    "check_device",
+    "check_float",
+    "check_int",
+    "check_optional_int",
+]
 
 
 def _is_real(value: Any) -> bool:
@@ -103,6 +110,22 @@ def _interval(low: float | None, high: float | None, low_open: bool, high_open: 
 
 def _num(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else repr(x)
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """A ``bool`` (``0``/``1`` and strings such as ``"false"`` are refused: ``"false"`` is true).
+
+    Examples:
+        >>> check_bool("unbiased", False)
+        False
+        >>> check_bool("unbiased", "false")
+        Traceback (most recent call last):
+        ...
+        ValueError: unbiased must be a bool, got 'false'
+    """
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be a bool, got {value!r}")
+    return value
 
 
 def check_choice(name: str, value: Any, choices: Iterable[Any]) -> Any:

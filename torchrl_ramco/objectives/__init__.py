@@ -1,23 +1,27 @@
 from torchrl_ramco.objectives.risk import (
     RISK_MEASURES,
+    EmpiricalCVaR,
+    GaussianCVaR,
+    Mean,
+    MeanStd,
+    RiskMeasure,
+    WorstCase,
     cvar_factor,
-    empirical_cvar,
-    gaussian_cvar,
-    get_risk_measure,
-    mean,
-    mean_std,
-    worst_case,
+    gaussian_cvar,  # transitional: torchrl_ramco/__init__.py still re-exports it
+    make_risk_measure,
 )
 from torchrl_ramco.objectives.world_model_loss import DropoutWorldModelLoss
 
 __all__ = [
     "DropoutWorldModelLoss",
+    "EmpiricalCVaR",
+    "GaussianCVaR",
+    "Mean",
+    "MeanStd",
     "RISK_MEASURES",
+    "RiskMeasure",
+    "WorstCase",
     "cvar_factor",
-    "empirical_cvar",
     "gaussian_cvar",
-    "get_risk_measure",
-    "mean",
-    "mean_std",
-    "worst_case",
+    "make_risk_measure",
 ]
