@@ -6,12 +6,14 @@ from collections.abc import Callable, Sequence
 from typing import Literal
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import NestedKey, TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.model_based import ModelBasedEnvBase
 
+from torchrl_ramco._checks import check_choice, check_device, check_entries, check_int
+from torchrl_ramco.envs._dropout_particles import DropoutParticleRollout
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
@@ -23,9 +25,10 @@ class _ImaginedEnvBase(ModelBasedEnvBase):
     """A model env whose rollouts start from a real observation and never end.
 
     Shared by :class:`DropoutModelEnv` and the oracle envs (:mod:`~torchrl_ramco.envs.oracle`):
-    :meth:`reset` needs an ``"observation"`` in its input, ``done``/``terminated``/``truncated``
-    are always ``False`` and :meth:`any_done`/:meth:`maybe_reset` are no-ops (as TorchRL's
-    ``DreamerEnv``), so a planner's ``env.rollout`` never resets mid-horizon.
+    :meth:`reset` needs the observation entries of the spec (``observation_keys``) in its
+    input, ``done``/``terminated``/``truncated`` are always ``False`` and
+    :meth:`any_done`/:meth:`maybe_reset` are no-ops (as TorchRL's ``DreamerEnv``), so a
+    planner's ``env.rollout`` never resets mid-horizon.
     """
 
     def _set_done_spec(self) -> None:
@@ -44,19 +47,22 @@ class _ImaginedEnvBase(ModelBasedEnvBase):
         return tensordict
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        if tensordict is None or "observation" not in tensordict.keys():
+        keys = self.observation_keys
+        if tensordict is None or any(k not in tensordict.keys(True, True) for k in keys):
             raise ValueError(
-                f"{type(self).__name__}.reset needs a tensordict with an 'observation' entry: "
-                "imagined rollouts start from a real state"
+                f"{type(self).__name__}.reset needs a tensordict with the observation entries "
+                f"{keys}: imagined rollouts start from a real state"
             )
         batch_shape = tensordict.batch_size
-        obs = tensordict.get("observation")
-        out = TensorDict(
-            {"observation": obs.to(self.observation_spec["observation"].dtype)},
-            batch_size=batch_shape,
-            device=self.device,
-        )
+        obs = {k: tensordict.get(k).to(self.observation_spec[k].dtype) for k in keys}
+        out = TensorDict(obs, batch_size=batch_shape, device=self.device)
         return out.update(self._done_td(batch_shape))
+
+    def check_observation(self, tensordict: TensorDictBase, what: str | None = None) -> None:
+        """Raise ``ValueError`` unless every observation entry has the spec's shape and dtype."""
+        check_entries(
+            tensordict, self.observation_spec, self.observation_keys, what or type(self).__name__
+        )
 
     def _done_td(self, batch_shape: torch.Size) -> TensorDictBase:
         shape = (*batch_shape, 1)
@@ -98,8 +104,18 @@ class DropoutModelEnv(_ImaginedEnvBase):
 
     The model env never terminates or truncates: ``done`` is always ``False`` and
     :meth:`any_done`/:meth:`maybe_reset` are no-ops (as ``DreamerEnv``), so a planner's
-    ``env.rollout`` never resets mid-horizon. :meth:`reset` needs an ``"observation"`` in its
-    input: imagination starts from a real state.
+    ``env.rollout`` never resets mid-horizon. :meth:`reset` needs the observation in its
+    input: imagination starts from a real state. A diverging prediction is returned as it is
+    (non-finite observation and reward; planners score it ``+inf``), never raised: the model's
+    own ``check_finite`` applies to direct model calls only.
+
+    Planners' fast interface (:mod:`~torchrl_ramco.modules.planners.imagination`, documented in
+    ``docs/architecture.md``): :meth:`particle_rollout` returns the discounted returns of ``M``
+    particles per row for candidate action sequences from plain tensors, one batched world-model
+    forward per imagined step (with fixed masks and ``K = 1``, the model's
+    :meth:`~torchrl_ramco.modules.world_model.DropoutWorldModel.fixed_mask_network`); its
+    ``state`` holds the same particles' masks for ``env.rollout``, so both paths agree.
+    :meth:`expected_step` is the moment-matched step used to roll a warm-start policy (Eq. 12).
 
     Args:
         world_model: the dynamics model.
@@ -112,6 +128,10 @@ class DropoutModelEnv(_ImaginedEnvBase):
         generator: randomness of masks and moment-matched draws.
         device: device of the env (defaults to the model's).
         batch_size: env batch size; ``()`` (the default) accepts any tensordict batch shape.
+        observation_key: the observation entry (the model's ``s``). Defaults to
+            ``"observation"``.
+        expected_num_samples: dropout samples K of :meth:`expected_step` (Eq. 9 used by the
+            warm start of Eq. 12; the original code used 5).
 
     Examples:
         >>> import torch
@@ -145,15 +165,16 @@ class DropoutModelEnv(_ImaginedEnvBase):
         generator: torch.Generator | None = None,
         device: torch.device | str | None = None,
         batch_size: Sequence[int] | torch.Size = (),
+        observation_key: NestedKey = "observation",
+        expected_num_samples: int = 5,
     ) -> None:
         if not isinstance(world_model, DropoutWorldModel):
             raise ValueError(
                 f"world_model must be a DropoutWorldModel, got {type(world_model).__name__}"
             )
-        if mode not in _MODES:
-            raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
-        if not isinstance(num_samples, int) or num_samples < 1:
-            raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
+        check_choice("mode", mode, _MODES)
+        check_int("num_samples", num_samples, minimum=1)
+        check_int("expected_num_samples", expected_num_samples, minimum=1)
         if mode == "mean" and num_samples > 1:
             raise ValueError("mode='mean' is deterministic: num_samples must be 1")
         if reward_fn is None and not world_model.reward_head:
@@ -161,7 +182,7 @@ class DropoutModelEnv(_ImaginedEnvBase):
                 "reward_fn is None and the world model has no reward head "
                 "(build it with reward_head=True or pass the env's reward_fn)"
             )
-        device = torch.device(device) if device is not None else world_model.device
+        device = check_device(device) if device is not None else world_model.device
         super().__init__(
             world_model, device=device, batch_size=torch.Size(batch_size),
             allow_done_after_reset=True,
@@ -169,10 +190,12 @@ class DropoutModelEnv(_ImaginedEnvBase):
         self.reward_fn = reward_fn
         self.mode = mode
         self.num_samples = num_samples
+        self.expected_num_samples = expected_num_samples
         self.generator = generator
+        self.observation_key = observation_key
         batch = self.batch_size
         if isinstance(observation_spec, Composite):
-            observation_spec = observation_spec["observation"]
+            observation_spec = observation_spec[observation_key]
         obs_dim, act_dim = world_model.observation_dim, world_model.action_dim
         if observation_spec.shape[-1:] != (obs_dim,):
             raise ValueError(
@@ -184,7 +207,7 @@ class DropoutModelEnv(_ImaginedEnvBase):
                 f"action_spec must have shape ({act_dim},), got {tuple(action_spec.shape)}"
             )
         obs_spec = observation_spec.clone().to(device).expand(*batch, obs_dim)
-        self.observation_spec = Composite(observation=obs_spec, shape=batch, device=device)
+        self.observation_spec = Composite({observation_key: obs_spec}, shape=batch, device=device)
         self.action_spec = action_spec.clone().to(device).expand(*batch, act_dim)
         self.reward_spec = Unbounded((*batch, 1), dtype=obs_spec.dtype, device=device)
         self._set_done_spec()
@@ -220,11 +243,16 @@ class DropoutModelEnv(_ImaginedEnvBase):
 
         Uses ``env.reward_fn`` when ``reward_fn`` is ``None`` and the env can compute its
         reward from observations (its ``reward_fn`` does not raise ``NotImplementedError``);
-        otherwise the model's reward head. ``kwargs`` go to the constructor.
+        otherwise the model's reward head. The observation entry is the env's only observation
+        key (``observation_key=`` picks one of several). ``kwargs`` go to the constructor.
         """
         index = (0,) * len(env.batch_size)
         action_spec = env.full_action_spec[env.action_key]
-        observation_spec = env.observation_spec["observation"]
+        key = kwargs.pop("observation_key", None)
+        if key is None:
+            keys = env.observation_keys
+            key = keys[0] if len(keys) == 1 else "observation"
+        observation_spec = env.observation_spec[key]
         if index:
             action_spec, observation_spec = action_spec[index], observation_spec[index]
         if reward_fn is None and callable(getattr(env, "reward_fn", None)):
@@ -243,6 +271,7 @@ class DropoutModelEnv(_ImaginedEnvBase):
             action_spec=action_spec,
             observation_spec=observation_spec,
             reward_fn=reward_fn,
+            observation_key=key,
             **kwargs,
         )
 
@@ -339,9 +368,8 @@ class DropoutModelEnv(_ImaginedEnvBase):
                 )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        obs = tensordict.get("observation")
-        action = tensordict.get("action")
-        model = self.world_model
+        obs = tensordict.get(self.observation_key)
+        action = tensordict.get(self.action_key)
         batch_shape = tensordict.batch_size
         if "done" not in tensordict.keys():
             # First step without a reset (TorchRL's planners roll out from the real td): fill
@@ -355,31 +383,93 @@ class DropoutModelEnv(_ImaginedEnvBase):
             else:
                 self._check_masks(tensordict)
             masks = tuple(tensordict.get(key) for key in self.mask_keys)
-        head = self.reward_fn is None
-        if self.num_samples > 1:
-            samples, rewards = model.sample_next(
-                obs, action, self.num_samples, masks=masks, generator=self.generator
-            )
-            next_obs = model.moment_match(samples, self.generator)
-            reward = rewards.mean(-2) if head else None
-        elif head:
-            next_obs, reward = model.step_with_reward(
-                obs, action, mode=self.mode, masks=masks, generator=self.generator
-            )
-        else:
-            next_obs = model(obs, action, mode=self.mode, masks=masks, generator=self.generator)
-        next_obs = next_obs.to(self.observation_spec["observation"].dtype)
-        if not head:
-            reward = self.reward_fn(obs, action, next_obs)
+        next_obs, reward = self.predict_step(obs, action, masks)
         out = TensorDict(
             {
-                "observation": next_obs,
+                self.observation_key: next_obs,
                 "reward": reward.to(self.reward_spec.dtype).expand(*batch_shape, 1),
             },
             batch_size=batch_shape,
             device=self.device,
         )
         return out.update(self._done_td(batch_shape))
+
+    def predict_step(
+        self, observation: Tensor, action: Tensor, masks: Sequence[Tensor] | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """One imagined step on plain tensors: the step of :meth:`step`, without a tensordict.
+
+        Args:
+            observation: ``(*batch, obs_dim)``.
+            action: ``(*batch, A)``, broadcastable with ``observation``.
+            masks: with ``mode="fixed"``, one tensor per layer broadcastable to
+                ``(*batch, *K, f_l)``; else ``None``.
+
+        Returns:
+            ``(next_observation (*batch, obs_dim), reward (*batch, 1))``, the observation in the
+            spec's dtype; non-finite where the model diverges (never raised).
+        """
+        model, gen = self.world_model, self.generator
+        head = self.reward_fn is None
+        if self.num_samples > 1:
+            samples, rewards = model.sample_next(
+                observation, action, self.num_samples, masks=masks, generator=gen,
+                check_finite=False,
+            )  # fmt: skip
+            next_obs = model.moment_match(samples, gen)
+            reward = rewards.mean(-2) if head else None
+        elif head:
+            next_obs, reward = model.step_with_reward(
+                observation, action, mode=self.mode, masks=masks, generator=gen,
+                check_finite=False,
+            )  # fmt: skip
+        else:
+            next_obs = model(
+                observation, action, mode=self.mode, masks=masks, generator=gen,
+                check_finite=False,
+            )  # fmt: skip
+        next_obs = next_obs.to(self.observation_spec[self.observation_key].dtype)
+        if not head:
+            reward = self.reward_fn(observation, action, next_obs)
+        return next_obs, reward
+
+    # planners' fast interface (torchrl_ramco.modules.planners.imagination) ------------------
+
+    def particle_rollout(
+        self,
+        tensordict: TensorDictBase,
+        num_particles: int,
+        *,
+        generator: torch.Generator | None = None,
+    ) -> DropoutParticleRollout:
+        """``num_particles`` imagined particles from each row of ``tensordict`` (fast path).
+
+        With ``mode="fixed"`` each particle is one sampled dynamics model (its dropout masks,
+        drawn from ``generator`` at first use, shape ``(*batch, M, *K, f_l)``), shared by every
+        candidate and every generation of a planning call (common random numbers). See
+        :class:`~torchrl_ramco.envs._dropout_particles.DropoutParticleRollout`.
+
+        Raises:
+            ValueError: if the observation entry is missing or has the wrong shape or dtype.
+        """
+        check_int("num_particles", num_particles, minimum=1)
+        self.check_observation(tensordict, f"{type(self).__name__}.particle_rollout")
+        gen = self.generator if generator is None else generator
+        return DropoutParticleRollout(self, tensordict, num_particles, gen)
+
+    def expected_step(
+        self, observation: Tensor, action: Tensor, *, generator: torch.Generator | None = None
+    ) -> Tensor:
+        """``E(s')`` by the moment-matched step of Eq. 9 with :attr:`expected_num_samples`.
+
+        Fresh masks and the Gaussian draw come from ``generator`` (``None``: the env's). Used
+        to roll a warm-start policy through the model (Eq. 12).
+        """
+        gen = self.generator if generator is None else generator
+        obs = self.world_model.moment_matched_step(
+            observation, action, self.expected_num_samples, generator=gen, check_finite=False
+        )
+        return obs.to(observation.dtype)
 
     def _set_seed(self, seed: int | None) -> None:
         """Seeds :attr:`generator` (creating one if needed); the global RNG is left alone."""

@@ -9,7 +9,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from torchrl_ramco._checks import check_int
 from torchrl_ramco.modules import _dropout_bits as bits
+from torchrl_ramco.modules._particle_network import FixedMaskNetwork
 from torchrl_ramco.modules._world_model_checks import (
     NonFinitePredictionError,
     broadcast_inputs,
@@ -188,6 +190,7 @@ class DropoutWorldModel(nn.Module):
         mode: Mode = "fresh",
         masks: Sequence[Tensor] | None = None,
         generator: torch.Generator | None = None,
+        check_finite: bool | None = None,
     ) -> Tensor:
         """Predicts the next observation (Eq. 1) under one dropout sample per row.
 
@@ -198,11 +201,14 @@ class DropoutWorldModel(nn.Module):
             masks: for ``mode="fixed"``, one tensor per layer ``(*mask_batch, in_features[l])``
                 broadcastable against ``*batch``.
             generator: randomness of ``mode="fresh"``.
+            check_finite: raise :class:`NonFinitePredictionError` on a non-finite prediction;
+                ``None`` (default) follows :attr:`check_finite`. Model envs pass ``False``: a
+                diverging imagined particle is scored, not raised.
 
         Returns:
             next observation ``(*batch, observation_dim)`` in the model's dtype.
         """
-        return self._step(observation, action, mode, masks, generator)[0]
+        return self._step(observation, action, mode, masks, generator, check_finite)[0]
 
     def step_with_reward(
         self,
@@ -212,11 +218,12 @@ class DropoutWorldModel(nn.Module):
         mode: Mode = "fresh",
         masks: Sequence[Tensor] | None = None,
         generator: torch.Generator | None = None,
+        check_finite: bool | None = None,
     ) -> tuple[Tensor, Tensor]:
         """Like :meth:`forward`, plus the learned reward ``(*batch, 1)`` of the reward head."""
         if not self.reward_head:
             raise ValueError("step_with_reward needs a model built with reward_head=True")
-        return self._step(observation, action, mode, masks, generator)
+        return self._step(observation, action, mode, masks, generator, check_finite)
 
     def predict(
         self,
@@ -244,6 +251,7 @@ class DropoutWorldModel(nn.Module):
         *,
         masks: Sequence[Tensor] | None = None,
         generator: torch.Generator | None = None,
+        check_finite: bool | None = None,
     ) -> Tensor:
         """One moment-matched step (Eq. 9): K samples, a Gaussian fit, one draw from it.
 
@@ -257,13 +265,15 @@ class DropoutWorldModel(nn.Module):
                 a ``(K, f)`` mask means K models shared by every row); without them the K
                 samples use fresh masks.
             generator: randomness of the fresh masks and of the Gaussian draw.
+            check_finite: as in :meth:`forward`.
 
         Returns:
             ``s' ~ N(mean_K, std_K^2)`` per dimension, shape ``(*batch, observation_dim)``.
         """
         samples = self.sample_next(
-            observation, action, num_samples, masks=masks, generator=generator
-        )[0]
+            observation, action, num_samples, masks=masks, generator=generator,
+            check_finite=check_finite,
+        )[0]  # fmt: skip
         return self.moment_match(samples, generator)
 
     def sample_next(
@@ -274,6 +284,7 @@ class DropoutWorldModel(nn.Module):
         *,
         masks: Sequence[Tensor] | None = None,
         generator: torch.Generator | None = None,
+        check_finite: bool | None = None,
     ) -> tuple[Tensor, Tensor | None]:
         """``K`` dropout samples of the next observation (and reward), in one batched call.
 
@@ -283,12 +294,12 @@ class DropoutWorldModel(nn.Module):
             num_samples: K.
             masks: as in :meth:`moment_matched_step`; ``None`` draws fresh masks.
             generator: randomness of the fresh masks.
+            check_finite: as in :meth:`forward`.
 
         Returns:
             ``(next_observation (*batch, K, observation_dim), reward (*batch, K, 1) or None)``.
         """
-        if not isinstance(num_samples, int) or num_samples < 1:
-            raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
+        num_samples = check_int("num_samples", num_samples, minimum=1)
         obs, act = self._broadcast(observation, action)
         if masks is not None:
             check_sample_masks(masks, self.in_features, num_samples, obs.shape[:-1])
@@ -296,7 +307,7 @@ class DropoutWorldModel(nn.Module):
         obs = obs.unsqueeze(-2).expand(*shape, self.observation_dim)
         act = act.unsqueeze(-2).expand(*shape, self.action_dim)
         mode = "fresh" if masks is None else "fixed"
-        return self._step(obs, act, mode, masks, generator)
+        return self._step(obs, act, mode, masks, generator, check_finite)
 
     @staticmethod
     def moment_match(samples: Tensor, generator: torch.Generator | None = None) -> Tensor:
@@ -310,6 +321,24 @@ class DropoutWorldModel(nn.Module):
         std = samples.std(-2, correction=0)
         noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
         return mean + std * noise
+
+    def fixed_mask_network(
+        self, masks: Sequence[Tensor], fused: bool | None = None
+    ) -> FixedMaskNetwork:
+        """This network specialised to fixed per-particle masks ``(b, M, f_l)``, for inference.
+
+        The normalisation is folded into the weights once, so each later step costs only the
+        matmuls (see :class:`~torchrl_ramco.modules._particle_network.FixedMaskNetwork`). Its
+        outputs equal ``forward(obs, act, mode="fixed", masks=masks)`` up to float rounding.
+        Rebuild it after the weights or the normaliser change.
+
+        Args:
+            masks: from :meth:`sample_masks` with ``batch_shape=(b, M)``.
+            fused: force the fused (per-particle weight copies) or shared layout; ``None``
+                picks by size.
+        """
+        check_mode("fixed", _MODES, masks, self.in_features)
+        return FixedMaskNetwork(self, masks, lambda x: self._act(x, True), fused)
 
     # internals -----------------------------------------------------------------------------
 
@@ -325,12 +354,14 @@ class DropoutWorldModel(nn.Module):
         mode: Mode,
         masks: Sequence[Tensor] | None,
         generator: torch.Generator | None,
+        check_finite: bool | None = None,
     ) -> tuple[Tensor, Tensor | None]:
         obs, act = self._broadcast(observation, action)
         out = self._network(obs, act, mode, masks, generator)
         norm = self.normalizer
         next_obs = obs + (out[..., : self.observation_dim] * norm.delta_std + norm.delta_mean)
-        if self.check_finite and not bool(torch.isfinite(next_obs).all()):
+        check = self.check_finite if check_finite is None else check_finite
+        if check and not bool(torch.isfinite(next_obs).all()):
             raise_non_finite(next_obs, observation, action)
         if not self.reward_head:
             return next_obs, None

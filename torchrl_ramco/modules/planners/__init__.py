@@ -1,13 +1,17 @@
-from torchrl_ramco.modules.planners.cmaes import CMAES, CMAESState, make_optimizer
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner
-from torchrl_ramco.modules.planners.sampling_optimizers import CEM, CEMState, RandomShooting
+from torchrl_ramco.modules.planners.imagination import (
+    ExpectedStepEnv,
+    ParticleEnv,
+    ParticleRollout,
+    discount_weights,
+)
+from torchrl_ramco.modules.planners.registry import PLANNERS
 
 __all__ = [
-    "CEM",
-    "CEMState",
-    "CMAES",
-    "CMAESState",
     "CVaRPlanner",
-    "RandomShooting",
-    "make_optimizer",
+    "ExpectedStepEnv",
+    "PLANNERS",
+    "ParticleEnv",
+    "ParticleRollout",
+    "discount_weights",
 ]

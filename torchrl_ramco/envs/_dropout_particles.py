@@ -1,0 +1,142 @@
+"""Particle rollouts of a :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv` (fast path).
+
+Implements :class:`~torchrl_ramco.modules.planners.imagination.ParticleRollout`: ``M``
+particles per start state, each one sampled dynamics model (its dropout masks, Eq. 4) for a
+whole planning call, stepped for every candidate action sequence from plain tensors.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor
+
+from torchrl_ramco._checks import check_float
+from torchrl_ramco.modules.planners.imagination import discount_weights
+
+if TYPE_CHECKING:
+    from torchrl_ramco.envs.model_based import DropoutModelEnv
+
+# Network rows per chunk of particles (AntX: 5,000 rows = 10 MB of activations).
+_CHUNK_ROWS = 6144
+
+
+class DropoutParticleRollout:
+    """``M`` particles from each row of a tensordict, fixed for one planning call.
+
+    Built by :meth:`DropoutModelEnv.particle_rollout`. The masks (``mode="fixed"``) are drawn
+    from ``generator`` here, once, with batch shape ``(b, M)`` (``(b, M, K)`` when
+    ``num_samples = K > 1``), exactly as ``world_model.sample_masks`` would; the per-step
+    randomness of ``mode="fresh"`` and of the moment-matched draw comes from the env's
+    generator, as in :meth:`DropoutModelEnv.step`. So
+    :meth:`returns` and ``env.rollout`` from :attr:`state` give the same returns.
+
+    With fixed masks and ``K = 1`` (the planning default) the steps run the model's
+    :meth:`~torchrl_ramco.modules.world_model.DropoutWorldModel.fixed_mask_network` on a
+    particle-major layout ``(b * M, N, .)``, built once per rollout object; otherwise
+    :meth:`DropoutModelEnv.predict_step` on ``(b, N, M, .)``.
+
+    Args:
+        env: the model env.
+        tensordict: start states, batch size ``(*batch)``, with the env's observation entry.
+        num_particles: ``M``.
+        generator: draws the masks.
+    """
+
+    def __init__(
+        self,
+        env: DropoutModelEnv,
+        tensordict: TensorDictBase,
+        num_particles: int,
+        generator: torch.Generator | None,
+    ) -> None:
+        self.env = env
+        self.num_particles = num_particles
+        self.generator = generator
+        self.batch_shape = tensordict.batch_size
+        obs = tensordict.get(env.observation_key)
+        self.observation = obs.reshape(math.prod(self.batch_shape), obs.shape[-1])
+        self.masks: tuple[Tensor, ...] | None = None
+        """The particles' masks, one ``(b, M, *K, f_l)`` tensor per layer (else ``None``)."""
+        if env.mask_keys:
+            shape = env._mask_batch(torch.Size((self.observation.shape[0], num_particles)))
+            self.masks = env.world_model.sample_masks(shape, generator=generator)
+        self._network = None
+
+    @property
+    def state(self) -> TensorDictBase:
+        """The masks as tensordict entries under ``env.mask_keys``, batch ``(*batch, M)``."""
+        batch = (*self.batch_shape, self.num_particles)
+        masks = self.masks or ()
+        entries = {
+            key: mask.reshape(*batch, *mask.shape[2:])
+            for key, mask in zip(self.env.mask_keys, masks)
+        }
+        return TensorDict(entries, batch_size=batch, device=self.env.device)
+
+    def returns(self, actions: Tensor, discount: float) -> Tensor:
+        """Discounted particle returns ``(*batch, N, M)`` of ``actions (*batch, N, H, A)``."""
+        check_float("discount", discount, 0.0, 1.0, low_open=True)
+        lead = len(self.batch_shape)
+        if tuple(actions.shape[:lead]) != tuple(self.batch_shape) or actions.ndim != lead + 3:
+            raise ValueError(
+                f"actions must have shape (*{tuple(self.batch_shape)}, N, H, A), got "
+                f"{tuple(actions.shape)}"
+            )
+        b = self.observation.shape[0]
+        acts = actions.reshape(b, *actions.shape[lead:])
+        weights = discount_weights(acts.shape[2], discount, acts)
+        env, masks = self.env, self.masks
+        if masks is not None and env.num_samples == 1:
+            returns = self._fixed_mask_returns(acts, weights, masks)
+        else:
+            returns = self._model_env_returns(acts, weights, masks)
+        return returns.reshape(*self.batch_shape, *returns.shape[1:])
+
+    def _fixed_mask_returns(
+        self, actions: Tensor, weights: Tensor, masks: Sequence[Tensor]
+    ) -> Tensor:
+        env, m = self.env, self.num_particles
+        if self._network is None:
+            self._network = env.world_model.fixed_mask_network(masks)
+        net, observation = self._network, self.observation
+        obs_dtype = env.observation_spec[env.observation_key].dtype
+        b, n, horizon, _ = actions.shape
+        returns = actions.new_zeros(b * m, n)
+        # Cache blocking: all H steps of one chunk of particles before the next chunk, so a
+        # batched call keeps a single call's working set (measured: 25 % less CPU time per
+        # action at b * M = 160 than one (b * M, N) block per step).
+        step = max(1, _CHUNK_ROWS // max(n, 1))
+        for lo in range(0, b * m, step):
+            rows = slice(lo, min(lo + step, b * m))
+            problem = torch.arange(rows.start, rows.stop, device=actions.device) // m
+            obs = observation[problem, None, :].expand(-1, n, -1)
+            acts = actions[problem]  # (P, N, H, A)
+            for t in range(horizon):
+                act = acts[:, :, t, :]
+                next_obs, reward = net(obs, act, rows)
+                next_obs = next_obs.to(obs_dtype)
+                if env.reward_fn is not None:
+                    reward = env.reward_fn(obs, act, next_obs)
+                returns[rows] += weights[t] * reward.squeeze(-1).to(returns.dtype)
+                obs = next_obs
+        return returns.view(b, m, n).transpose(1, 2)
+
+    def _model_env_returns(
+        self, actions: Tensor, weights: Tensor, masks: Sequence[Tensor] | None
+    ) -> Tensor:
+        b, n, horizon, a_dim = actions.shape
+        m, observation = self.num_particles, self.observation
+        masks = None if masks is None else tuple(mk.unsqueeze(1) for mk in masks)
+        obs = observation[:, None, None, :].expand(b, n, m, observation.shape[-1])
+        returns = actions.new_zeros(b, n, m)
+        for t in range(horizon):
+            act = actions[:, :, None, t, :].expand(b, n, m, a_dim)
+            next_obs, reward = self.env.predict_step(obs, act, masks)
+            returns = returns + weights[t] * reward.squeeze(-1).to(returns.dtype)
+            obs = next_obs
+        return returns
