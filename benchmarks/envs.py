@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from mujoco.batch import Batch
 
+from torchrl_ramco._io import write_json
 from torchrl_ramco.envs._antx_model import NUM_SUBSTEPS, antx_model
 from torchrl_ramco.envs.antx import AntXEnv, gymnasium_antx
 from torchrl_ramco.envs.eidos import EidosEnv
@@ -206,8 +207,7 @@ def main() -> None:
         if other in previous:
             results[other] = previous[other]
             results[f"{other}_machine"] = previous.get(f"{other}_machine", previous["machine"])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(args.out, results)
     print(f"wrote {args.out}")
 
 

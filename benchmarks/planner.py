@@ -23,7 +23,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -37,6 +36,7 @@ from tensordict import TensorDict  # noqa: E402
 from torchrl.data import Bounded, Unbounded  # noqa: E402
 from torchrl.modules import CEMPlanner  # noqa: E402
 
+from torchrl_ramco._io import write_json  # noqa: E402
 from torchrl_ramco.envs.model_based import DropoutModelEnv  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
 from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
@@ -196,8 +196,7 @@ def main() -> None:
         "fast_over_floor_min": best["cvar_fast"] / best["gemm_floor"],
     }
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
+    write_json(out, result)
     print(f"wrote {out}")
 
 

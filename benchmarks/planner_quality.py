@@ -29,7 +29,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -40,6 +39,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
+from torchrl_ramco._io import write_json  # noqa: E402
 from torchrl_ramco.envs.eidos import EidosEnv  # noqa: E402
 from torchrl_ramco.envs.oracle import EidosOracleEnv  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
@@ -266,7 +266,7 @@ def main() -> None:
     if args.antx or args.antx_episodes:
         results["antx"] = run_antx(args.antx_episodes)
     if not args.quick:
-        Path(args.out).write_text(json.dumps(results, indent=2))
+        write_json(args.out, results)
         print(f"\nwrote {args.out}")
 
 

@@ -19,7 +19,6 @@ repeat (the least disturbed; the matmul peak is a best too); the median is kept 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -30,6 +29,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
+from torchrl_ramco._io import write_json
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.objectives.world_model_loss import DropoutWorldModelLoss
 
@@ -221,8 +221,7 @@ def main() -> None:
         "results": results,
         "raw_seconds": times,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=2))
+    write_json(args.out, record)
     print(f"\nwrote {args.out}")
 
 

@@ -4,21 +4,23 @@ A RAMCO run is a long sequence of stochastic stages (warm-up, model fitting, con
 rollouts, policy updates). To resume one *exactly* after an interruption, a checkpoint holds
 everything that the remaining stages read: model and optimiser state, the dataset D, the
 warm-up agent, the planner, counters and every random number generator in play. This module
-provides the two generic pieces: an atomic writer (a half-written file never replaces a good
-one, even on ``SIGKILL``) and a capture/restore of RNG states.
+provides the two generic pieces: an atomic save (through the package's one atomic writer,
+:func:`torchrl_ramco._io.atomic_write`: a half-written file never replaces a good one, even on
+``SIGKILL``) and a capture/restore of RNG states.
 """
 
 from __future__ import annotations
 
 import os
 import random
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from torchrl_ramco._io import atomic_write
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -38,9 +40,10 @@ CHECKPOINT_NAME = "checkpoint.pt"
 def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> Path:
     """Write ``state`` to ``path`` atomically.
 
-    The state is serialised with :func:`torch.save` into a temporary file in the same folder,
-    flushed and ``fsync``-ed, then moved over ``path`` with :func:`os.replace` (atomic on POSIX
-    and Windows). A process killed at any moment leaves either the previous checkpoint or the
+    The state is serialised with :func:`torch.save` through
+    :func:`~torchrl_ramco._io.atomic_write`: into a temporary file in the same folder, flushed
+    and ``fsync``-ed, then moved over ``path`` with :func:`os.replace` (atomic on POSIX and
+    Windows). A process killed at any moment leaves either the previous checkpoint or the
     new one, never a truncated file.
 
     Args:
@@ -58,18 +61,8 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> Path:
         3
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save(dict(state), handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        if os.path.exists(tmp_name):
-            os.remove(tmp_name)
-        raise
+    with atomic_write(path) as handle:
+        torch.save(dict(state), handle)
     return path
 
 
