@@ -35,12 +35,13 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
+from torchrl_ramco._io import write_json  # noqa: E402
 from torchrl_ramco.envs.antx import DT, AntXEnv, antx_reward  # noqa: E402
 from torchrl_ramco.envs.model_based import DropoutModelEnv  # noqa: E402
 from torchrl_ramco.modules.planners import _rollout  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
 from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
-from torchrl_ramco.modules.world_model_fit import fit_world_model  # noqa: E402
+from torchrl_ramco.trainers.world_model_fit import fit_world_model  # noqa: E402
 
 X, VX = 0, 15  # qpos x, qvel x
 OUT = Path(__file__).parent / "results" / "antx_model_gap.json"
@@ -727,8 +728,7 @@ def main() -> None:
             row["episodes"] = {**old["episodes"], **row["episodes"]}
         results["variants"][name] = {**old, **row}
         print_row(name, row)
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(results, indent=1))
+        write_json(args.out, results, indent=1)
     print_table(results)
 
 

@@ -14,7 +14,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from torchrl_ramco.trainers.plots import plot_learning_curve, plot_return_histogram
+from torchrl_ramco.plots import plot_learning_curve, plot_multi_step_error, plot_return_histogram
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
 
 #: Controllers of no skill: the verdict compares RAMCO with the best of them.
@@ -23,8 +23,6 @@ TRIVIAL_BASELINES = ("random", "zero", "greedy_h1")
 
 def write_outputs(trainer: RAMCOTrainer, cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """Plots, ``episodes.csv`` and ``results.json`` in the run folder; returns the results."""
-    from torchrl_ramco.modules.world_model_validation import plot_multi_step_error
-
     summary = trainer.summary()
     baselines = summary["baselines"]
     episodes = [e for e in trainer.episodes if e["phase"] != "baseline"]

@@ -142,7 +142,7 @@ def test_resume_keeps_the_baselines(tmp_path):
 
 
 def test_learning_curve_draws_each_baseline(tmp_path):
-    from torchrl_ramco.trainers.plots import plot_learning_curve
+    from torchrl_ramco.plots import plot_learning_curve
 
     path = plot_learning_curve(
         [10, 20],

@@ -181,7 +181,7 @@ def test_executed_actions_are_projected_onto_the_spec():
 
 
 def test_learning_curve_marks_each_phase(tmp_path):
-    from torchrl_ramco.trainers.plots import plot_learning_curve
+    from torchrl_ramco.plots import plot_learning_curve
 
     path = plot_learning_curve(
         [10, 20, 30], [1.0, 2.0, 3.0], tmp_path / "c.png", phases=["warmup", "ramco", "update"]

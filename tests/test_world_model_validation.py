@@ -3,13 +3,12 @@ import torch
 from rollout_data import random_rollouts
 
 from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.modules.world_model_fit import fit_world_model
-from torchrl_ramco.modules.world_model_validation import (
+from torchrl_ramco.plots import plot_multi_step_error, plot_prediction_fan
+from torchrl_ramco.trainers.world_model_fit import fit_world_model
+from torchrl_ramco.trainers.world_model_validation import (
     ValidationTable,
     multi_step_validation,
     one_step_mse,
-    plot_multi_step_error,
-    plot_prediction_fan,
 )
 
 

@@ -1,7 +1,16 @@
-"""End-of-run plots of a RAMCO run: learning curve and return histogram (paper Fig. 8-10, 9).
+"""Every plot of the package, drawn without pyplot and written atomically.
 
-All functions draw with Matplotlib's non-interactive ``Agg`` backend into a file and return
-its path, so they work on headless machines and inside Hydra multiruns.
+Learning curve (paper Fig. 8, 10-12), return histogram (Fig. 9), multi-step model error
+(Fig. 7) and prediction fan (Fig. 6).
+
+Figures are bare :class:`matplotlib.figure.Figure` objects rendered by the Agg canvas that
+``savefig`` picks from the file format: no pyplot, no GUI backend, and the process's backend is
+never switched, so the functions work on headless machines, inside Hydra multiruns and next to
+a user's own interactive pyplot session. Matplotlib is imported inside the functions only:
+importing :mod:`torchrl_ramco` (or this module) does not import it.
+
+Every function writes through :func:`save_figure` (atomic, parent folders created) and returns
+the written path.
 """
 
 from __future__ import annotations
@@ -10,13 +19,25 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
+from torchrl_ramco._io import atomic_write
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+if TYPE_CHECKING:
+    import torch
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+    from tensordict import TensorDictBase
 
-__all__ = ["plot_learning_curve", "plot_return_histogram"]
+    from torchrl_ramco.trainers.world_model_validation import ValidationTable
+
+__all__ = [
+    "plot_learning_curve",
+    "plot_multi_step_error",
+    "plot_prediction_fan",
+    "plot_return_histogram",
+    "save_figure",
+]
 
 #: Legend label, marker and colour of each episode phase of ``RAMCOTrainer.episodes``.
 _PHASE_STYLE = {
@@ -24,6 +45,52 @@ _PHASE_STYLE = {
     "ramco": ("RAMCO (planner)", "^", "C1"),
     "update": ("PPO update (own rollouts)", "s", "C2"),
 }
+
+
+def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: float = 120) -> Path:
+    """Write ``fig`` to ``path`` atomically, in the format named by the file's suffix.
+
+    The parent folders are created; the image goes through
+    :func:`~torchrl_ramco._io.atomic_write`, so a reader (a sweep collector, a browser
+    refreshing the run folder) never sees a half-written file.
+
+    Args:
+        fig: a Matplotlib figure (a bare ``Figure`` or one from pyplot).
+        path: output file; its suffix picks the format (``.png``, ``.pdf``, ``.svg``, ...).
+        dpi: resolution of raster formats.
+
+    Returns:
+        The written path.
+
+    Raises:
+        ValueError: if the suffix is no format Matplotlib writes (``path`` is left untouched).
+
+    Examples:
+        >>> import tempfile
+        >>> from matplotlib.figure import Figure
+        >>> fig = Figure()
+        >>> _ = fig.subplots().plot([0, 1], [1, 0])
+        >>> save_figure(fig, f"{tempfile.mkdtemp()}/sub/line.png").read_bytes()[1:4]
+        b'PNG'
+    """
+    path = Path(path)
+    fmt = path.suffix[1:].lower()
+    if fmt not in fig.canvas.get_supported_filetypes():
+        raise ValueError(
+            f"{path}: unknown image format {fmt!r}; use one of "
+            f"{sorted(fig.canvas.get_supported_filetypes())}"
+        )
+    with atomic_write(path) as handle:
+        fig.savefig(handle, format=fmt, dpi=dpi)
+    return path
+
+
+def _figure(width: float, height: float) -> tuple[Figure, Axes]:
+    # A bare Figure renders with the canvas of the saved format; pyplot's state is never used.
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), layout="tight")
+    return fig, fig.subplots()
 
 
 def plot_learning_curve(
@@ -67,7 +134,7 @@ def plot_learning_curve(
         raise ValueError(f"steps ({len(steps)}) and returns ({len(returns)}) differ in length")
     if phases is not None and len(phases) != len(steps):
         raise ValueError(f"phases ({len(phases)}) and steps ({len(steps)}) differ in length")
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = _figure(6.4, 4.0)
     if warmup_steps is not None and warmup_steps > 0:
         ax.axvspan(0, warmup_steps, color="0.85", label="warm-up phase")
     if phases is None:
@@ -97,7 +164,7 @@ def plot_learning_curve(
     ax.set_title(title)
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_return_histogram(
@@ -128,7 +195,7 @@ def plot_return_histogram(
     """
     if bins < 1:
         raise ValueError(f"bins must be >= 1, got {bins}")
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = _figure(6.4, 4.0)
     values = [float(r) for r in returns]
     if values:
         ax.hist(values, bins=bins, color="C0", alpha=0.8, edgecolor="white")
@@ -138,13 +205,88 @@ def plot_return_histogram(
     ax.set_xlabel("episode return")
     ax.set_ylabel("episodes")
     ax.set_title(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
-def _save(fig: plt.Figure, path: str | os.PathLike) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+def plot_multi_step_error(
+    table: ValidationTable | Mapping[str, ValidationTable],
+    path: str | os.PathLike,
+    *,
+    normalized: bool = True,
+) -> Path:
+    """The multi-step model error against the horizon, like paper Fig. 7.
+
+    Args:
+        table: one :class:`~torchrl_ramco.trainers.world_model_validation.ValidationTable`, or
+            several by label (e.g. ``{"20 epochs": t20, "200 epochs": t200}``, the paper's
+            comparison), one line each.
+        path: output image file (``.png``, ``.pdf``, ...).
+        normalized: plot the normalised error (default) or the raw one.
+
+    Returns:
+        The written path.
+
+    Examples:
+        >>> import tempfile
+        >>> from torchrl_ramco.trainers.world_model_validation import ValidationTable
+        >>> t = ValidationTable([1, 5], [0.1, 0.4], [0.2, 0.9], [40, 32], 5, 3)
+        >>> plot_multi_step_error(t, f"{tempfile.mkdtemp()}/multi.png").is_file()
+        True
+    """
+    tables = dict(table) if isinstance(table, Mapping) else {"model": table}
+    fig, ax = _figure(4.5, 3.2)
+    for label, t in tables.items():
+        values = t.mse_normalized if normalized else t.mse_raw
+        ax.plot(t.horizons, values, marker="o", label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    first = next(iter(tables.values()))
+    ax.set_xticks(first.horizons, [str(h) for h in first.horizons])
+    ax.set_xlabel("prediction horizon $T_{val}$ (steps)")
+    units = "normalised" if normalized else "raw"
+    ax.set_ylabel(f"multi-step MSE, Eq. 7 ({units})")
+    ax.grid(True, which="both", alpha=0.3)
+    if len(tables) > 1:
+        ax.legend()
+    return save_figure(fig, path)
+
+
+def plot_prediction_fan(
+    model: torch.nn.Module,
+    trajectory: TensorDictBase,
+    path: str | os.PathLike,
+    num_samples: int = 20,
+    generator: torch.Generator | None = None,
+) -> Path:
+    """Sampled open-loop predictions against the ground truth, like paper Fig. 6.
+
+    The samples come from
+    :func:`~torchrl_ramco.trainers.world_model_validation.open_loop_samples` (fresh dropout
+    masks at every step, recorded actions). The state is averaged over its dims to a scalar;
+    each sampled prediction is drawn light, their mean dark, the ground truth as dots.
+
+    Args:
+        model: a ``DropoutWorldModel``.
+        trajectory: tensordict of batch shape ``(T,)`` with ``"observation"``, ``"action"`` and
+            ``("next", "observation")``.
+        path: output image file (``.png``, ``.pdf``, ...).
+        num_samples: number of sampled rollouts.
+        generator: for the dropout masks.
+
+    Returns:
+        The written path.
+    """
+    from torchrl_ramco.trainers.world_model_validation import open_loop_samples
+
+    samples, truth = open_loop_samples(model, trajectory, num_samples, generator)
+    preds, truth = samples.mean(-1), truth.mean(-1)  # (num_samples, T + 1), (T + 1,)
+    fig, ax = _figure(5.0, 3.2)
+    steps = range(preds.shape[-1])
+    for p in preds:
+        ax.plot(steps, p, color="tab:blue", alpha=0.15, linewidth=0.8)
+    ax.plot(steps, preds.mean(0), color="navy", linewidth=1.8, label="mean prediction")
+    ax.plot(steps, truth, ".", color="black", markersize=3, label="ground truth")
+    ax.set_xlabel("step")
+    ax.set_ylabel("state averaged over dims")
+    ax.legend(loc="best", fontsize=8)
+    return save_figure(fig, path)

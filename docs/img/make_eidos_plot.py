@@ -7,13 +7,11 @@ Writes docs/img/eidos_state_stats.png (and prints the numbers behind it). Run fr
 import math
 from pathlib import Path
 
-import matplotlib
+import torch
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
-
-from torchrl_ramco.envs.eidos import EidosEnv  # noqa: E402
+from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.plots import save_figure
 
 BATCH, STEPS, HIDDEN, ACTION_DIM = 128, 100, 512, 10
 OUT = Path(__file__).with_name("eidos_state_stats.png")
@@ -48,7 +46,8 @@ def run(d: int) -> dict[str, torch.Tensor]:
 
 def main() -> None:
     """Runs d = 10, 100, 1000 and saves the three-panel figure."""
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig = Figure(figsize=(13, 3.6), layout="tight")
+    axes = fig.subplots(1, 3)
     for d, color in zip((10, 100, 1000), ("C0", "C1", "C2")):
         stats = run(d)
         t = torch.arange(STEPS + 1)
@@ -78,8 +77,7 @@ def main() -> None:
         f"Eidos (world_seed=0, hidden {HIDDEN}, action_dim {ACTION_DIM}) under uniform random "
         f"actions, {BATCH} episodes; dashed: linearised fixed point"
     )
-    fig.tight_layout()
-    fig.savefig(OUT, dpi=110)
+    save_figure(fig, OUT, dpi=110)
     print(f"wrote {OUT}")
 
 

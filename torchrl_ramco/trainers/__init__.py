@@ -1,21 +1,31 @@
 from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy, forward_displacement
 from torchrl_ramco.trainers.checkpoint import find_checkpoint, load_checkpoint, save_checkpoint
-from torchrl_ramco.trainers.plots import plot_learning_curve, plot_return_histogram
 from torchrl_ramco.trainers.ramco import TRANSITION_KEYS, RAMCOTrainer
 from torchrl_ramco.trainers.rollout import PlannerPolicy, controlled_rollouts, random_rollouts
+from torchrl_ramco.trainers.world_model_fit import FitResult, fit_world_model
+from torchrl_ramco.trainers.world_model_validation import (
+    ValidationTable,
+    multi_step_validation,
+    one_step_mse,
+    open_loop_samples,
+)
 
 __all__ = [
+    "FitResult",
     "PlannerPolicy",
     "RAMCOTrainer",
     "TRANSITION_KEYS",
     "UniformPolicy",
+    "ValidationTable",
     "ZeroPolicy",
     "controlled_rollouts",
     "find_checkpoint",
+    "fit_world_model",
     "forward_displacement",
     "load_checkpoint",
-    "plot_learning_curve",
-    "plot_return_histogram",
+    "multi_step_validation",
+    "one_step_mse",
+    "open_loop_samples",
     "random_rollouts",
     "save_checkpoint",
 ]

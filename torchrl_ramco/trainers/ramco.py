@@ -32,8 +32,6 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
-from torchrl_ramco.modules.world_model_fit import fit_world_model
-from torchrl_ramco.modules.world_model_validation import multi_step_validation
 from torchrl_ramco.trainers._helpers import (
     _check_int,
     _check_kwargs,
@@ -59,6 +57,8 @@ from torchrl_ramco.trainers.episodes import (
     segment_forward,
 )
 from torchrl_ramco.trainers.rollout import controlled_rollouts
+from torchrl_ramco.trainers.world_model_fit import fit_world_model
+from torchrl_ramco.trainers.world_model_validation import multi_step_validation
 
 __all__ = ["RAMCOTrainer", "TRANSITION_KEYS"]
 
@@ -104,9 +104,9 @@ class RAMCOTrainer:
             only from an unbatched env (the agents' data interleave the envs of a batch).
         policy_updates: ``num_updates`` passed to ``warmup_agent.update`` after each iteration
             (``None``: the agent's default; ``0``: the warm-up policy is frozen).
-        fit_kwargs: keyword arguments of :func:`~torchrl_ramco.modules.world_model_fit.
+        fit_kwargs: keyword arguments of :func:`~torchrl_ramco.trainers.world_model_fit.
             fit_world_model` (``epochs`` is required; unknown names raise at once).
-        validation_kwargs: keyword arguments of :func:`~torchrl_ramco.modules.
+        validation_kwargs: keyword arguments of :func:`~torchrl_ramco.trainers.
             world_model_validation.multi_step_validation` (``horizons``, ``num_samples``).
         generator: the generator of model fitting, validation and the baseline's actions.
         generators: every other generator the run's components sample from (planner, model

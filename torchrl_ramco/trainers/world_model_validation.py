@@ -1,15 +1,14 @@
 """Validation of a dropout world model: one-step (Eq. 6) and multi-step (Eq. 7-8) errors.
 
-Also the two plots of the paper: error per horizon (Fig. 7) and a prediction fan against the
-ground truth (Fig. 6).
+Also the sampled open-loop predictions behind the paper's prediction fan (Fig. 6). The two
+plots, error per horizon (Fig. 7) and the fan, are drawn by :mod:`torchrl_ramco.plots`.
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
@@ -240,66 +239,44 @@ def multi_step_validation(
     )
 
 
-def plot_multi_step_error(
-    table: ValidationTable | Mapping[str, ValidationTable],
-    path: str | Path,
-    *,
-    normalized: bool = True,
-) -> Path:
-    """Plot the multi-step error against the horizon, like paper Fig. 7, as a PNG.
-
-    Args:
-        table: one table, or several by label (e.g. ``{"20 epochs": t20, "200 epochs": t200}``,
-            the paper's comparison), one line each.
-        path: output PNG file; parent folders are created.
-        normalized: plot the normalised error (default) or the raw one.
-
-    Returns:
-        The path written.
-    """
-    tables = {"model": table} if isinstance(table, ValidationTable) else dict(table)
-    fig, ax = _figure(4.5, 3.2)
-    for label, t in tables.items():
-        values = t.mse_normalized if normalized else t.mse_raw
-        ax.plot(t.horizons, values, marker="o", label=label)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    first = next(iter(tables.values()))
-    ax.set_xticks(first.horizons, [str(h) for h in first.horizons])
-    ax.set_xlabel("prediction horizon $T_{val}$ (steps)")
-    units = "normalised" if normalized else "raw"
-    ax.set_ylabel(f"multi-step MSE, Eq. 7 ({units})")
-    ax.grid(True, which="both", alpha=0.3)
-    if len(tables) > 1:
-        ax.legend()
-    return _save(fig, path)
-
-
 @torch.no_grad()
-def plot_prediction_fan(
+def open_loop_samples(
     model: torch.nn.Module,
     trajectory: TensorDictBase,
-    path: str | Path,
     num_samples: int = 20,
     generator: torch.Generator | None = None,
-) -> Path:
-    """Plot sampled open-loop predictions against the ground truth, like paper Fig. 6, as a PNG.
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sampled open-loop predictions of one trajectory and its ground truth (paper Fig. 6).
 
     From the first observation of ``trajectory`` the model is rolled out ``num_samples`` times
     with the recorded actions, fresh dropout masks at every step (each sample is an independent
-    draw of the MC-dropout predictive process). The state is averaged over its dims to a scalar;
-    each sampled prediction is drawn light, their mean dark, the ground truth as dots.
+    draw of the MC-dropout predictive process). Unlike Eq. 8, the samples are not averaged
+    between steps: their spread is the model's predictive uncertainty.
+    :func:`torchrl_ramco.plots.plot_prediction_fan` draws the result.
 
     Args:
         model: a ``DropoutWorldModel``.
         trajectory: tensordict of batch shape ``(T,)`` with ``"observation"``, ``"action"`` and
             ``("next", "observation")``.
-        path: output PNG file; parent folders are created.
         num_samples: number of sampled rollouts.
         generator: for the dropout masks.
 
     Returns:
-        The path written.
+        ``(samples, truth)`` on the CPU: ``samples (num_samples, T + 1, observation_dim)``
+        starting with the shared first observation, ``truth (T + 1, observation_dim)``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_ramco.modules.world_model import DropoutWorldModel
+        >>> model = DropoutWorldModel(3, 2, hidden_sizes=(16, 16))
+        >>> obs = torch.randn(11, 3)
+        >>> td = TensorDict({"observation": obs[:-1], "action": torch.zeros(10, 2),
+        ...                  ("next", "observation"): obs[1:]}, batch_size=[10])
+        >>> samples, truth = open_loop_samples(model, td, num_samples=4,
+        ...                                    generator=torch.Generator().manual_seed(0))
+        >>> tuple(samples.shape), tuple(truth.shape)
+        ((4, 11, 3), (11, 3))
     """
     if trajectory.batch_dims != 1:
         raise ValueError(
@@ -311,37 +288,10 @@ def plot_prediction_fan(
     trajectory = trajectory.to(model.device)
     obs = trajectory.get("observation")
     actions = trajectory.get("action")
-    truth = torch.cat([obs[:1], trajectory.get(("next", "observation"))]).mean(-1)
+    truth = torch.cat([obs[:1], trajectory.get(("next", "observation"))])
     state = obs[0].expand(num_samples, -1)
-    preds = [state.mean(-1)]
+    samples = [state]
     for k in range(actions.shape[0]):
         state = model(state, actions[k].expand(num_samples, -1), mode="fresh", generator=generator)
-        preds.append(state.mean(-1))
-    preds = torch.stack(preds, -1).cpu()  # (num_samples, T + 1)
-
-    fig, ax = _figure(5.0, 3.2)
-    steps = torch.arange(preds.shape[-1])
-    for p in preds:
-        ax.plot(steps, p, color="tab:blue", alpha=0.15, linewidth=0.8)
-    ax.plot(steps, preds.mean(0), color="navy", linewidth=1.8, label="mean prediction")
-    ax.plot(steps, truth.cpu(), ".", color="black", markersize=3, label="ground truth")
-    ax.set_xlabel("step")
-    ax.set_ylabel("state averaged over dims")
-    ax.legend(loc="best", fontsize=8)
-    return _save(fig, path)
-
-
-def _figure(width: float, height: float):
-    # A bare Figure renders with the Agg canvas and leaves pyplot's global backend alone.
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=100)
-    return fig, fig.subplots()
-
-
-def _save(fig, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-    return path
+        samples.append(state)
+    return torch.stack(samples, 1).cpu(), truth.cpu()
