@@ -4,29 +4,42 @@ Each check raises ``ValueError`` naming the argument and the value it got, and r
 value converted to its canonical type, so a constructor can write
 ``self.horizon = check_int("planning_horizon", planning_horizon, minimum=1)``. Booleans are
 never accepted as numbers, and strings never as anything but choices: ``alpha="0.5"`` is a
-typo in a config file, not a float.
+typo in a config file, not a float. Integers are any ``numbers.Integral`` (NumPy's too),
+returned as ``int``.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Iterable
 from typing import Any
 
 import torch
 
 __all__ = [
+    "check_batch_size",
     "check_bool",
     "check_choice",
     "check_device",
     "check_float",
     "check_int",
+    "check_int_sequence",
+    "check_optional_float",
     "check_optional_int",
 ]
 
 
 def _is_real(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_int(value: Any, minimum: int | None) -> bool:
+    return (
+        isinstance(value, numbers.Integral)
+        and not isinstance(value, bool)
+        and (minimum is None or value >= minimum)
+    )
 
 
 def check_int(name: str, value: Any, minimum: int | None = None) -> int:
@@ -40,10 +53,8 @@ def check_int(name: str, value: Any, minimum: int | None = None) -> int:
         ...
         ValueError: num_particles must be an int >= 1, got 0
     """
-    bound = "" if minimum is None else f" >= {minimum}"
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{name} must be an int{bound}, got {value!r}")
-    if minimum is not None and value < minimum:
+    if not _is_int(value, minimum):
+        bound = "" if minimum is None else f" >= {minimum}"
         raise ValueError(f"{name} must be an int{bound}, got {value!r}")
     return int(value)
 
@@ -52,14 +63,50 @@ def check_optional_int(name: str, value: Any, minimum: int | None = None) -> int
     """``None`` or :func:`check_int`."""
     if value is None:
         return None
-    bound = "" if minimum is None else f" >= {minimum}"
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int)
-        or (minimum is not None and value < minimum)
-    ):
+    if not _is_int(value, minimum):
+        bound = "" if minimum is None else f" >= {minimum}"
         raise ValueError(f"{name} must be None or an int{bound}, got {value!r}")
     return int(value)
+
+
+def check_int_sequence(name: str, value: Any, minimum: int | None = None) -> tuple[int, ...]:
+    """A sequence (not a string) of ints ``>= minimum``, as a tuple; it may be empty.
+
+    Examples:
+        >>> check_int_sequence("hidden_sizes", [64, 64], minimum=1)
+        (64, 64)
+        >>> check_int_sequence("hidden_sizes", (64, 0), minimum=1)
+        Traceback (most recent call last):
+        ...
+        ValueError: hidden_sizes must be a sequence of ints >= 1, got (64, 0)
+    """
+    items = None
+    if isinstance(value, Iterable) and not isinstance(value, (str, bytes)):
+        items = tuple(value)
+    if items is None or not all(_is_int(v, minimum) for v in items):
+        bound = "" if minimum is None else f" >= {minimum}"
+        raise ValueError(f"{name} must be a sequence of ints{bound}, got {value!r}")
+    return tuple(int(v) for v in items)
+
+
+def check_batch_size(value: Any, name: str = "batch_size") -> torch.Size:
+    """A batch shape: an int or a sequence of ints ``>= 1`` (``()`` is unbatched).
+
+    Examples:
+        >>> check_batch_size(4), check_batch_size((2, 3)), check_batch_size(())
+        (torch.Size([4]), torch.Size([2, 3]), torch.Size([]))
+        >>> check_batch_size((4, 0))
+        Traceback (most recent call last):
+        ...
+        ValueError: batch_size must be an int or a sequence of ints >= 1, got (4, 0)
+    """
+    sizes = (value,) if _is_int(value, None) else value
+    try:
+        return torch.Size(check_int_sequence(name, sizes, minimum=1))
+    except ValueError:
+        raise ValueError(
+            f"{name} must be an int or a sequence of ints >= 1, got {value!r}"
+        ) from None
 
 
 def check_float(
@@ -95,6 +142,33 @@ def check_float(
         raise ValueError(f"{name} must be a float{_interval(low, high, low_open, high_open)}, "
                          f"got {value!r}")  # fmt: skip
     return float(value)
+
+
+def check_optional_float(
+    name: str,
+    value: Any,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float | None:
+    """``None`` or :func:`check_float`.
+
+    Examples:
+        >>> check_optional_float("reward_snr_db", None) is None
+        True
+        >>> check_optional_float("reward_snr_db", float("inf"))
+        Traceback (most recent call last):
+        ...
+        ValueError: reward_snr_db must be None or a float (finite), got inf
+    """
+    if value is None:
+        return None
+    try:
+        return check_float(name, value, low, high, low_open=low_open, high_open=high_open)
+    except ValueError as err:
+        raise ValueError(str(err).replace(" must be a ", " must be None or a ", 1)) from None
 
 
 def _interval(low: float | None, high: float | None, low_open: bool, high_open: bool) -> str:
