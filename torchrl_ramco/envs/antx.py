@@ -14,6 +14,13 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_ramco._checks import (
+    check_batch_size,
+    check_device,
+    check_float,
+    check_int,
+    check_optional_int,
+)
 from torchrl_ramco.envs._antx_model import (
     NUM_SUBSTEPS,
     antx_model,
@@ -64,16 +71,6 @@ def antx_reward(
         raise ValueError(f"action must end in {ACTION_DIM}, got {tuple(action.shape)}")
     forward = (next_observation[..., 0:1] - observation[..., 0:1]) / dt
     return forward + 1.0 - 0.5 * action.pow(2).sum(-1, keepdim=True)
-
-
-def _check_num_threads(num_threads: int | None) -> None:
-    """``num_threads`` of a MuJoCo batch: ``None`` or an integer >= 1."""
-    if num_threads is not None and (
-        isinstance(num_threads, bool)
-        or not isinstance(num_threads, int | np.integer)
-        or num_threads < 1
-    ):
-        raise ValueError(f"num_threads must be an integer >= 1 or None, got {num_threads!r}")
 
 
 def _default_num_threads(num_sims: int) -> int:
@@ -144,29 +141,16 @@ class AntXEnv(EnvBase):
         reset_noise_scale: float = 0.1,
         dtype: torch.dtype = torch.float32,
     ) -> None:
-        if isinstance(batch_size, int):
-            batch_size = (batch_size,)
-        try:
-            batch_size = torch.Size([int(b) for b in batch_size])
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"batch_size must be a sequence of ints, got {batch_size!r}") from err
-        if any(b < 1 for b in batch_size):
-            raise ValueError(f"batch_size must hold positive sizes, got {tuple(batch_size)}")
-        _check_num_threads(num_threads)
-        if max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-        if not (math.isfinite(reset_noise_scale) and reset_noise_scale >= 0):
-            raise ValueError(f"reset_noise_scale must be finite and >= 0, got {reset_noise_scale}")
+        batch_size = check_batch_size(batch_size)
+        num_threads = check_optional_int("num_threads", num_threads, minimum=1)
+        max_steps = check_int("max_steps", max_steps, minimum=1)
+        reset_noise_scale = check_float("reset_noise_scale", reset_noise_scale, 0.0)
         if not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating dtype, got {dtype}")
-        try:
-            device = torch.device("cpu" if device is None else device)
-            torch.empty(0, device=device)
-        except (RuntimeError, TypeError, AssertionError) as err:
-            raise ValueError(f"device {device!r} is not usable here: {err}") from err
+        device = check_device(device)
         super().__init__(device=device, batch_size=batch_size)
-        self.max_steps = int(max_steps)
-        self.reset_noise_scale = float(reset_noise_scale)
+        self.max_steps = max_steps
+        self.reset_noise_scale = reset_noise_scale
         self.dtype = dtype
         self.dt = DT
         self.mujoco_version = mujoco.__version__

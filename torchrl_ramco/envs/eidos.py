@@ -11,45 +11,19 @@ from torch import Tensor
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_ramco._checks import (
+    check_batch_size,
+    check_device,
+    check_int,
+    check_optional_float,
+)
 from torchrl_ramco.envs._eidos_world import EidosWorld
-
-
-def _check_dim(name: str, value: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    return value
 
 
 def _snr_factor(name: str, snr_db: float | None) -> float | None:
     """``10^(-SNR/20)``: noise std per unit of signal RMS, or ``None`` for no noise."""
-    if snr_db is None:
-        return None
-    if isinstance(snr_db, bool) or not isinstance(snr_db, int | float) or not math.isfinite(snr_db):
-        raise ValueError(f"{name} must be a finite number of dB or None, got {snr_db!r}")
-    return 10.0 ** (-float(snr_db) / 20.0)
-
-
-def _check_device(device: torch.device | str | None) -> torch.device:
-    if device is None:
-        return torch.device("cpu")
-    try:
-        device = torch.device(device)
-        torch.empty(0, device=device)
-    except (RuntimeError, TypeError, AssertionError) as err:
-        raise ValueError(f"device {device!r} is not usable here: {err}") from err
-    return device
-
-
-def _check_batch_size(batch_size: Sequence[int] | torch.Size | int) -> torch.Size:
-    if isinstance(batch_size, int):
-        batch_size = (batch_size,)
-    try:
-        sizes = tuple(int(b) for b in batch_size)
-    except TypeError as err:
-        raise ValueError(f"batch_size must be a sequence of ints, got {batch_size!r}") from err
-    if any(b < 1 for b in sizes):
-        raise ValueError(f"batch_size must hold positive sizes, got {batch_size!r}")
-    return torch.Size(sizes)
+    snr_db = check_optional_float(name, snr_db)
+    return None if snr_db is None else 10.0 ** (-snr_db / 20.0)
 
 
 class EidosEnv(EnvBase):
@@ -135,24 +109,23 @@ class EidosEnv(EnvBase):
         batch_size: Sequence[int] | torch.Size = (),
         device: torch.device | str | None = None,
     ) -> None:
-        _check_dim("state_dim", state_dim)
-        _check_dim("action_dim", action_dim)
-        _check_dim("hidden_dim", hidden_dim)
-        _check_dim("max_steps", max_steps)
+        state_dim = check_int("state_dim", state_dim, minimum=1)
+        action_dim = check_int("action_dim", action_dim, minimum=1)
+        hidden_dim = check_int("hidden_dim", hidden_dim, minimum=1)
+        max_steps = check_int("max_steps", max_steps, minimum=1)
         if observation_dim is None:
             observation_dim = state_dim
-        _check_dim("observation_dim", observation_dim)
+        observation_dim = check_int("observation_dim", observation_dim, minimum=1)
         if observation_dim > state_dim:
             raise ValueError(
                 f"observation_dim ({observation_dim}) must not exceed state_dim ({state_dim})"
             )
-        if isinstance(world_seed, bool) or not isinstance(world_seed, int):
-            raise ValueError(f"world_seed must be an int, got {world_seed!r}")
+        world_seed = check_int("world_seed", world_seed)
         self._state_noise = _snr_factor("state_snr_db", state_snr_db)
         self._obs_noise = _snr_factor("observation_snr_db", observation_snr_db)
         self._reward_noise = _snr_factor("reward_snr_db", reward_snr_db)
-        batch_size = _check_batch_size(batch_size)
-        device = _check_device(device)
+        batch_size = check_batch_size(batch_size)
+        device = check_device(device)
         super().__init__(device=device, batch_size=batch_size)
 
         self.state_dim, self.action_dim = state_dim, action_dim
@@ -262,7 +235,7 @@ class EidosEnv(EnvBase):
 
     def to(self, device: torch.device | str) -> EidosEnv:
         """Moves the env, its world and its hidden state; reseeds the episode RNG from itself."""
-        device = _check_device(device)
+        device = check_device(device)
         seed = int(torch.randint(0, 2**62, (), generator=self._generator, device=self.device))
         super().to(device)
         self.world.to(self.device)

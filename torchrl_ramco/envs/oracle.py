@@ -21,13 +21,9 @@ from torch import nn
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_ramco._checks import check_optional_int
 from torchrl_ramco.envs._antx_model import NUM_SUBSTEPS, antx_model
-from torchrl_ramco.envs.antx import (
-    AntXEnv,
-    _check_num_threads,
-    _default_num_threads,
-    antx_reward,
-)
+from torchrl_ramco.envs.antx import AntXEnv, _default_num_threads, antx_reward
 from torchrl_ramco.envs.eidos import EidosEnv
 from torchrl_ramco.envs.model_based import _ImaginedEnvBase
 
@@ -181,7 +177,7 @@ class AntXOracleEnv(_OracleEnvBase):
     def __init__(self, env: AntXEnv, num_threads: int | None = None) -> None:
         if not isinstance(env, AntXEnv):
             raise ValueError(f"env must be an AntXEnv, got {type(env).__name__}")
-        _check_num_threads(num_threads)
+        num_threads = check_optional_int("num_threads", num_threads, minimum=1)
         # ModelBasedEnvBase holds an nn.Module world model; the physics lives in the batch.
         super().__init__(env, nn.Identity())
         self.num_threads = num_threads
