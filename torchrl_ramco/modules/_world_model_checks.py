@@ -7,6 +7,8 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from torchrl_ramco._checks import check_choice, check_float, check_int, check_int_sequence
+
 
 class NonFinitePredictionError(RuntimeError):
     """A prediction from finite inputs contained nan or inf (a diverged or broken model)."""
@@ -48,25 +50,17 @@ def check_architecture(
     Returns:
         ``(hidden_sizes, dropout)`` as tuples, ``dropout`` with one value per layer.
     """
-    if observation_dim < 1 or action_dim < 1:
-        raise ValueError(
-            f"observation_dim and action_dim must be >= 1, got {observation_dim}, {action_dim}"
-        )
-    hidden_sizes = tuple(int(h) for h in hidden_sizes)
-    if any(h < 1 for h in hidden_sizes):
-        raise ValueError(f"hidden_sizes must be positive, got {hidden_sizes}")
-    if activation not in activations:
-        raise ValueError(f"activation must be one of {tuple(activations)}, got {activation!r}")
+    check_int("observation_dim", observation_dim, minimum=1)
+    check_int("action_dim", action_dim, minimum=1)
+    hidden_sizes = check_int_sequence("hidden_sizes", hidden_sizes, minimum=1)
+    check_choice("activation", activation, activations)
     num_layers = len(hidden_sizes) + 1
-    drops = (
-        (float(dropout),) * num_layers
-        if isinstance(dropout, (int, float))
-        else tuple(float(d) for d in dropout)
-    )
-    if len(drops) != num_layers or any(not 0.0 <= d < 1.0 for d in drops):
+    drops = (dropout,) * num_layers if isinstance(dropout, (int, float)) else tuple(dropout)
+    if len(drops) != num_layers:
         raise ValueError(
-            f"dropout must be in [0, 1) (one value, or one per layer: {num_layers}), got {dropout}"
+            f"dropout must be one value or one per layer ({num_layers}), got {dropout!r}"
         )
+    drops = tuple(check_float("dropout", d, 0.0, 1.0, high_open=True) for d in drops)
     return hidden_sizes, drops
 
 
@@ -77,8 +71,7 @@ def check_mode(
     in_features: Sequence[int],
 ) -> Sequence[Tensor] | None:
     """Checks ``mode`` and that ``masks`` are given exactly for ``mode="fixed"``."""
-    if mode not in modes:
-        raise ValueError(f"mode must be one of {tuple(modes)}, got {mode!r}")
+    check_choice("mode", mode, modes)
     if mode == "fixed":
         return check_masks(masks, in_features)
     if masks is not None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from torchrl_ramco._checks import check_choice, check_float, check_int
+
 _FIELDS = ("observation", "action", "delta", "reward")
 
 
@@ -58,15 +60,9 @@ class Normalizer(nn.Module):
         dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
-        if observation_dim < 1 or action_dim < 1:
-            raise ValueError(
-                f"observation_dim and action_dim must be >= 1, got {observation_dim}, {action_dim}"
-            )
-        if not min_std > 0:
-            raise ValueError(f"min_std must be > 0, got {min_std}")
-        self.observation_dim = int(observation_dim)
-        self.action_dim = int(action_dim)
-        self.min_std = float(min_std)
+        self.observation_dim = check_int("observation_dim", observation_dim, minimum=1)
+        self.action_dim = check_int("action_dim", action_dim, minimum=1)
+        self.min_std = check_float("min_std", min_std, 0.0, low_open=True)
         dims = {
             "observation": observation_dim,
             "action": action_dim,
@@ -201,9 +197,7 @@ class Normalizer(nn.Module):
 
 
 def _check_name(name: str) -> str:
-    if name not in _FIELDS:
-        raise ValueError(f"name must be one of {_FIELDS}, got {name!r}")
-    return name
+    return check_choice("name", name, _FIELDS)
 
 
 def _check_last_dim(arg: str, t: Tensor, dim: int) -> None:

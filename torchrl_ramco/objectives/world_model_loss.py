@@ -10,6 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
+from torchrl_ramco._checks import check_choice, check_float
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 
 
@@ -95,15 +96,12 @@ class DropoutWorldModelLoss(LossModule):
             raise ValueError(
                 f"world_model must be a DropoutWorldModel, got {type(world_model).__name__}"
             )
-        if not lambda_l2 >= 0:
-            raise ValueError(f"lambda_l2 must be >= 0, got {lambda_l2}")
-        if reduction not in ("sum", "mean"):
-            raise ValueError(f"reduction must be 'sum' or 'mean', got {reduction!r}")
-        if mode not in ("fresh", "mean"):
-            raise ValueError(f"mode must be 'fresh' or 'mean', got {mode!r}")
+        lambda_l2 = check_float("lambda_l2", lambda_l2, 0.0)
+        reduction = check_choice("reduction", reduction, ("sum", "mean"))
+        mode = check_choice("mode", mode, ("fresh", "mean"))
         super().__init__()
         self.world_model = world_model
-        self.lambda_l2 = float(lambda_l2)
+        self.lambda_l2 = lambda_l2
         self.reduction = reduction
         self.mode = mode
         self.generator = generator
