@@ -11,10 +11,11 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.record.loggers import CSVLogger, Logger
 
+from torchrl_ramco._checks import check_int
 
-def _check_int(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+# Transitional: trainers/ramco.py still imports ``_check_int``; it goes when ramco.py calls
+# ``torchrl_ramco._checks.check_int`` itself.
+_check_int = check_int
 
 
 def _check_kwargs(

@@ -21,6 +21,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
+from torchrl_ramco._checks import check_int
 from torchrl_ramco.modules.world_model import NonFinitePredictionError
 from torchrl_ramco.trainers.baselines import UniformPolicy
 
@@ -140,8 +141,7 @@ def controlled_rollouts(
         ``(rollouts, policy)``: ``rollouts`` of batch ``(num_rollouts * B, T)`` with the env's
         keys, and the :class:`PlannerPolicy` holding per-step timings and planner diagnostics.
     """
-    if num_episodes < 1:
-        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    num_episodes = check_int("num_episodes", num_episodes, minimum=1)
     batch = max(1, math.prod(env.batch_size))
     num_rollouts = math.ceil(num_episodes / batch)
     bar = tqdm(total=num_rollouts * max_steps, desc=description, disable=not progress)
@@ -171,8 +171,7 @@ def random_rollouts(
     Returns:
         Rollouts of batch ``(num_rollouts * B, T)``.
     """
-    if num_episodes < 1:
-        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    num_episodes = check_int("num_episodes", num_episodes, minimum=1)
     uniform = UniformPolicy(env.action_spec, generator)
     batch = max(1, math.prod(env.batch_size))
     episodes = []
