@@ -1,0 +1,18 @@
+from torchrl_ramco.optimizers.base import OPTIMIZERS, Optimizer, OptimizerState, make_optimizer
+from torchrl_ramco.optimizers.cem import CEM, CEMState
+from torchrl_ramco.optimizers.cmaes import CMAES, CMAESParameters, CMAESState, SepCMAES
+from torchrl_ramco.optimizers.random_shooting import RandomShooting
+
+__all__ = [
+    "CEM",
+    "CEMState",
+    "CMAES",
+    "CMAESParameters",
+    "CMAESState",
+    "OPTIMIZERS",
+    "Optimizer",
+    "OptimizerState",
+    "RandomShooting",
+    "SepCMAES",
+    "make_optimizer",
+]
