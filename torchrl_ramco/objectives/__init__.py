@@ -7,7 +7,6 @@ from torchrl_ramco.objectives.risk import (
     RiskMeasure,
     WorstCase,
     cvar_factor,
-    gaussian_cvar,  # transitional: torchrl_ramco/__init__.py still re-exports it
     make_risk_measure,
 )
 from torchrl_ramco.objectives.world_model_loss import DropoutWorldModelLoss
@@ -22,6 +21,5 @@ __all__ = [
     "RiskMeasure",
     "WorstCase",
     "cvar_factor",
-    "gaussian_cvar",
     "make_risk_measure",
 ]

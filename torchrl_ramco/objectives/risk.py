@@ -28,7 +28,6 @@ Configs name measures by string: :data:`RISK_MEASURES` maps the names to the cla
 from __future__ import annotations
 
 import abc
-import functools
 import inspect
 import math
 from collections.abc import Callable
@@ -300,19 +299,3 @@ def make_risk_measure(
                 f"invalid parameters {unknown} for risk measure {cls.__name__} (it takes {takes})"
             )
     return cls(**kwargs)
-
-
-# Transitional: ``torchrl_ramco/__init__.py`` and ``modules/planners/cvar.py`` still import
-# these; they go once both use the classes and ``make_risk_measure``.
-def gaussian_cvar(
-    returns: Tensor, alpha: float = 0.05, dim: int = -1, *, unbiased: bool = False
-) -> Tensor:
-    """Deprecated: ``GaussianCVaR(alpha, unbiased)(returns.movedim(dim, -1))``."""
-    return GaussianCVaR(alpha, unbiased)(returns.movedim(dim, -1))
-
-
-def get_risk_measure(spec: Any, **kwargs: Any) -> Callable[[Tensor], Tensor]:
-    """Deprecated: use :func:`make_risk_measure`."""
-    if callable(spec) and not isinstance(spec, type) and kwargs:
-        return functools.partial(spec, **kwargs)
-    return make_risk_measure(spec, **kwargs)
