@@ -151,9 +151,9 @@ def test_bad_inputs_raise():
         with pytest.raises(ValueError, match="num_threads"):
             AntXOracleEnv(antx, num_threads=bad)
     for oracle in (make_oracle(antx), make_oracle(eidos)):
-        with pytest.raises(ValueError, match="needs a tensordict with an 'observation'"):
+        with pytest.raises(ValueError, match="needs a tensordict with the observation entries"):
             oracle.reset()
-        with pytest.raises(ValueError, match="needs a tensordict with an 'observation'"):
+        with pytest.raises(ValueError, match="needs a tensordict with the observation entries"):
             oracle.reset(TensorDict(other=torch.zeros(2, 1), batch_size=(2,)))
 
 
