@@ -8,8 +8,11 @@ Rows (all on the same DropoutModelEnv, timed interleaved, median of ``--repeats`
 
 * ``cvar_fast``: CVaRPlanner's pure-tensor path.
 * ``cvar_generic``: CVaRPlanner through ``env.rollout`` (the path any TorchRL model env gets).
-* ``cem_torchrl``: ``torchrl.modules.CEMPlanner`` doing equal work (num_candidates = N * M,
-  optim_steps = G, horizon H, top_k = 10 %).
+* ``cem_torchrl``: ``torchrl.modules.CEMPlanner`` on our DropoutModelEnv, doing equal work
+  (num_candidates = N * M, optim_steps = G, horizon H, top_k = 10 %).
+* ``cem_torchrl_plain``: what a TorchRL user would write instead of our stack: the same
+  ``CEMPlanner`` on a model env around a plain ``nn.Sequential`` MLP with ``nn.Dropout`` layers in
+  train mode (same sizes, same reward), :class:`PlainDropoutModelEnv` below.
 * ``gemm_floor``: time of the network's matmuls alone (``torch.mm`` on the same shapes, timed
   interleaved with the planners), the lower bound for any planner that evaluates that many rows.
 * ``batch16_one_call`` / ``batch16_single_calls``: 16 states planned in one batched call vs 16
@@ -33,13 +36,16 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
-from torchrl.data import Bounded, Unbounded  # noqa: E402
+from torch import nn  # noqa: E402
+from torchrl.data import Bounded, Composite, Unbounded  # noqa: E402
+from torchrl.envs.model_based import ModelBasedEnvBase  # noqa: E402
 from torchrl.modules import CEMPlanner  # noqa: E402
 
 from torchrl_ramco._io import write_json  # noqa: E402
 from torchrl_ramco.envs.model_based import DropoutModelEnv  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
 from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
+from torchrl_ramco.objectives import GaussianCVaR  # noqa: E402
 
 OBS, ACT, HIDDEN, DT = 29, 8, 500, 0.2
 
@@ -48,6 +54,38 @@ def antx_like_reward(obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tenso
     """AntX's planning reward: forward velocity + 1 (alive) - 0.5 |a|^2, shape ``(..., 1)``."""
     fwd = (next_obs[..., :1] - obs[..., :1]) / DT
     return fwd + 1.0 - 0.5 * act.pow(2).sum(-1, keepdim=True)
+
+
+class PlainDropoutModelEnv(ModelBasedEnvBase):
+    """A model env as a TorchRL user would write it: ``s' = s + mlp(s, a)``, ``nn.Dropout`` on.
+
+    Batch-unlocked with ``batch_size=()``; fresh dropout per row and step (``nn.Dropout``), no
+    normalisation, the same reward as the DropoutModelEnv rows.
+    """
+
+    def __init__(self, device: torch.device) -> None:
+        mlp = nn.Sequential(
+            nn.Dropout(0.1), nn.Linear(OBS + ACT, HIDDEN), nn.ReLU(),
+            nn.Dropout(0.1), nn.Linear(HIDDEN, HIDDEN), nn.ReLU(),
+            nn.Dropout(0.1), nn.Linear(HIDDEN, OBS),
+        ).to(device).train()  # fmt: skip
+        super().__init__(mlp, device=device, batch_size=torch.Size([]))
+        self.observation_spec = Composite(observation=Unbounded((OBS,), device=device))
+        self.action_spec = Bounded(-1.0, 1.0, shape=(ACT,), device=device)
+        self.reward_spec = Unbounded((1,), device=device)
+
+    def _reset(self, tensordict: TensorDict | None = None, **kwargs) -> TensorDict:
+        return tensordict.select("observation").clone()
+
+    def _step(self, tensordict: TensorDict) -> TensorDict:
+        obs, act = tensordict["observation"], tensordict["action"]
+        next_obs = obs + self.world_model(torch.cat([obs, act], -1))
+        reward = antx_like_reward(obs, act, next_obs)
+        done = torch.zeros(*tensordict.batch_size, 1, dtype=torch.bool, device=obs.device)
+        return TensorDict(
+            {"observation": next_obs, "reward": reward, "done": done, "terminated": done},
+            batch_size=tensordict.batch_size,
+        )
 
 
 def sync(device: torch.device) -> None:
@@ -110,10 +148,17 @@ def main() -> None:
         reward_fn=antx_like_reward,
         generator=torch.Generator(device=device).manual_seed(1),
     )
-    kw = dict(planning_horizon=h, optim_steps=g, num_candidates=n, num_particles=m, alpha=0.05)
-    fast = CVaRPlanner(env, generator=gen, shift_warm_start=False, **kw)
-    generic = CVaRPlanner(env, generator=gen, shift_warm_start=False, fast_path=False, **kw)
+    kw = dict(planning_horizon=h, optim_steps=g, num_candidates=n, num_particles=m)
+    risk = GaussianCVaR(alpha=0.05)
+    fast = CVaRPlanner(env, risk_measure=risk, generator=gen, shift_warm_start=False, **kw)
+    generic = CVaRPlanner(
+        env, risk_measure=risk, generator=gen, shift_warm_start=False, fast_path=False, **kw
+    )
     cem = CEMPlanner(env, h, g, n * m, top_k=max(1, n * m // 10))
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        torch.manual_seed(0)
+        plain_env = PlainDropoutModelEnv(device)
+    cem_plain = CEMPlanner(plain_env, h, g, n * m, top_k=max(1, n * m // 10))
     obs = torch.randn(OBS, device=device, generator=gen)
     td1 = TensorDict({"observation": obs}, batch_size=[], device=device)
     tdb = TensorDict(
@@ -132,6 +177,7 @@ def main() -> None:
         "cvar_fast": (lambda: fast.planning(td1), 1),
         "cvar_generic": (lambda: generic.planning(td1), 1),
         "cem_torchrl": (lambda: cem.planning(td1.clone()), 1),
+        "cem_torchrl_plain": (lambda: cem_plain.planning(td1.clone()), 1),
         f"batch{batch}_one_call": (lambda: fast.planning(tdb), batch),
         f"batch{batch}_single_calls": (single_calls, batch),
     }
@@ -154,7 +200,8 @@ def main() -> None:
     rows = [
         ("cvar_fast", "CVaRPlanner, fast path"),
         ("cvar_generic", "CVaRPlanner, generic env.rollout path"),
-        ("cem_torchrl", f"torchrl CEMPlanner, equal work ({n * m} candidates)"),
+        ("cem_torchrl", f"torchrl CEMPlanner on our model env ({n * m} candidates)"),
+        ("cem_torchrl_plain", "torchrl CEMPlanner on a plain nn.Dropout MLP env"),
         ("gemm_floor", f"fp32 matmul floor ({floor['gflop_per_action']:.1f} GFLOP)"),
         (f"batch{batch}_one_call", f"fast path, batch {batch} in one call (per action)"),
         (f"batch{batch}_single_calls", f"fast path, {batch} single calls (per action)"),
@@ -168,9 +215,11 @@ def main() -> None:
         r_med, r_min = med[key] / med["gemm_floor"], best[key] / best["gemm_floor"]
         print(f"{label:<56}{med[key]:>11.1f}{r_med:>9.2f}{best[key]:>10.1f}{r_min:>9.2f}")
     speedup = med["cem_torchrl"] / med["cvar_fast"]
+    speedup_plain = med["cem_torchrl_plain"] / med["cvar_fast"]
     print(
-        f"fast path vs CEMPlanner at equal work: {speedup:.2f}x faster (median), "
-        f"{best['cem_torchrl'] / best['cvar_fast']:.2f}x (min)"
+        f"fast path vs CEMPlanner at equal work: {speedup:.2f}x faster on our model env, "
+        f"{speedup_plain:.2f}x vs the plain nn.Dropout env (median); "
+        f"{best['cem_torchrl_plain'] / best['cvar_fast']:.2f}x (min)"
     )
     print(
         f"GEMM rate: {floor['gflops_layer_shapes']:.1f} GFLOP/s on the layer shapes, "
@@ -192,6 +241,7 @@ def main() -> None:
         "ms_per_action_all": times,
         "gemm": floor,
         "speedup_fast_vs_cem": speedup,
+        "speedup_fast_vs_cem_plain": speedup_plain,
         "fast_over_floor": med["cvar_fast"] / floor["ms"],
         "fast_over_floor_min": best["cvar_fast"] / best["gemm_floor"],
     }
