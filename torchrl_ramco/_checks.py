@@ -242,3 +242,38 @@ def check_device(device: Any, name: str = "device") -> torch.device:
     except (RuntimeError, TypeError, AssertionError) as err:
         raise ValueError(f"{name} {device!r} is not usable here: {err}") from err
     return device
+
+
+def check_entries(tensordict: Any, spec: Any, keys: Iterable[Any], what: str) -> None:
+    """Every ``key`` of ``spec`` is in ``tensordict`` with the spec's trailing shape and dtype.
+
+    The planners and model envs call this on observations before any model step, so a wrong
+    input names the entry and what was expected instead of failing inside a matmul.
+
+    Args:
+        tensordict: the input (any batch size).
+        spec: a ``Composite`` spec holding ``keys`` (unbatched leaves).
+        keys: the entries to check, e.g. ``env.observation_keys``.
+        what: who needs them, for the message (e.g. ``"CVaRPlanner"``).
+
+    Raises:
+        ValueError: naming the entry, the expected ``(*batch, ...)`` shape and dtype, and what
+            was found.
+    """
+    present = tensordict.keys(True, True)
+    for key in keys:
+        leaf = spec[key]
+        want = tuple(leaf.shape[len(spec.shape) :])
+        expected = f"shape (*batch, {', '.join(map(str, want))}) and dtype {leaf.dtype}"
+        if key not in present:
+            raise ValueError(f"{what} needs the observation {key!r} with {expected}; the "
+                             f"tensordict has keys {sorted(map(str, present))}")  # fmt: skip
+        value = tensordict.get(key)
+        shape = tuple(value.shape)
+        if (
+            shape[len(shape) - len(want) :] != want
+            or len(shape) < len(want)
+            or (value.dtype != leaf.dtype)
+        ):
+            raise ValueError(f"{what}: observation {key!r} must have {expected}, got shape "
+                             f"{shape} and dtype {value.dtype}")  # fmt: skip
