@@ -41,6 +41,7 @@ from torchrl_ramco.envs.model_based import DropoutModelEnv  # noqa: E402
 from torchrl_ramco.modules.planners import _rollout  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
 from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
+from torchrl_ramco.objectives import GaussianCVaR  # noqa: E402
 from torchrl_ramco.trainers.world_model_fit import fit_world_model  # noqa: E402
 
 X, VX = 0, 15  # qpos x, qvel x
@@ -388,7 +389,8 @@ def oracle_plans(states: torch.Tensor, seed: int, n=200, g_steps=5, horizon=5) -
     oracle = AntXOracleEnv(ref, num_threads=1)
     planner = CVaRPlanner(
         oracle, planning_horizon=horizon, optim_steps=g_steps, num_candidates=n,
-        num_particles=1, alpha=1.0, discount=1.0, generator=torch.Generator().manual_seed(seed),
+        num_particles=1, risk_measure=GaussianCVaR(1.0), discount=1.0,
+        generator=torch.Generator().manual_seed(seed),
     )  # fmt: skip
     t0 = time.perf_counter()
     planner(TensorDict({"observation": states}, batch_size=(states.shape[0],)))
@@ -417,7 +419,8 @@ def oracle_episode(steps: int, seed: int, n=200, g_steps=5, horizon=5) -> dict:
     oracle = AntXOracleEnv(AntXEnv(num_threads=1, dtype=torch.float64), num_threads=1)
     planner = CVaRPlanner(
         oracle, planning_horizon=horizon, optim_steps=g_steps, num_candidates=n,
-        num_particles=1, alpha=1.0, discount=1.0, generator=torch.Generator().manual_seed(seed),
+        num_particles=1, risk_measure=GaussianCVaR(1.0), discount=1.0,
+        generator=torch.Generator().manual_seed(seed),
     )  # fmt: skip
     td = env.reset()
     obs, act, nxt, rew, plans = [], [], [], [], []
@@ -524,7 +527,7 @@ def make_planner(model, alpha, n, g_steps, m, k, seed, horizon=5, ctrl=0.5):
         optim_steps=g_steps,
         num_candidates=n,
         num_particles=m,
-        alpha=alpha,
+        risk_measure=GaussianCVaR(alpha=alpha),
         discount=1.0,
         generator=gen,
     )
@@ -548,7 +551,7 @@ def planner_view(model, probe: dict, alpha: float, m: int, k: int, seed: int, n=
 
 
 def consistency_check(model, probe: dict, seed: int) -> dict:
-    """The planner's fast path vs DropoutModelEnv.rollout, same masks and actions."""
+    """The env's particle rollout (fast path) vs DropoutModelEnv.rollout, same masks and actions."""
     states = probe["states"][:4].to(torch.float32)
     acts = probe["actions"][:4, :8].to(torch.float32)  # (b, N, H, A)
     b, nc = acts.shape[:2]
@@ -556,14 +559,14 @@ def consistency_check(model, probe: dict, seed: int) -> dict:
     gen = torch.Generator().manual_seed(seed)
     menv = DropoutModelEnv.from_env(ref, model, generator=gen)
     m = 3
-    masks = model.sample_masks((b, m), generator=gen)
     w = torch.ones(acts.shape[2])
     with torch.no_grad():
-        fast = _rollout.fast_returns(menv, states, acts, masks, w, m)
-        base = TensorDict({"observation": states}, batch_size=(b,))
-        base = base.unsqueeze(-1).unsqueeze(-1).expand(b, nc, m).to_tensordict()
-        for key, mk in zip(menv.mask_keys, masks):
-            base.set(key, mk.unsqueeze(1).expand(b, nc, *mk.shape[1:]))
+        start = TensorDict({"observation": states}, batch_size=(b,))
+        particles = menv.particle_rollout(start, m, generator=gen)
+        masks = particles.masks
+        fast = particles.returns(acts, 1.0)
+        base = start.unsqueeze(-1).expand(b, m).to_tensordict().update(particles.state)
+        base = base.unsqueeze(1).expand(b, nc, m).to_tensordict()
         slow = _rollout.generic_returns(menv, base, acts, w, ("next", "reward"))
         # by hand: model forward + antx_reward
         o = states[:, None, None].expand(b, nc, m, 29)

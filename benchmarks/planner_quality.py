@@ -43,23 +43,28 @@ from torchrl_ramco._io import write_json  # noqa: E402
 from torchrl_ramco.envs.eidos import EidosEnv  # noqa: E402
 from torchrl_ramco.envs.oracle import EidosOracleEnv  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
+from torchrl_ramco.objectives import GaussianCVaR  # noqa: E402
+from torchrl_ramco.optimizers import make_optimizer  # noqa: E402
 
 HORIZON, DISCOUNT = 5, 0.95
 BUDGETS = [(500, 5), (200, 5), (100, 10), (50, 20)]
 REFERENCE = (200, 100)
 
 
-def make_planner(oracle, n: int, g: int, seed: int = 0, horizon: int = HORIZON, **kw):
+def make_planner(
+    oracle, n: int, g: int, seed: int = 0, horizon: int = HORIZON, optimizer="cmaes", **settings
+):
+    """The planner on ``oracle``; ``settings`` (box_handling, solution) are the optimiser's."""
     return CVaRPlanner(
         oracle,
         planning_horizon=horizon,
         optim_steps=g,
         num_candidates=n,
         num_particles=1,
-        alpha=1.0,
+        optimizer=make_optimizer(optimizer, **settings),
+        risk_measure=GaussianCVaR(alpha=1.0),
         discount=DISCOUNT,
         generator=torch.Generator().manual_seed(seed),
-        **kw,
     )
 
 
@@ -191,7 +196,7 @@ def untrained_model_episodes() -> list[float]:
             DropoutWorldModel(10, 10, hidden_sizes=(200, 200)),
             generator=torch.Generator().manual_seed(seed),
         )
-        kw = dict(num_particles=10, alpha=0.05)
+        kw = dict(num_particles=10, risk_measure=GaussianCVaR(alpha=0.05))
         planner_kw = dict(planning_horizon=HORIZON, optim_steps=5, num_candidates=200)
         planner = CVaRPlanner(
             model_env, discount=DISCOUNT, generator=torch.Generator().manual_seed(seed),

@@ -7,6 +7,7 @@ from torchrl.envs.utils import check_env_specs
 
 from torchrl_ramco.envs import AntXEnv, AntXOracleEnv, EidosEnv, EidosOracleEnv
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner
+from torchrl_ramco.objectives import GaussianCVaR
 
 KINDS = ("eidos", "antx")
 
@@ -167,7 +168,7 @@ def test_cvar_planner_runs_on_oracle(kind):
         optim_steps=2,
         num_candidates=6,
         num_particles=2,
-        alpha=0.5,
+        risk_measure=GaussianCVaR(alpha=0.5),
         generator=torch.Generator().manual_seed(0),
     )
     action = planner(real_start(real))["action"]
