@@ -175,7 +175,8 @@ class CMAES(Optimizer):
             bounds are given to :meth:`reset` (0.5 on ``[-1, 1]``), else 1.
         stds: optional per-coordinate scaling of the initial covariance,
             ``C^(0) = diag(stds^2)`` (broadcastable to ``(*batch, dim)``); default identity.
-        covariance: ``"full"`` (CMA-ES) or ``"diagonal"`` (sep-CMA-ES).
+        covariance: ``"full"`` (CMA-ES) or ``"diagonal"`` (sep-CMA-ES); ``None``: the class's
+            ``default_covariance`` (``"full"``; :class:`SepCMAES`: ``"diagonal"``).
         eigen_interval: generations between eigendecompositions of ``C`` (full variant);
             default, as purecma, ``max(1, floor(1 / (10 n (c_1 + c_mu))))``.
         population_size: ``lambda``; default ``4 + floor(3 ln n)``; at least 2.
@@ -198,6 +199,7 @@ class CMAES(Optimizer):
     """
 
     min_population_size = 2
+    default_covariance = "full"
     state: CMAESState
     params: CMAESParameters
 
@@ -206,7 +208,7 @@ class CMAES(Optimizer):
         *,
         sigma: float | Tensor | None = None,
         stds: Tensor | float | None = None,
-        covariance: Literal["full", "diagonal"] = "full",
+        covariance: Literal["full", "diagonal"] | None = None,
         eigen_interval: int | None = None,
         population_size: int | None = None,
         box_handling: Literal["squash", "project"] = "squash",
@@ -217,6 +219,7 @@ class CMAES(Optimizer):
         )
         self.sigma = _check_spread("sigma", sigma)
         self.stds = _check_spread("stds", stds)
+        covariance = self.default_covariance if covariance is None else covariance
         self.covariance = check_choice("covariance", covariance, ("full", "diagonal"))
         self.eigen_interval = check_optional_int("eigen_interval", eigen_interval, minimum=1)
 
@@ -395,23 +398,4 @@ class SepCMAES(CMAES):
         ('diagonal', torch.Size([2, 5]))
     """
 
-    def __init__(
-        self,
-        *,
-        sigma: float | Tensor | None = None,
-        stds: Tensor | float | None = None,
-        covariance: Literal["full", "diagonal"] = "diagonal",
-        eigen_interval: int | None = None,
-        population_size: int | None = None,
-        box_handling: Literal["squash", "project"] = "squash",
-        solution: Literal["mean", "best"] = "mean",
-    ) -> None:
-        super().__init__(
-            sigma=sigma,
-            stds=stds,
-            covariance=covariance,
-            eigen_interval=eigen_interval,
-            population_size=population_size,
-            box_handling=box_handling,
-            solution=solution,
-        )
+    default_covariance = "diagonal"

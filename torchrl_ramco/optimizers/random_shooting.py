@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
 from torch import Tensor
 
-from torchrl_ramco.optimizers.base import OPTIMIZERS, Optimizer, _broadcast, _check_spread
-from torchrl_ramco.optimizers.cem import CEMState
+from torchrl_ramco.optimizers.base import OPTIMIZERS, Optimizer, _check_spread
+from torchrl_ramco.optimizers.cem import CEM, CEMState
 
 __all__ = ["RandomShooting"]
 
@@ -55,11 +55,7 @@ class RandomShooting(Optimizer):
         )
         self.std = _check_spread("std", std)
 
-    def initial_state(self, common: dict[str, Any]) -> CEMState:
-        """The common state plus ``std`` (:attr:`std`, or the default spread)."""
-        m = common["mean"]
-        std = self.default_spread() if self.std is None else self.std
-        return CEMState(**common, std=_broadcast(std, m.shape, m, "std"))
+    initial_state = CEM.initial_state  # the common state plus ``std`` (as CEM's)
 
     def ask(self) -> Tensor:
         """Sample ``(*batch, population, dim)`` candidates."""
