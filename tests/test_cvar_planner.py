@@ -11,6 +11,8 @@ from torchrl.testing.mocking_classes import MockBatchedLockedEnv, MockBatchedUnL
 from toy_envs import DoneTrapEnv, PointMassModelEnv, TwoArmedRiskEnv
 
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner
+from torchrl_ramco.objectives.risk import GaussianCVaR, Mean, MeanStd
+from torchrl_ramco.optimizers import CEM, CMAES, make_optimizer
 
 
 def _gen(seed: int = 0) -> torch.Generator:
@@ -36,7 +38,7 @@ def test_two_armed_risk_toy(alpha, safe):
     # CVaR_0.05 of the risky arm's loss is about 2.06 * 2 - 1 = 3.1 > 0 (safe); alpha = 1 is
     # risk-neutral and prefers the higher mean.
     env = TwoArmedRiskEnv(seed=1)
-    planner = _small(env, planning_horizon=1, num_particles=16, alpha=alpha)
+    planner = _small(env, planning_horizon=1, num_particles=16, risk_measure=GaussianCVaR(alpha))
     action = planner(env.reset())["action"]
     assert bool((action < 0).item()) is safe
     info = planner.last_info
@@ -63,8 +65,8 @@ def test_risk_neutral_avoids_worse_noisy_arm(num_particles):
                 optim_steps=5,
                 num_candidates=64,
                 num_particles=num_particles,
-                alpha=1.0,
-                solution=solution,
+                risk_measure=GaussianCVaR(1.0),
+                optimizer=CMAES(solution=solution),
                 generator=_gen(seed),
             )
             picks[solution].append(planner(env.reset())["action"].item())
@@ -75,11 +77,13 @@ def test_risk_neutral_avoids_worse_noisy_arm(num_particles):
 def test_mean_solution_is_rescored():
     # last_info describes the returned plan: the safe arm's tiny spread, not a lucky draw.
     env = TwoArmedRiskEnv(risky_mean=-1.0, seed=0)
-    planner = _small(env, planning_horizon=1, num_candidates=64, optim_steps=5, alpha=1.0)
-    assert planner.solution == "mean"
+    planner = _small(
+        env, planning_horizon=1, num_candidates=64, optim_steps=5, risk_measure=GaussianCVaR(1.0)
+    )
+    assert planner.optimizer.solution == "mean"
     assert planner(env.reset())["action"].item() < 0
     assert planner.last_info["return_std"].item() < 0.1
-    assert _small(env, optimizer="random_shooting").solution == "best"
+    assert _small(env, optimizer="random_shooting").optimizer.solution == "best"
 
 
 def test_point_mass_reaches_goal():
@@ -98,14 +102,14 @@ def test_rewards_after_done_are_masked():
     # a >= 0 pays 2 then ends (the env keeps emitting a bogus 10); a < 0 pays 1 per step.
     # Over H = 3 the best masked plan is (1, 1, trap) = 4; unmasked, trapping at once pays 22.
     env = DoneTrapEnv()
-    planner = _small(env, num_particles=1, alpha=1.0)
+    planner = _small(env, num_particles=1, risk_measure=GaussianCVaR(1.0))
     assert planner(env.reset())["action"].item() < 0
     assert planner.last_info["return_mean"].item() == pytest.approx(4.0)
 
 
 def test_nonfinite_candidates_never_win():
     env = TwoArmedRiskEnv(risky_mean=float("nan"))
-    planner = _small(env, planning_horizon=1, alpha=1.0)
+    planner = _small(env, planning_horizon=1, risk_measure=GaussianCVaR(1.0))
     assert planner(env.reset())["action"].item() < 0
     assert planner.last_info["num_nonfinite"] > 0
     assert planner.num_fallbacks == 0
@@ -124,7 +128,8 @@ def test_all_nonfinite_falls_back(policy):
         expected = -0.4
     planner = _small(env, planning_horizon=2, warm_start_policy=policy)
     td = env.reset().expand(2).clone()
-    action = planner(td)["action"]
+    with pytest.warns(RuntimeWarning, match="no candidate scored a finite risk"):
+        action = planner(td)["action"]
     assert torch.allclose(action, torch.full((2, 1), expected))
     assert planner.num_fallbacks == 2
     assert bool(planner.last_info["fallback"].all())
@@ -138,7 +143,8 @@ def test_all_nonfinite_without_policy_uses_shifted_plan():
     planner(env.reset())
     prev = planner._prev[1]
     env.safe_mean = env.risky_mean = float("nan")
-    action = planner(env.reset())["action"]
+    with pytest.warns(RuntimeWarning, match="fallback plan"):
+        action = planner(env.reset())["action"]
     assert bool(planner.last_info["fallback"].all())
     torch.testing.assert_close(action, planner._to_action(prev[0, 1]))
 
@@ -148,7 +154,7 @@ def test_warm_start_actions_are_projected_before_stepping():
     policy = lambda obs: 4.0 * obs[..., :2]  # noqa: E731 -- leaves the box [-1, 1]
     planner = _small(env, warm_start_policy=policy, generator=_gen(5))
     obs = torch.tensor([[0.5, -0.9, 0.2]])
-    got = planner._warm_start(TensorDict({"observation": obs}, [1]), obs)
+    got = planner._warm_start(TensorDict({"observation": obs}, [1]))
     g, s, expected = _gen(5), obs, []
     for _ in range(3):
         a = policy(s).clamp(-1.0, 1.0)
@@ -160,21 +166,22 @@ def test_warm_start_actions_are_projected_before_stepping():
     env = PointMassModelEnv()
     planner = _small(env, warm_start_policy=lambda obs: 9.0 * torch.ones_like(obs))
     td = env.reset()
-    torch.testing.assert_close(planner._warm_start(td, td["observation"][None]), torch.ones(3, 2))
+    torch.testing.assert_close(planner._warm_start(td.reshape(1)), torch.ones(1, 3, 2))
 
 
-def test_risk_kwargs_reach_the_measure():
-    from torchrl_ramco.objectives.risk import get_risk_measure
-
+def test_risk_measure_parameters_reach_the_planner():
+    # The measure carries its parameters: the planner scores with exactly the object given; a
+    # name builds the registered class with its defaults.
     env = TwoArmedRiskEnv()
     returns = torch.randn(5, 7, generator=_gen(0))
     for k in (0.5, 3.0):
-        planner = _small(env, risk_measure="mean_std", risk_kwargs={"k": k})
-        torch.testing.assert_close(
-            planner._risk(returns), get_risk_measure("mean_std", k=k)(returns)
-        )
-    with pytest.raises(ValueError, match="risk_kwargs"):
-        _small(env, risk_kwargs={"alpha": 0.2})
+        measure = MeanStd(k=k)
+        planner = _small(env, risk_measure=measure)
+        assert planner.risk_measure is measure
+        torch.testing.assert_close(planner.risk_measure(returns), MeanStd(k=k)(returns))
+    assert _small(env, risk_measure="mean_std").risk_measure == MeanStd()
+    assert _small(env).risk_measure == GaussianCVaR(alpha=0.05)  # the paper's default
+    assert _small(env, risk_measure=GaussianCVaR(0.2)).risk_measure.alpha == 0.2
 
 
 def test_huge_finite_bounds_do_not_overflow():
@@ -187,11 +194,12 @@ def test_huge_finite_bounds_do_not_overflow():
 
 def test_positional_order_matches_the_issue():
     env, policy, gen = PointMassModelEnv(), (lambda obs: obs), _gen(0)
-    args = (3, 2, 16, 2, 0.1, "cem", "mean", 0.9, policy, False, gen)
+    optimizer, measure = CEM(), Mean()
+    args = (3, 2, 16, 2, optimizer, measure, 0.9, policy, False, gen)
     planner = CVaRPlanner(env, *args)
     assert (planner.planning_horizon, planner.optim_steps, planner.num_candidates) == (3, 2, 16)
-    assert (planner.num_particles, planner.alpha, planner.optimizer) == (2, 0.1, "cem")
-    assert (planner.risk_measure, planner.discount) == ("mean", 0.9)
+    assert planner.num_particles == 2 and planner.optimizer is optimizer
+    assert planner.risk_measure is measure and planner.discount == 0.9
     assert planner.warm_start_policy is policy and planner.shift_warm_start is False
     assert planner.generator is gen
     with pytest.raises(TypeError):
@@ -202,8 +210,12 @@ def test_positional_order_matches_the_issue():
 def test_mock_batched_unlocked_env_unbounded_spec():
     env = MockBatchedUnLockedEnv()
     planner = _small(env)
-    assert not planner.bounded and planner.initial_spread == 1.0
+    assert not planner.bounded
     out = planner(env.reset())
+    # Unbounded: the optimiser searches R^(H*A) with no box, so its default spread is 1.
+    opt = planner.optimizer
+    assert opt.lower is None and opt.upper is None
+    assert bool((opt.default_spread() == 1.0).all())
     assert out["action"].shape == env.action_spec.shape
     assert torch.isfinite(out["action"]).all()
 
@@ -231,8 +243,12 @@ def test_squash_box_handling_reaches_the_bounds_project_stays_inside(optimizer):
     actions = {}
     for mode in ("squash", "project"):
         planner = _small(
-            env, num_particles=1, optim_steps=10, optimizer=optimizer, box_handling=mode
+            env,
+            num_particles=1,
+            optim_steps=10,
+            optimizer=make_optimizer(optimizer, box_handling=mode),
         )
+        assert planner.optimizer.box_handling == mode
         actions[mode] = planner(env.reset())["action"]
         assert env.action_spec.is_in(actions[mode])
         assert planner.last_info["return_mean"].item() < 0
@@ -269,19 +285,25 @@ def test_batched_planning_matches_single_calls():
     td = TensorDict({"observation": starts}, batch_size=[3])
     # Reference optimum from a large budget; no plan beats the speed limit of 0.2 * sqrt(2).
     # Deterministic scores (M = 1, no noise): the best evaluated candidate is the right output.
-    ref = _small(env, num_particles=1, num_candidates=400, optim_steps=10, solution="best")
+    ref = _small(
+        env,
+        num_particles=1,
+        num_candidates=400,
+        optim_steps=10,
+        optimizer=CMAES(solution="best"),
+    )
     ref(td.clone())
     best = ref.last_info["risk"]
     step = 0.2 * 2**0.5
     bound = [sum(max(s.norm().item() - step * t, 0.0) for t in (1, 2, 3)) for s in starts]
     assert all(best[i].item() >= bound[i] - 1e-5 for i in range(3))
-    kw = {"num_particles": 1, "num_candidates": 64, "optim_steps": 5, "solution": "best"}
-    planner = _small(env, **kw)
+    kw = {"num_particles": 1, "num_candidates": 64, "optim_steps": 5}
+    planner = _small(env, optimizer=CMAES(solution="best"), **kw)
     action = planner(td.clone())["action"]
     risk = planner.last_info["risk"]
     assert action.shape == (3, 2) and risk.shape == (3,)
     for i in range(3):
-        single = _small(env, generator=_gen(i + 1), **kw)
+        single = _small(env, generator=_gen(i + 1), optimizer=CMAES(solution="best"), **kw)
         a_i = single(td[i].clone())["action"]
         assert a_i.shape == (2,)
         # Independent problems: a batched row is as good as its own single call, both close
@@ -313,7 +335,7 @@ def test_env_warm_start_follows_policy_through_env(advance):
     env = PointMassModelEnv()
     planner = _small(env, warm_start_policy=lambda obs: -obs, warm_start_advance_state=advance)
     td = TensorDict({"observation": torch.tensor([[0.5, -0.25]])}, batch_size=[1])
-    seq = planner._warm_start(td, td["observation"])
+    seq = planner._warm_start(td)
     decay = 0.8 ** torch.arange(3.0) if advance else torch.ones(3)
     torch.testing.assert_close(seq[0], -decay[:, None] * td["observation"])
 
@@ -347,23 +369,50 @@ def test_shift_warm_start_bookkeeping():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"alpha": 0.0}, "alpha"),
-        ({"alpha": 1.5}, "alpha"),
         ({"planning_horizon": 0}, "planning_horizon"),
         ({"num_candidates": 0}, "num_candidates"),
         ({"num_particles": 0}, "num_particles"),
         ({"optim_steps": 0}, "optim_steps"),
-        ({"num_samples": 0}, "num_samples"),
         ({"discount": 0.0}, "discount"),
-        ({"optimizer": "adam"}, "optimizer"),
         ({"fast_path": True}, "fast_path"),
-        ({"solution": "median"}, "solution"),
-        ({"box_handling": "reflect"}, "box_handling"),
+        ({"fast_path": 1}, "fast_path"),
+        ({"shift_warm_start": "no"}, "shift_warm_start"),
+        ({"optimizer": 3}, "optimizer"),
+        # Unknown names list the registered ones.
+        (
+            {"optimizer": "adam"},
+            r"unknown optimizer 'adam': valid choices are (?=.*'cmaes')(?=.*'sep_cmaes')"
+            r"(?=.*'cem')(?=.*'random_shooting')",
+        ),
+        ({"risk_measure": 3}, "risk_measure"),
+        (
+            {"risk_measure": "median"},
+            r"unknown risk measure 'median': valid choices are (?=.*'gaussian_cvar')"
+            r"(?=.*'empirical_cvar')(?=.*'mean')(?=.*'mean_std')(?=.*'worst_case')",
+        ),
     ],
 )
 def test_invalid_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         CVaRPlanner(PointMassModelEnv(), **kwargs)
+
+
+# The settings that left the planner (alpha, solution, box_handling) are checked where they now
+# live, at construction, before any planner exists.
+@pytest.mark.parametrize(
+    "build, match",
+    [
+        (lambda: GaussianCVaR(alpha=0.0), "alpha"),
+        (lambda: GaussianCVaR(alpha=1.5), "alpha"),
+        (lambda: CMAES(solution="median"), "solution"),
+        (lambda: make_optimizer("cem", solution="median"), "solution"),
+        (lambda: CMAES(box_handling="reflect"), "box_handling"),
+        (lambda: make_optimizer("sep_cmaes", box_handling="reflect"), "box_handling"),
+    ],
+)
+def test_invalid_settings_of_the_planner_parts(build, match):
+    with pytest.raises(ValueError, match=match):
+        build()
 
 
 def test_invalid_envs():
@@ -380,7 +429,7 @@ def test_invalid_envs():
 
 
 # -- DropoutModelEnv: fast path vs generic path --------------------------------------------------
-def _dropout_env(num_samples: int = 1, reward_head: bool = False, mode: str = "fixed"):
+def _dropout_env(num_samples: int = 1, reward_head: bool = False, mode: str = "fixed", **kwargs):
     from torchrl_ramco.envs.model_based import DropoutModelEnv
     from torchrl_ramco.modules.world_model import DropoutWorldModel
 
@@ -396,6 +445,7 @@ def _dropout_env(num_samples: int = 1, reward_head: bool = False, mode: str = "f
         mode=mode,
         num_samples=num_samples,
         generator=_gen(7),
+        **kwargs,
     )
 
 
@@ -431,39 +481,53 @@ def test_fast_path_is_default_and_deterministic():
     assert env.action_spec.is_in(a1)
 
 
-def test_model_warm_start_advances_state_with_moment_matching():
-    env = _dropout_env()
+@pytest.mark.parametrize("expected_num_samples", [5, 3])
+def test_model_warm_start_advances_state_with_moment_matching(expected_num_samples):
+    # The samples of the warm start's moment-matched step (Eq. 9, 12) belong to the model env.
+    env = _dropout_env(expected_num_samples=expected_num_samples)
     obs = torch.randn(2, 3, generator=_gen(2))
 
     def policy(o):
         return torch.tanh(o[..., :2])
 
-    planner = _small(env, warm_start_policy=policy, warm_start_num_samples=5)
+    planner = _small(env, warm_start_policy=policy)
     td = TensorDict({"observation": obs}, batch_size=[2])
     planner.generator = _gen(5)
-    seq = planner._warm_start(td, obs)
+    seq = planner._warm_start(td)
     g, s, expected = _gen(5), obs, []
     for _ in range(3):
         expected.append(policy(s))
-        s = env.world_model.moment_matched_step(s, policy(s), 5, generator=g)
+        s = env.world_model.moment_matched_step(s, policy(s), expected_num_samples, generator=g)
     torch.testing.assert_close(seq, torch.stack(expected, 1))
     repeat = _small(env, warm_start_policy=policy, warm_start_advance_state=False)
-    torch.testing.assert_close(repeat._warm_start(td, obs), policy(obs)[:, None].expand(2, 3, 2))
+    torch.testing.assert_close(repeat._warm_start(td), policy(obs)[:, None].expand(2, 3, 2))
 
 
-def test_diverging_model_scores_inf_instead_of_raising():
+@pytest.mark.parametrize("fast", [True, False])
+def test_diverging_model_scores_inf_instead_of_raising(fast):
     env = _dropout_env()
-    env.world_model.layers[-1].bias.data.fill_(float("nan"))
-    planner = _small(env)
+    model = env.world_model
+    model.layers[-1].bias.data.fill_(float("nan"))
+    # Record every assignment to the model's check_finite flag while planning: the planner
+    # must never touch it (the model env asks for unchecked steps instead).
+    writes = []
+
+    class _Spy(type(model)):
+        def __setattr__(self, name, value):
+            if name == "check_finite":
+                writes.append(value)
+            super().__setattr__(name, value)
+
+    model.__class__ = _Spy
+    planner = _small(env, fast_path=fast)
     td = env.reset(TensorDict({"observation": torch.zeros(3)}, batch_size=[]))
-    action = planner(td)["action"]
+    with pytest.warns(RuntimeWarning, match="no candidate scored a finite risk"):
+        action = planner(td)["action"]
+    assert writes == [] and model.check_finite is True
     assert torch.equal(action, torch.zeros(2)) and planner.num_fallbacks == 1
-    assert env.world_model.check_finite  # restored
-
-
-def test_num_samples_must_match_env():
-    with pytest.raises(ValueError, match="num_samples"):
-        CVaRPlanner(_dropout_env(num_samples=1), num_samples=3)
+    info = planner.last_info
+    assert bool(info["fallback"]) and info["risk"].item() == float("inf")
+    assert info["num_nonfinite"] == 3 * 32  # every candidate of every generation: +inf
 
 
 # -- docs ----------------------------------------------------------------------------------------
@@ -472,64 +536,10 @@ def test_docs_example_runs():
     from pathlib import Path
 
     text = (Path(__file__).parents[1] / "docs" / "planner.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert len(blocks) == 1 and "CVaRPlanner(" in blocks[0]
+    blocks = [
+        b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S) if "CVaRPlanner(" in b
+    ]
+    assert len(blocks) == 1
     namespace: dict = {}
     exec(compile(blocks[0], "docs/planner.md", "exec"), namespace)
     assert torch.isfinite(namespace["info"]["risk"]).all()
-
-
-@pytest.mark.parametrize("fused", [True, False])
-def test_chunked_fast_returns_equal_one_block(monkeypatch, fused):
-    from torchrl_ramco.modules.planners import _rollout
-
-    env = _dropout_env()
-    g = _gen(4)
-    obs, actions = torch.randn(2, 3, generator=g), torch.rand(2, 5, 3, 2, generator=g) * 2 - 1
-    masks = env.world_model.sample_masks((2, 4), generator=g)
-    net = _rollout._ParticleNetwork(env.world_model, masks, fused=fused)
-    w = _rollout.discount_weights(3, 0.9, obs)
-    whole = _rollout.fast_returns(env, obs, actions, masks, w, 4, net)
-    monkeypatch.setattr(_rollout, "_CHUNK_ROWS", 15)  # 3 particles of N = 5 rows per chunk
-    chunked = _rollout.fast_returns(env, obs, actions, masks, w, 4, net)
-    torch.testing.assert_close(chunked, whole)
-    # and both equal the world model itself (particle m of problem i under masks[:, i, m])
-    fixed = tuple(mk.unsqueeze(1) for mk in masks)
-    s, ref = obs[:, None, None].expand(2, 5, 4, 3), torch.zeros(2, 5, 4)
-    for t in range(3):
-        a = actions[:, :, None, t].expand(2, 5, 4, 2)
-        s2 = env.world_model(s, a, mode="fixed", masks=fixed)
-        ref += w[t] * env.reward_fn(s, a, s2).squeeze(-1)
-        s = s2
-    torch.testing.assert_close(chunked, ref)
-
-
-@pytest.mark.parametrize("fused", [True, False])
-@pytest.mark.parametrize("reward_head", [False, True])
-def test_particle_network_equals_world_model_forward(reward_head, fused):
-    from torchrl_ramco.modules.planners._rollout import _ParticleNetwork
-
-    model = _dropout_env(reward_head=reward_head).world_model
-    g = _gen(3)
-    obs, act = torch.randn(2, 4, 5, 3, generator=g), torch.rand(2, 4, 5, 2, generator=g)
-    masks = model.sample_masks((2, 4), generator=g)  # (b=2, M=4, f), shared by N=5 rows
-    fixed = {"mode": "fixed", "masks": tuple(mk.unsqueeze(2) for mk in masks)}
-    if reward_head:
-        expected = model.step_with_reward(obs, act, **fixed)
-    else:
-        expected = (model(obs, act, **fixed),)
-    with torch.no_grad():  # folded normalisation: non-trivial statistics
-        for name, buf in model.normalizer.named_buffers():
-            if name.endswith(("_mean", "_std")):
-                buf.copy_(torch.rand(buf.shape, generator=g) + 0.5)
-        fixed = {"mode": "fixed", "masks": tuple(mk.unsqueeze(2) for mk in masks)}
-        if reward_head:
-            expected = model.step_with_reward(obs, act, **fixed)
-        else:
-            expected = (model(obs, act, **fixed),)
-    net = _ParticleNetwork(model, masks, fused=fused)
-    assert net.fused is fused
-    got = net(obs.reshape(8, 5, 3), act.reshape(8, 5, 2))
-    torch.testing.assert_close(got[0], expected[0].reshape(8, 5, 3))
-    if reward_head:
-        torch.testing.assert_close(got[1], expected[1].reshape(8, 5, 1))

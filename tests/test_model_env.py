@@ -9,6 +9,7 @@ from torchrl.objectives.value import TDLambdaEstimator
 
 from torchrl_ramco.envs.eidos import EidosEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
+from torchrl_ramco.modules.planners.imagination import ExpectedStepEnv, ParticleEnv
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 
 OBS, ACT = 3, 2
@@ -198,6 +199,8 @@ def test_bad_arguments():
         DropoutModelEnv(model, reward_fn=reward_fn, mode="sample", **specs)
     with pytest.raises(ValueError, match="num_samples"):
         DropoutModelEnv(model, reward_fn=reward_fn, num_samples=0, **specs)
+    with pytest.raises(ValueError, match="expected_num_samples"):
+        DropoutModelEnv(model, reward_fn=reward_fn, expected_num_samples=0, **specs)
     with pytest.raises(ValueError, match="observation_spec"):
         DropoutModelEnv(
             model,
@@ -323,3 +326,178 @@ def test_planted_masks_are_checked_against_the_state_spec(num_samples):
     for key, mk in zip(env.mask_keys, good):
         td.set(key, mk.expand(3, *mk.shape))
     assert torch.equal(env.reset(td)[env.mask_keys[-1]], good[-1].expand(3, *good[-1].shape))
+
+
+# -- the planners' fast interface: particle_rollout / expected_step ------------------------------
+def test_implements_the_fast_interface():
+    env = make_env()
+    assert isinstance(env, ParticleEnv) and isinstance(env, ExpectedStepEnv)
+
+
+@pytest.mark.parametrize("num_samples", [1, 3])
+def test_particle_rollout_state_and_returns_shapes(num_samples):
+    env = make_env("fixed", num_samples=num_samples)
+    td = start(2, 3)
+    roll = env.particle_rollout(td, 4, generator=gen(2))
+    state = roll.state
+    assert state.batch_size == (2, 3, 4) and set(state.keys(True, True)) == set(env.mask_keys)
+    k = (num_samples,) if num_samples > 1 else ()
+    for key, f in zip(env.mask_keys, env.world_model.in_features):
+        assert state[key].shape == (2, 3, 4, *k, f)
+    # the particles are the model's own draws: sample_masks((b, M[, K])) from the generator
+    expected = env.world_model.sample_masks((6, 4, *k), generator=gen(2))
+    for key, mk in zip(env.mask_keys, expected):
+        assert torch.equal(state[key], mk.reshape(2, 3, 4, *k, mk.shape[-1]))
+    actions = torch.rand(2, 3, 5, 2, ACT, generator=gen(3)) * 2 - 1
+    returns = roll.returns(actions, 0.9)
+    assert returns.shape == (2, 3, 5, 4) and torch.isfinite(returns).all()
+    if num_samples == 1:
+        # fixed per call: the same particles give the same returns on every later call (with
+        # K > 1 the masks stay, but each step's moment-matched draw is new, as in env.step)
+        torch.testing.assert_close(roll.returns(actions, 0.9), returns, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="actions must have shape"):
+        roll.returns(actions[0], 0.9)
+    with pytest.raises(ValueError, match="num_particles"):
+        env.particle_rollout(td, 0)
+
+
+def _rollout_returns(env, state, actions, discount):
+    """Returns ``(b, N, M)`` through ``env.rollout`` from the particles' state (generic path)."""
+    b, n, horizon, _ = actions.shape
+    m = state.batch_size[-1]
+    base = state.unsqueeze(1).expand(b, n, m).to_tensordict()
+    step = iter(range(horizon))
+
+    def policy(td):
+        return td.set("action", actions[:, :, None, next(step)].expand(b, n, m, ACT))
+
+    roll = env.rollout(horizon, policy, auto_reset=False, tensordict=base)
+    weights = discount ** torch.arange(horizon, dtype=actions.dtype)
+    return (roll["next", "reward"].squeeze(-1) * weights).sum(-1)
+
+
+@pytest.mark.parametrize(
+    "mode, num_samples, reward_head",
+    [("fixed", 1, False), ("fixed", 1, True), ("fixed", 3, False), ("fresh", 1, False),
+     ("fresh", 2, True), ("mean", 1, False)],
+)  # fmt: skip
+def test_particle_rollout_equals_env_rollout_from_its_state(mode, num_samples, reward_head):
+    env = make_env(mode, num_samples=num_samples, reward_head=reward_head, seed=5)
+    td = start(2)
+    roll = env.particle_rollout(td, 3, generator=gen(6))
+    actions = torch.rand(2, 4, 3, ACT, generator=gen(7)) * 2 - 1
+    # Per-step randomness (fresh masks, moment-matched draws) comes from the env's generator
+    # on both paths, in the same order.
+    rng = env.generator.get_state()
+    fast = roll.returns(actions, 0.9)
+    env.generator.set_state(rng)
+    state = td.unsqueeze(-1).expand(2, 3).to_tensordict().update(roll.state)
+    generic = _rollout_returns(env, state, actions, 0.9)
+    torch.testing.assert_close(fast, generic)
+    if mode != "mean":
+        assert fast.std(-1).gt(0).all()  # particles disagree: dropout is on
+
+
+@pytest.mark.parametrize(
+    "make_bad",
+    [
+        lambda td: td.set("observation", torch.zeros(2, OBS + 1)),  # wrong size
+        lambda td: td.exclude("observation"),  # missing
+        lambda td: td.set("observation", td["observation"].double()),  # float64
+    ],
+    ids=["wrong_size", "missing", "float64"],
+)
+def test_particle_rollout_checks_the_observation(make_bad):
+    env = make_env()
+    with pytest.raises(ValueError, match=r"observation 'observation'.*\(\*batch, 3\) and dtype "
+                       r"torch.float32"):  # fmt: skip
+        env.particle_rollout(make_bad(start(2)), 4)
+
+
+@pytest.mark.parametrize("expected_num_samples", [5, 2])
+def test_expected_step_is_the_moment_matched_step(expected_num_samples):
+    env = make_env(seed=0)
+    env = DropoutModelEnv(
+        env.world_model,
+        action_spec=env.action_spec,
+        observation_spec=Unbounded((OBS,)),
+        reward_fn=reward_fn,
+        expected_num_samples=expected_num_samples,
+    )
+    obs, act = torch.randn(4, OBS, generator=gen(1)), torch.rand(4, ACT, generator=gen(2))
+    got = env.expected_step(obs, act, generator=gen(3))
+    expected = env.world_model.moment_matched_step(obs, act, expected_num_samples, generator=gen(3))
+    torch.testing.assert_close(got, expected)
+    assert got.shape == (4, OBS) and got.dtype == obs.dtype
+
+
+# -- the world model's fixed-mask network and chunked particle rollouts --------------------------
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize("reward_head", [False, True])
+def test_fixed_mask_network_equals_world_model_forward(reward_head, fused):
+    model = DropoutWorldModel(OBS, ACT, hidden_sizes=(16, 16), reward_head=reward_head)
+    g = gen(3)
+    obs, act = torch.randn(2, 4, 5, OBS, generator=g), torch.rand(2, 4, 5, ACT, generator=g)
+    masks = model.sample_masks((2, 4), generator=g)  # (b=2, M=4, f), shared by N=5 rows
+    with torch.no_grad():  # folded normalisation: non-trivial statistics
+        for name, buf in model.normalizer.named_buffers():
+            if name.endswith(("_mean", "_std")):
+                buf.copy_(torch.rand(buf.shape, generator=g) + 0.5)
+        fixed = {"mode": "fixed", "masks": tuple(mk.unsqueeze(2) for mk in masks)}
+        if reward_head:
+            expected = model.step_with_reward(obs, act, **fixed)
+        else:
+            expected = (model(obs, act, **fixed), None)
+        net = model.fixed_mask_network(masks, fused=fused)
+        assert net.fused is fused
+        # particle-major rows (b * M, N, .)
+        got = net(obs.reshape(8, 5, OBS), act.reshape(8, 5, ACT))
+        part = net(obs.reshape(8, 5, OBS)[2:5], act.reshape(8, 5, ACT)[2:5], slice(2, 5))
+    torch.testing.assert_close(got[0], expected[0].reshape(8, 5, OBS))
+    torch.testing.assert_close(part[0], got[0][2:5])
+    if reward_head:
+        torch.testing.assert_close(got[1], expected[1].reshape(8, 5, 1))
+        torch.testing.assert_close(part[1], got[1][2:5])
+    else:
+        assert got[1] is None
+
+
+def test_fixed_mask_network_rejects_other_masks():
+    model = DropoutWorldModel(OBS, ACT, hidden_sizes=(16, 16))
+    with pytest.raises(ValueError, match="masks"):
+        model.fixed_mask_network(model.sample_masks((4,), generator=gen()))
+
+
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize("reward_head", [False, True])
+def test_chunked_particle_rollout_equals_one_block_and_the_model(monkeypatch, reward_head, fused):
+    from torchrl_ramco.envs import _dropout_particles
+    from torchrl_ramco.modules import _particle_network
+
+    # Force the network layout: every weight copy fits (fused) or none does (shared).
+    monkeypatch.setattr(_particle_network, "MAX_FUSED_WEIGHTS", 2**62 if fused else 0)
+    env = make_env(reward_head=reward_head)
+    model = env.world_model
+    td = start(2, seed=4)
+    actions = torch.rand(2, 5, 3, ACT, generator=gen(5)) * 2 - 1
+    whole = env.particle_rollout(td, 4, generator=gen(6)).returns(actions, 0.9)
+    # 3 particles of N = 5 rows per chunk: chunks of 3, 3, 2 particles, across problems.
+    monkeypatch.setattr(_dropout_particles, "_CHUNK_ROWS", 15)
+    roll = env.particle_rollout(td, 4, generator=gen(6))
+    chunked = roll.returns(actions, 0.9)
+    torch.testing.assert_close(chunked, whole)
+    masks = model.sample_masks((2, 4), generator=gen(6))  # the rollout's own draws
+    assert model.fixed_mask_network(masks).fused is fused
+    # and both equal the world model itself (particle m of problem i under masks[:, i, m])
+    fixed = tuple(mk.unsqueeze(1) for mk in masks)
+    s, ref = td["observation"][:, None, None].expand(2, 5, 4, OBS), torch.zeros(2, 5, 4)
+    for t in range(3):
+        a = actions[:, :, None, t].expand(2, 5, 4, ACT)
+        if reward_head:
+            s2, r = model.step_with_reward(s, a, mode="fixed", masks=fixed)
+        else:
+            s2 = model(s, a, mode="fixed", masks=fixed)
+            r = reward_fn(s, a, s2)
+        ref += 0.9**t * r.squeeze(-1)
+        s = s2
+    torch.testing.assert_close(chunked, ref)
