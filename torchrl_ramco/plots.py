@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from torchrl_ramco._checks import check_int
 from torchrl_ramco._io import atomic_write
 
 if TYPE_CHECKING:
@@ -193,8 +194,7 @@ def plot_return_histogram(
         >>> plot_return_histogram([1.0, 2.0, 2.5], f"{tempfile.mkdtemp()}/h.png").is_file()
         True
     """
-    if bins < 1:
-        raise ValueError(f"bins must be >= 1, got {bins}")
+    check_int("bins", bins, minimum=1)
     fig, ax = _figure(6.4, 4.0)
     values = [float(r) for r in returns]
     if values:

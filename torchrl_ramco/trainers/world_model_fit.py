@@ -19,6 +19,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import ReplayBuffer
 from tqdm.auto import tqdm
 
+from torchrl_ramco._checks import check_float, check_int, check_optional_int
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.objectives.world_model_loss import DropoutWorldModelLoss
 
@@ -263,16 +264,11 @@ def _check_args(
     patience: int | None,
     input_noise: float,
 ) -> None:
-    if epochs < 1:
-        raise ValueError(f"epochs must be >= 1, got {epochs}")
-    if batch_size < 1:
-        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-    if not 0.0 <= holdout_fraction < 1.0:
-        raise ValueError(f"holdout_fraction must be in [0, 1), got {holdout_fraction}")
-    if patience is not None and patience < 1:
-        raise ValueError(f"early_stopping_patience must be >= 1 or None, got {patience}")
-    if not (input_noise >= 0.0 and math.isfinite(input_noise)):
-        raise ValueError(f"input_noise must be a finite number >= 0, got {input_noise}")
+    check_int("epochs", epochs, minimum=1)
+    check_int("batch_size", batch_size, minimum=1)
+    check_float("holdout_fraction", holdout_fraction, 0.0, 1.0, high_open=True)
+    check_optional_int("early_stopping_patience", patience, minimum=1)
+    check_float("input_noise", input_noise, 0.0)
 
 
 def _generator_device(generator: torch.Generator | None) -> torch.device:

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_ramco._checks import check_int, check_int_sequence
+
 _KEYS: tuple = ("observation", "action", ("next", "observation"))
 
 
@@ -118,8 +120,7 @@ def one_step_mse(
         True
     """
     _check_trajectories(model, transitions)
-    if num_samples < 1:
-        raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+    check_int("num_samples", num_samples, minimum=1)
     transitions = transitions.to(model.device)
     obs = transitions.get("observation")
     target = transitions.get(("next", "observation"))
@@ -185,10 +186,10 @@ def multi_step_validation(
             f"size {tuple(trajectories.batch_size)}"
         )
     trajectories = trajectories.reshape(-1, trajectories.batch_size[-1])
-    if num_samples < 1:
-        raise ValueError(f"num_samples must be >= 1, got {num_samples}")
-    if len(horizons) == 0 or any(int(h) < 1 for h in horizons):
-        raise ValueError(f"horizons must be a non-empty sequence of ints >= 1, got {horizons}")
+    check_int("num_samples", num_samples, minimum=1)
+    horizons = check_int_sequence("horizons", horizons, minimum=1)
+    if not horizons:
+        raise ValueError("horizons must be a non-empty sequence of ints >= 1, got ()")
     num_traj, T = trajectories.batch_size
     kept = sorted({int(h) for h in horizons if int(h) <= T})
     skipped = sorted({int(h) for h in horizons if int(h) > T})
@@ -283,8 +284,7 @@ def open_loop_samples(
             f"trajectory must have batch dims (T,), got {tuple(trajectory.batch_size)}"
         )
     _check_trajectories(model, trajectory)
-    if num_samples < 1:
-        raise ValueError(f"num_samples must be >= 1, got {num_samples}")
+    check_int("num_samples", num_samples, minimum=1)
     trajectory = trajectory.to(model.device)
     obs = trajectory.get("observation")
     actions = trajectory.get("action")
