@@ -2,16 +2,36 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Protocol, runtime_checkable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
+from torch import Tensor, nn
 from torchrl.objectives.common import LossModule
 
 from torchrl_ramco._checks import check_choice, check_float
-from torchrl_ramco.modules.world_model import DropoutWorldModel
+
+
+@runtime_checkable
+class DropoutDynamicsModel(Protocol):
+    """What the loss needs of its model, e.g. a ``DropoutWorldModel`` (checked structurally).
+
+    Structural so that ``objectives`` does not import ``modules``, whose planners import the
+    risk measures from here (no import cycle between subpackages).
+    """
+
+    observation_dim: int
+    reward_head: bool
+    keep_probs: tuple[float, ...]
+    layers: Sequence[nn.Linear]
+    normalizer: nn.Module
+
+    def normalized_output(self, observation: Tensor, action: Tensor, **kwargs) -> Tensor:
+        """The network's normalised delta (and reward) prediction, as Eq. 5 compares it."""
+        ...
 
 
 class DropoutWorldModelLoss(LossModule):
@@ -85,14 +105,16 @@ class DropoutWorldModelLoss(LossModule):
 
     def __init__(
         self,
-        world_model: DropoutWorldModel,
+        world_model: DropoutDynamicsModel,
         *,
         lambda_l2: float = 1e-4,
         reduction: Literal["sum", "mean"] = "sum",
         mode: Literal["fresh", "mean"] = "fresh",
         generator: torch.Generator | None = None,
     ) -> None:
-        if not isinstance(world_model, DropoutWorldModel):
+        if not isinstance(world_model, nn.Module) or not isinstance(
+            world_model, DropoutDynamicsModel
+        ):
             raise ValueError(
                 f"world_model must be a DropoutWorldModel, got {type(world_model).__name__}"
             )
