@@ -412,6 +412,27 @@ def test_observation_key_comes_from_the_spec():
         _planner(env)(_start(2))
 
 
+def test_action_key_comes_from_the_env():
+    env = _dropout_env(observation_key="state", action_key="act")
+    assert env.action_key == "act" and env.full_action_spec["act"].shape == (ACT,)
+    td = _start(2, key="state")
+    actions = {}
+    for fast in (True, False):
+        planner = _planner(env, fast_path=fast, num_particles=3)
+        assert planner.action_key == "act" and planner.action_spec.shape == (ACT,)
+        out = planner(td.clone())
+        assert "action" not in out.keys()
+        actions[fast] = out["act"]
+    torch.testing.assert_close(actions[True], actions[False])
+    module = TensorDictModule(lambda s: torch.tanh(s[..., :ACT]), ["state"], ["act"])
+    assert torch.isfinite(_planner(env, warm_start_policy=module)(td.clone())["act"]).all()
+    # from_env takes the real env's action key
+    real = EidosEnv(state_dim=OBS, action_dim=ACT, hidden_dim=8)
+    assert (
+        DropoutModelEnv.from_env(real, DropoutWorldModel(OBS, ACT, (8, 8))).action_key == "action"
+    )
+
+
 # -- imports -------------------------------------------------------------------------------------
 def _node(dotted: str, subpackages: set[str], top_modules: set[str]) -> str:
     """The graph node of an import inside the package: its subpackage or top-level module."""

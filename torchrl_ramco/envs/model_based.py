@@ -130,6 +130,7 @@ class DropoutModelEnv(_ImaginedEnvBase):
         batch_size: env batch size; ``()`` (the default) accepts any tensordict batch shape.
         observation_key: the observation entry (the model's ``s``). Defaults to
             ``"observation"``.
+        action_key: the action entry (the model's ``a``). Defaults to ``"action"``.
         expected_num_samples: dropout samples K of :meth:`expected_step` (Eq. 9 used by the
             warm start of Eq. 12; the original code used 5).
 
@@ -166,6 +167,7 @@ class DropoutModelEnv(_ImaginedEnvBase):
         device: torch.device | str | None = None,
         batch_size: Sequence[int] | torch.Size = (),
         observation_key: NestedKey = "observation",
+        action_key: NestedKey = "action",
         expected_num_samples: int = 5,
     ) -> None:
         if not isinstance(world_model, DropoutWorldModel):
@@ -208,7 +210,8 @@ class DropoutModelEnv(_ImaginedEnvBase):
             )
         obs_spec = observation_spec.clone().to(device).expand(*batch, obs_dim)
         self.observation_spec = Composite({observation_key: obs_spec}, shape=batch, device=device)
-        self.action_spec = action_spec.clone().to(device).expand(*batch, act_dim)
+        act_spec = action_spec.clone().to(device).expand(*batch, act_dim)
+        self.full_action_spec = Composite({action_key: act_spec}, shape=batch, device=device)
         self.reward_spec = Unbounded((*batch, 1), dtype=obs_spec.dtype, device=device)
         self._set_done_spec()
         self._frozen: tuple[Tensor, ...] | None = None
@@ -244,10 +247,12 @@ class DropoutModelEnv(_ImaginedEnvBase):
         Uses ``env.reward_fn`` when ``reward_fn`` is ``None`` and the env can compute its
         reward from observations (its ``reward_fn`` does not raise ``NotImplementedError``);
         otherwise the model's reward head. The observation entry is the env's only observation
-        key (``observation_key=`` picks one of several). ``kwargs`` go to the constructor.
+        key (``observation_key=`` picks one of several), the action entry the env's
+        ``action_key``. ``kwargs`` go to the constructor.
         """
         index = (0,) * len(env.batch_size)
         action_spec = env.full_action_spec[env.action_key]
+        kwargs.setdefault("action_key", env.action_key)
         key = kwargs.pop("observation_key", None)
         if key is None:
             keys = env.observation_keys

@@ -99,7 +99,8 @@ class CVaRPlanner(MPCPlannerBase):
         generator: generator for the optimiser, the particles and the warm start.
 
     Keyword Args:
-        action_key: where the base class writes the action.
+        action_key: where the base class writes the action; ``None`` (default): the env's
+            ``action_key``.
         warm_start_advance_state: advance the state while rolling out the warm-start policy
             (Eq. 12); ``False`` repeats ``pi(s_t)`` ``H`` times, as the original code did.
         fast_path: ``None`` (use ``particle_rollout`` when the env has it), ``True`` (require
@@ -142,7 +143,7 @@ class CVaRPlanner(MPCPlannerBase):
         shift_warm_start: bool = True,
         generator: torch.Generator | None = None,
         *,
-        action_key: NestedKey = "action",
+        action_key: NestedKey | None = None,
         warm_start_advance_state: bool = True,
         fast_path: bool | None = None,
     ) -> None:
@@ -165,7 +166,8 @@ class CVaRPlanner(MPCPlannerBase):
                 f"env must be batch-unlocked (got a batch-locked {type(env).__name__}): the "
                 "planner steps it on tensordicts of shape (*batch, num_candidates, num_particles)"
             )
-        spec = env.action_spec
+        action_key = env.action_key if action_key is None else action_key
+        spec = env.full_action_spec[env.action_key]
         if spec.domain != "continuous":
             raise ValueError(f"env's action spec must be continuous, got {type(spec).__name__}")
         if len(spec.shape) - len(env.batch_size) != 1:
@@ -181,6 +183,7 @@ class CVaRPlanner(MPCPlannerBase):
                 f"{type(env).__name__} has none"
             )
         super().__init__(env=env, action_key=action_key)
+        self.action_spec = spec  # the base class takes env.action_spec, a Composite for other keys
         self.optimizer = optimizer
         self.risk_measure = risk
         self.warm_start_policy = warm_start_policy
@@ -296,7 +299,7 @@ class CVaRPlanner(MPCPlannerBase):
             particles = env.particle_rollout(flat, m, generator=self.generator)
         if self.fast_path:
             return lambda actions: particles.returns(actions, self.discount)
-        base = flat.exclude("next", self.action_key).unsqueeze(-1).expand(b, m)
+        base = flat.exclude("next", self.action_key, env.action_key).unsqueeze(-1).expand(b, m)
         if particles is not None:
             base = base.to_tensordict().update(particles.state)
         base = base.unsqueeze(1).expand(b, self.num_candidates, m).to_tensordict()
