@@ -3,6 +3,7 @@ from torchrl_ramco.envs.eidos import EidosEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.envs.oracle import AntXOracleEnv, EidosOracleEnv
 from torchrl_ramco.envs.registration import ANTX_ID, EIDOS_ID, register_gymnasium_envs
+from torchrl_ramco.envs.registry import ENVS, ORACLE_ENVS
 
 __all__ = [
     "ANTX_ID",
@@ -10,7 +11,9 @@ __all__ = [
     "AntXOracleEnv",
     "DropoutModelEnv",
     "EIDOS_ID",
+    "ENVS",
     "EidosEnv",
     "EidosOracleEnv",
+    "ORACLE_ENVS",
     "register_gymnasium_envs",
 ]
