@@ -15,10 +15,11 @@ defaults:
 seed: 0
 device: cpu           # any torch device string: cpu, cuda, cuda:1, mps
 num_threads: 1        # torch intra-op threads; null: torch's default (use it on a big idle CPU)
-# false: start a new run; true: continue the checkpoint of this run's folder (same command line);
-# or the path of a run folder to continue.
+# false: start a new run (outputs/<overrides>, then <overrides>,run=2, ...: a command line can be
+# run again and again); true: continue the latest run of this command line; or the path of a run
+# folder to continue.
 resume: false
-overwrite: false      # true: a new run may replace the checkpoint of an existing run folder
+overwrite: false      # true: start the latest run of this command line (or hydra.run.dir) over
 progress: true        # tqdm bars on warm-up, model fitting and controlled rollouts
 
 # RAMCOTrainer (torchrl_ramco/trainers/ramco.py) arguments.
@@ -48,9 +49,19 @@ hydra:
         exclude_keys: [resume, overwrite, progress]
   # Folders are named by the command-line overrides, so re-running a command with resume=true
   # finds its checkpoint: outputs/default, outputs/env=antx,warmup=sac, multirun/<time>/<overrides>
-  # (names over 120 characters are cut and end in a hash).
+  # (names over 120 characters are cut and end in a hash). A command line run again gets the next
+  # number: outputs/default,run=2 (recipes/folders.py).
   run:
-    dir: ${run_folder:${hydra:job.override_dirname},${resume}}
+    dir: ${run_folder:${hydra:job.override_dirname},${resume},${overwrite}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${run_name:${hydra:job.override_dirname}}
+  # Hydra's job logging: every log line of the run (recipe, trainer, warnings) goes to the console
+  # as it is and to <run folder>/ramco.log with time and source.
+  job_logging:
+    formatters:
+      plain:
+        format: "%(message)s"
+    handlers:
+      console:
+        formatter: plain

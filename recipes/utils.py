@@ -1,16 +1,20 @@
 """Factories of the RAMCO recipe: one ``make_*`` per config section (``conf/<section>/``).
 
-Each factory takes its config section, pops the selector key (``name`` / ``backend``) and passes
-every other key to the constructor unchanged: YAML keys are constructor argument names, so a
-typo fails at construction, before any real step. Shapes come from the env specs.
+Each factory takes its config section, pops the selector key (``name`` / ``backend``), finds the
+class in its registry (``ENVS``, ``WARMUP_AGENTS``, ``PLANNERS``) and passes every other key to
+the constructor unchanged: YAML keys are constructor argument names, so a typo or a bad value
+fails at construction, before any real step, and :func:`build` names the key. Shapes come from
+the env specs. :func:`check_config` checks only what no constructor can (logger, run flags).
 """
 
 from __future__ import annotations
 
 import random
+import re
 import warnings
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -18,13 +22,15 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger, generate_exp_name, get_logger
 
+from torchrl_ramco._checks import check_device, check_int, check_optional_int
+from torchrl_ramco.envs.registry import ENVS, ORACLE_ENVS
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME, find_checkpoint, load_checkpoint
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
+from torchrl_ramco.warmup import WARMUP_AGENTS
 
-ENVS = ("eidos", "antx")
-WARMUPS = ("random", "sac", "ppo")
-PLANNERS = ("cvar",)
-LOGGERS = ("csv", "wandb", "none")
+T = TypeVar("T")
+#: Logger backends and the keys each takes besides ``backend`` (None: any, passed to wandb.init).
+LOGGERS: dict[str, tuple[str, ...] | None] = {"csv": ("exp_name",), "wandb": None, "none": ()}
 # Appended names keep the seeds of the earlier ones.
 GENERATORS = ("fit", "planner", "model_env", "warmup", "random", "greedy_h1", "oracle")
 #: Baseline controllers by name: built by make_baselines, run before the warm-up, not in D.
@@ -33,6 +39,7 @@ BASELINES = ("random", "zero", "greedy_h1", "oracle")
 #: ``baselines: null``: these, per env. AntX's oracle steps MuJoCo for every candidate, horizon
 #: step and CMA-ES step (one particle; 0.6-0.8 ms each on one thread: 3.5-6 s per real step at
 #: the default planner, measured 6.2 s on a loaded machine), so its planner baselines are opt-in.
+#: Other envs (yours, registered in ``ENVS``): random and zero.
 DEFAULT_BASELINES = {
     "eidos": ("random", "zero", "greedy_h1", "oracle"),
     "antx": ("random", "zero"),
@@ -45,8 +52,12 @@ class ConfigError(ValueError):
 
 
 # ------------------------------------------------------------------------------ validation
-def validate_config(cfg: DictConfig) -> None:
-    """Check the values that would otherwise fail late (or silently), before any work.
+def check_config(cfg: DictConfig) -> None:
+    """Check the values that no constructor sees, before any work.
+
+    The logger (built only once the run folder exists), the run flags, the seed and thread
+    count, the device (used by the generators before any constructor) and the baseline names.
+    Every other value is checked by the constructor that takes it (see :func:`build`).
 
     Raises:
         ConfigError: one message listing every invalid key with its value.
@@ -57,43 +68,25 @@ def validate_config(cfg: DictConfig) -> None:
         if not ok:
             errors.append(f"{key} {requirement}, got {OmegaConf.select(cfg, key)!r}")
 
-    def integer(key: str, minimum: int) -> None:
-        value = OmegaConf.select(cfg, key)
-        ok = isinstance(value, int) and not isinstance(value, bool) and value >= minimum
-        check(key, ok, f"must be an integer >= {minimum}")
-
-    alpha = cfg.planner.get("alpha")
-    check("planner.alpha", isinstance(alpha, (int, float)) and 0 < alpha <= 1, "must lie in (0, 1]")
-    for key in ("planning_horizon", "optim_steps", "num_candidates", "num_particles"):
-        integer(f"planner.{key}", 1)
-    integer("trainer.warmup_frames", 1)
-    integer("trainer.num_iterations", 1)
-    integer("trainer.rollouts_per_iteration", 1)
-    integer("trainer.baseline_episodes", 0)
-    integer("world_model.fit.epochs", 1)
-    if cfg.trainer.get("max_episode_steps") is not None:
-        integer("trainer.max_episode_steps", 1)
-    if cfg.trainer.get("policy_updates") is not None:
-        integer("trainer.policy_updates", 0)
-    if "frames_per_batch" in cfg.warmup:
-        integer("warmup.frames_per_batch", 1)
-    if cfg.warmup.get("name") in WARMUPS:
-        from torchrl_ramco.warmup.base import warmup_agent_class
-
-        try:  # PPO takes no gradient-step count: fail now, not after the first iteration
-            warmup_agent_class(cfg.warmup.name).check_num_updates(cfg.trainer.get("policy_updates"))
+    def run(key: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
+        try:
+            fn(*args, **kwargs)
         except ValueError as err:
-            errors.append(f"trainer.policy_updates: {err}")
-    try:
-        _dtype(cfg.world_model.get("dtype", "float32"))
-    except ConfigError as err:
-        errors.append(str(err))
-    if cfg.logger.get("backend") == "csv":
-        unknown = sorted(set(cfg.logger) - {"backend", "exp_name"})
-        if unknown:
-            errors.append(f"logger: unknown keys {unknown} for the csv backend")
-    if cfg.get("num_threads") is not None:
-        integer("num_threads", 1)
+            errors.append(f"{key}{str(err).removeprefix(key)}")
+
+    backend = cfg.logger.get("backend")
+    check("logger.backend", backend in LOGGERS, f"must be one of {list(LOGGERS)}")
+    allowed = LOGGERS.get(backend)
+    unknown = sorted(set(cfg.logger) - {"backend", *allowed}) if allowed is not None else []
+    if unknown:
+        errors.append(f"logger: unknown keys {unknown} for the {backend} backend")
+    for flag in ("overwrite", "progress"):
+        check(flag, isinstance(cfg.get(flag), bool), "must be true or false")
+    resume = cfg.get("resume")
+    check("resume", isinstance(resume, (bool, str)), "must be true, false or a run folder")
+    run("seed", check_int, "seed", cfg.get("seed"), minimum=0)
+    run("num_threads", check_optional_int, "num_threads", cfg.get("num_threads"), minimum=1)
+    run("device", check_device, cfg.get("device"))
     baselines = cfg.get("baselines")
     if baselines is not None:
         names = list(baselines) if OmegaConf.is_list(baselines) else None
@@ -104,29 +97,8 @@ def validate_config(cfg: DictConfig) -> None:
             and len(set(names)) == len(names),
             f"must be null or a list of distinct names of {list(BASELINES)}",
         )
-    check("env.name", cfg.env.get("name") in ENVS, f"must be one of {list(ENVS)}")
-    check("warmup.name", cfg.warmup.get("name") in WARMUPS, f"must be one of {list(WARMUPS)}")
-    check("planner.name", cfg.planner.get("name") in PLANNERS, f"must be one of {list(PLANNERS)}")
-    check("logger.backend", cfg.logger.get("backend") in LOGGERS, f"must be one of {list(LOGGERS)}")
-    device_error = _device_error(cfg.get("device"))
-    if device_error:
-        errors.append(f"device {device_error}, got {cfg.get('device')!r}")
     if errors:
         raise ConfigError("invalid configuration: " + "; ".join(errors))
-
-
-def _device_error(device: Any) -> str | None:
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError):
-        return "is not a torch device"
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        return "is CUDA but CUDA is not available"
-    if dev.type == "mps" and not torch.backends.mps.is_available():
-        return "is MPS but MPS is not available"
-    if dev.type not in ("cpu", "cuda", "mps"):
-        return "must be cpu, cuda[:i] or mps"
-    return None
 
 
 def resolve_resume(
@@ -171,32 +143,57 @@ def resolve_resume(
     return cfg, run_dir, load_checkpoint(ckpt)
 
 
-def build(section: str, factory: Any, *args: Any) -> Any:
+def build(
+    section: str,
+    factory: Callable[..., T],
+    *args: Any,
+    keys: Mapping[str, str] | None = None,
+    **kwargs: Any,
+) -> T:
     """Call a factory; a ``ValueError``/``TypeError`` of its constructor becomes a ConfigError.
 
-    Constructors name the bad argument (= YAML key) in their message; this prefixes the section,
-    so that ``warmup.frames_per_batch=0`` reads ``warmup: frames_per_batch must be ...``.
+    Constructors start their message with the bad argument's name (``torchrl_ramco._checks``),
+    and YAML keys are argument names, so the message is made to name the config key:
+    ``planner.num_candidates=0`` reads ``planner.num_candidates must be an int >= 1, got 0``.
+    A message that starts with no known key is prefixed by ``section``
+    (``env.name: unknown env 'ant': valid choices are 'eidos', 'antx'``).
+
+    Args:
+        section: the config key of what is built (``"env"``, ``"world_model.model_env"``).
+        factory: the factory or constructor.
+        *args: its positional arguments.
+        keys: argument name -> config key, for arguments whose key is not
+            ``<section>.<argument>``; by default the keys of the first argument, when it is a
+            config section, under ``section``.
+        **kwargs: its keyword arguments.
     """
     try:
-        return factory(*args)
+        return factory(*args, **kwargs)
     except ConfigError:
         raise
     except (ValueError, TypeError) as err:
-        raise ConfigError(f"invalid configuration: {section}: {err}") from err
+        if keys is None:
+            own = args[0] if args and isinstance(args[0], DictConfig) else {}
+            keys = {str(k): f"{section}.{k}" for k in own}
+        message = str(err)
+        match = re.match(r"[A-Za-z_]\w*", message)
+        if match and match.group(0) in keys:
+            message = keys[match.group(0)] + message[match.end() :]
+        else:
+            message = f"{section}: {message}"
+        raise ConfigError(f"invalid configuration: {message}") from err
 
 
 # ------------------------------------------------------------------------------- factories
 def make_logger(cfg: DictConfig, run_dir: Path, state: dict | None = None) -> Logger | None:
     """TorchRL logger in ``run_dir``: ``csv`` (default), ``wandb`` (offline by default), none."""
     kwargs = dict(cfg)
-    backend = kwargs.pop("backend")
+    backend = kwargs.pop("backend")  # backend and keys: checked by check_config
     if backend == "none":
         return None
     exp_name = generate_exp_name("RAMCO", kwargs.pop("exp_name", "ramco"))
     logger_state = None if state is None else state.get("logger")
     extra = {"wandb_kwargs": kwargs} if backend == "wandb" else {}
-    if backend == "csv" and kwargs:
-        raise ConfigError(f"logger: unknown keys {sorted(kwargs)} for the csv backend")
     return get_logger(backend, str(run_dir), exp_name, state_dict=logger_state, **extra)
 
 
@@ -213,28 +210,23 @@ def make_generators(seed: int, device: str) -> dict[str, torch.Generator]:
 
 
 def make_env(cfg: DictConfig, device: str) -> EnvBase:
-    """The real env: ``EidosEnv`` or ``AntXEnv`` with the section's keys as arguments."""
+    """The real env ``ENVS[cfg.name]`` (``EidosEnv``, ``AntXEnv``) with the section's keys."""
     kwargs = _container(cfg)
-    name = kwargs.pop("name")
+    env_cls = build("env.name", ENVS.get, kwargs.pop("name"))
     if "batch_size" in kwargs:
         kwargs["batch_size"] = tuple(kwargs["batch_size"])
-    if name == "eidos":
-        from torchrl_ramco.envs.eidos import EidosEnv
-
-        return EidosEnv(device=device, **kwargs)
-    from torchrl_ramco.envs.antx import AntXEnv
-
-    return AntXEnv(device=device, **kwargs)
+    return env_cls(device=device, **kwargs)
 
 
 def make_warmup_agent(
     cfg: DictConfig, env: EnvBase, device: str, generator: torch.Generator, seed: int
 ) -> Any:
-    """The warm-up agent (random / SAC / PPO) with the section's keys as hyperparameters."""
+    """The warm-up agent ``WARMUP_AGENTS[cfg.name]`` with the section's keys as hyperparameters."""
     from torchrl_ramco.warmup.base import make_warmup_agent as _make
 
     kwargs = _container(cfg)
     name = kwargs.pop("name")
+    build("warmup.name", WARMUP_AGENTS.get, name)
     return _make(name, env, device=device, generator=generator, seed=int(seed), **kwargs)
 
 
@@ -282,10 +274,8 @@ def make_planner(
 
 
 def make_oracle_env(env_name: str, env: EnvBase) -> EnvBase:
-    """The env's oracle model env (its true dynamics, batch-unlocked), for the planner baselines."""
-    from torchrl_ramco.envs.oracle import AntXOracleEnv, EidosOracleEnv
-
-    return {"eidos": EidosOracleEnv, "antx": AntXOracleEnv}[env_name](env)
+    """The env's oracle model env ``ORACLE_ENVS[env_name]`` (its true dynamics), for baselines."""
+    return ORACLE_ENVS.build(env_name, env)
 
 
 def make_baselines(
@@ -303,7 +293,7 @@ def make_baselines(
 
     env_name = cfg.env.name
     default = cfg.get("baselines") is None
-    names = list(DEFAULT_BASELINES[env_name] if default else cfg.baselines)
+    names = list(DEFAULT_BASELINES.get(env_name, ("random", "zero")) if default else cfg.baselines)
     on_oracle = ("greedy_h1", "oracle")
     oracle_env = None
     if any(n in on_oracle for n in names):
@@ -338,36 +328,67 @@ def forward_displacement_fn(env_name: str) -> Any:
     return {"antx": forward_displacement}.get(env_name)
 
 
-def make_trainer(
-    cfg: DictConfig, env, world_model, planner, agent, baselines, generators, logger, run_dir
-):
-    """``RAMCOTrainer`` with the ``trainer`` section and the model's fit/validation sections."""
-    trainer = RAMCOTrainer(
-        env,
-        world_model,
-        planner,
-        agent,
+def trainer_arguments(
+    cfg: DictConfig,
+    env: EnvBase,
+    world_model: torch.nn.Module,
+    planner: Any,
+    agent: Any,
+    baselines: dict[str, Any],
+    generators: dict[str, torch.Generator],
+) -> dict[str, Any]:
+    """``RAMCOTrainer``'s arguments: the ``trainer`` section, the model's fit/validation sections
+    and the components, checked by ``RAMCOTrainer.check_arguments`` (nothing is built).
+
+    ``trainer.max_episode_steps: null`` is the env's own episode length (``env.max_steps``).
+    """
+    settings = _container(cfg.trainer)
+    if settings.get("max_episode_steps") is None:
+        settings["max_episode_steps"] = env.max_steps
+    settings["fit_kwargs"] = _container(cfg.world_model.fit)
+    settings["validation_kwargs"] = _container(cfg.world_model.validation)
+    keys = {k: f"trainer.{k}" for k in cfg.trainer}
+    keys.update({k: f"world_model.fit.{k}" for k in cfg.world_model.fit})
+    keys.update({k: f"world_model.validation.{k}" for k in cfg.world_model.validation})
+    keys.update(fit_kwargs="world_model.fit", validation_kwargs="world_model.validation")
+    keys.update(baselines="baselines")
+    settings = build(
+        "trainer", RAMCOTrainer.check_arguments, agent, baselines=baselines, keys=keys, **settings
+    )
+    return dict(
+        env=env,
+        world_model=world_model,
+        planner=planner,
+        warmup_agent=agent,
         baselines=baselines,
         forward_displacement=forward_displacement_fn(cfg.env.name),
-        fit_kwargs=_container(cfg.world_model.fit),
-        validation_kwargs=_container(cfg.world_model.validation),
         generator=generators["fit"],
         generators=generators,
-        logger=logger,
-        checkpoint_path=Path(run_dir) / CHECKPOINT_NAME,
         progress=bool(cfg.progress),
-        **_container(cfg.trainer),
+        **settings,
     )
-    trainer.extra_state = capture_global_rng  # the global RNGs go into every checkpoint
-    return trainer
+
+
+def make_trainer(arguments: dict[str, Any], logger: Logger | None, run_dir: Path) -> RAMCOTrainer:
+    """``RAMCOTrainer`` of checked :func:`trainer_arguments`, logging to ``logger``.
+
+    Cheap (no real step, no file); every checkpoint in ``run_dir`` also holds the global RNG
+    states (:func:`capture_global_rng`).
+    """
+    return RAMCOTrainer(
+        **arguments,
+        logger=logger,
+        extra_state=capture_global_rng,
+        checkpoint_path=Path(run_dir) / CHECKPOINT_NAME,
+    )
 
 
 # ------------------------------------------------------------------------------ global RNG
 def capture_global_rng() -> dict[str, Any]:
     """The process-global torch / NumPy / Python RNG states (the recipe seeds them once).
 
-    The trainer checkpoints only its components' own generators; the recipe registers this as
-    ``trainer.extra_state`` so that each checkpoint also holds the global states.
+    The trainer checkpoints only its components' own generators; the recipe passes this as its
+    ``extra_state`` so that each checkpoint also holds the global states.
     """
     state: dict[str, Any] = {
         "torch": torch.get_rng_state(),
@@ -416,5 +437,5 @@ def _dtype(name: str | torch.dtype) -> torch.dtype:
         return name
     dtype = getattr(torch, str(name), None)
     if not isinstance(dtype, torch.dtype):
-        raise ConfigError(f"world_model.dtype must name a torch dtype, got {name!r}")
+        raise ValueError(f"dtype must name a torch dtype, got {name!r}")
     return dtype

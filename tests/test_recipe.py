@@ -13,11 +13,10 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from torchrl_ramco_recipes import folders, ramco, utils
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "ramco.py"
-sys.path.insert(0, str(ROOT / "recipes"))
-import utils  # noqa: E402
 
 ENVS = "eidos,eidos100,eidos1000,antx"
 # Tiny agents so that every warm-up learns within the 200 smoke frames.
@@ -120,6 +119,14 @@ def test_default_folder_and_summary_table(tmp_path):
     assert f"verdict: RAMCO (last iteration) vs best trivial controller ({best}): " in proc.stdout
     assert (folder / "results.json").is_file()
     assert list((folder / "wandb").glob("offline-run-*"))  # wandb stayed offline
+    # ramco.log holds the run's log lines, with time and source (the console has them plain).
+    log = (folder / "ramco.log").read_text()
+    assert f"[ramco][INFO] - run folder: {folder}" in log
+    assert "[torchrl_ramco.trainers.ramco][INFO] - baseline oracle: return " in log
+    assert "[torchrl_ramco.trainers.ramco][INFO] - warm-up: 200 real transitions" in log
+    assert "[torchrl_ramco.trainers.ramco][INFO] - iteration 1/1: return " in log
+    assert "| RAMCO iteration 0 |" in log and log.rstrip().endswith(f"run folder: {folder}")
+    assert "iteration 1/1: return " in proc.stdout and "[INFO]" not in proc.stdout
 
 
 def test_joblib_multirun_and_sweep_collection(tmp_path):
@@ -185,51 +192,71 @@ def test_slurm_launcher_config_composes():
 @pytest.mark.parametrize(
     "preset", ["paper_antx", "paper_eidos10", "paper_eidos100", "paper_eidos1000"]
 )
-def test_paper_presets_compose_and_validate(preset):
+def test_paper_presets_compose_and_build(preset):
     cfg = _compose([f"experiment={preset}"])
-    utils.validate_config(cfg)
+    arguments = _check(cfg)
     assert cfg.planner.num_candidates == 500 and cfg.world_model.hidden_sizes == [500, 500]
+    assert arguments["num_iterations"] == cfg.trainer.num_iterations
+
+
+def _check(cfg):
+    """What the recipe does before it writes anything: check_config, then build everything."""
+    utils.check_config(cfg)
+    return ramco.build_components(cfg)
 
 
 @pytest.mark.parametrize(
     "override, key",
     [
-        ("planner.alpha=0", "planner.alpha"),
-        ("planner.alpha=1.5", "planner.alpha"),
-        ("planner.planning_horizon=0", "planner.planning_horizon"),
-        ("trainer.warmup_frames=0", "trainer.warmup_frames"),
-        ("trainer.rollouts_per_iteration=0", "trainer.rollouts_per_iteration"),
-        ("device=banana", "device"),
-        ("device=cuda:0", "device"),
-        ("warmup.frames_per_batch=0", "warmup.frames_per_batch"),
-        ("world_model.dtype=bad", "world_model.dtype"),
-        ("trainer.max_episode_steps=0", "trainer.max_episode_steps"),
-        ("+logger.bad_key=1", "logger:"),
-        ("baselines=[random,banana]", "baselines"),
-        ("baselines=[zero,zero]", "baselines"),
+        # alpha is the risk measure's (conf/planner/cvar.yaml interpolates planner.alpha)
+        ("planner.alpha=0", r"planner.risk_measure: alpha must be a float in \(0, 1\]"),
+        ("planner.alpha=1.5", r"planner.risk_measure: alpha must be a float in \(0, 1\]"),
+        ("planner.planning_horizon=0", "planner.planning_horizon must be an int >= 1"),
+        ("planner.num_candidates=0", "planner.num_candidates must be an int >= 1"),
+        ("trainer.warmup_frames=0", "trainer.warmup_frames must be an int >= 1"),
+        ("trainer.rollouts_per_iteration=0", "trainer.rollouts_per_iteration must be"),
+        ("trainer.num_iterations=0", "trainer.num_iterations must be an int >= 1"),
+        ("trainer.baseline_episodes=-1", "trainer.baseline_episodes must be an int >= 0"),
+        ("trainer.max_episode_steps=0", "trainer.max_episode_steps must be an int >= 1"),
+        ("world_model.fit.epochs=0", "world_model.fit.epochs must be an int >= 1"),
+        ("+world_model.fit.epoch=2", r"world_model.fit: unknown keys \['epoch'\]"),
+        ("device=banana", "device 'banana' is not usable here"),
+        ("device=cuda:0", "device .*cuda.* is not usable here"),
+        ("num_threads=0", "num_threads must be None or an int >= 1"),
+        ("seed=-1", "seed must be an int >= 0"),
+        ("progress=maybe", "progress must be true or false"),
+        ("env.name=ant", "env.name: unknown env 'ant': valid choices are 'eidos', 'antx'"),
+        ("env.state_dim=0", "env.state_dim must be"),
+        ("warmup.name=td3", "warmup.name: unknown warm-up agent 'td3': valid choices are"),
+        ("warmup.frames_per_batch=0", "warmup.frames_per_batch must be an int >= 1"),
+        ("world_model.dtype=bad", "world_model.dtype must name a torch dtype"),
+        ("logger.backend=tensorboard", "logger.backend must be one of"),
+        ("+logger.bad_key=1", r"logger: unknown keys \['bad_key'\] for the csv backend"),
+        ("baselines=[random,banana]", "baselines must be null or a list of distinct names"),
+        ("baselines=[zero,zero]", "baselines must be null or a list of distinct names"),
     ],
 )
 def test_invalid_config_names_the_key(override, key):
+    # Each value is checked once, by the constructor that takes it (or by check_config when no
+    # constructor sees it), before the recipe writes anything.
     if override == "device=cuda:0" and torch.cuda.is_available():
         pytest.skip("CUDA is available here")
-    with pytest.raises(utils.ConfigError, match=f"{key} "):
-        utils.validate_config(_compose([override]))
+    with pytest.raises(utils.ConfigError, match=f"^invalid configuration: .*{key}"):
+        _check(_compose([override]))
 
 
-def test_ppo_with_policy_updates_is_rejected_by_validation():
+def test_ppo_with_policy_updates_is_rejected_before_any_work():
     with pytest.raises(utils.ConfigError, match="trainer.policy_updates: num_updates must be None"):
-        utils.validate_config(_compose(["warmup=ppo", "trainer.policy_updates=5"]))
-    utils.validate_config(_compose(["warmup=ppo", "trainer.policy_updates=0"]))
-    utils.validate_config(_compose(["warmup=sac", "trainer.policy_updates=5"]))
+        _check(_compose(["warmup=ppo", "trainer.policy_updates=5"]))
+    _check(_compose(["warmup=ppo", "trainer.policy_updates=0"]))
+    _check(_compose(["warmup=sac", "trainer.policy_updates=5"]))
 
 
 def test_constructor_errors_become_config_errors():
     cfg = _compose(["warmup=sac", "warmup.lr=-1"])
-    utils.validate_config(cfg)  # not a key the config check knows: the constructor names it
-    import ramco
-
-    with pytest.raises(utils.ConfigError, match="warmup: lr must be"):
-        ramco.build_components(cfg, Path("unused"))
+    utils.check_config(cfg)  # not a key the config check knows: the constructor names it
+    with pytest.raises(utils.ConfigError, match="warmup.lr must be a float > 0, got -1"):
+        ramco.build_components(cfg)
 
 
 def test_existing_run_folder_is_not_overwritten(tmp_path):
@@ -245,30 +272,49 @@ def test_existing_run_folder_is_not_overwritten(tmp_path):
 
 
 def test_constructor_error_fails_before_any_file(tmp_path):
-    # Raised by a constructor while every component is built (validate_config does not know
-    # warmup.lr): exit status 2, one line, and no run file (config, logger folder, checkpoint).
-    # The config-check path is the alpha test below; frames_per_batch etc. are tested in-process.
+    # Raised by a constructor while every component is built (check_config does not know
+    # warmup.lr): exit status 2, one line, and no run file (config, logger folder, checkpoint);
+    # the folder Hydra made for the run (.hydra/, ramco.log) is removed again.
     proc = run(["warmup=sac", "warmup.lr=-1", "hydra.run.dir=run"], tmp_path, check=False)
     assert proc.returncode == 2, proc.stderr
-    assert "invalid configuration: warmup: lr must be" in proc.stderr
+    assert "error: invalid configuration: warmup.lr must be a float > 0, got -1" in proc.stderr
     assert "Traceback" not in proc.stderr
-    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".hydra", "ramco.log"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
-def test_invalid_config_fails_before_any_work(tmp_path):
-    proc = run(["planner.alpha=2.0", "hydra.run.dir=run"], tmp_path, check=False)
+def test_invalid_config_leaves_no_stub_folder(tmp_path):
+    # The default folder naming: Hydra created outputs/planner.alpha=2.0/; nothing is left.
+    proc = run(["planner.alpha=2.0"], tmp_path, check=False)
     assert proc.returncode == 2
-    assert "planner.alpha must lie in (0, 1], got 2.0" in proc.stderr
+    assert "invalid configuration: planner." in proc.stderr
+    assert "alpha must be a float in (0, 1], got 2.0" in proc.stderr
     assert "Traceback" not in proc.stderr
-    # Hydra wrote its config and (empty) log; the run itself wrote nothing.
-    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".hydra", "ramco.log"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
-def test_unknown_baseline_exits_2_with_the_valid_names(tmp_path):
+def test_unknown_names_exit_2_with_the_valid_names(tmp_path):
     proc = run(["baselines=[random,banana]", "hydra.run.dir=run"], tmp_path, check=False)
     assert proc.returncode == 2, proc.stderr
     assert "['random', 'zero', 'greedy_h1', 'oracle']" in proc.stderr
     assert "Traceback" not in proc.stderr
+    proc = run(["env.name=ant"], tmp_path, check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert "env.name: unknown env 'ant': valid choices are 'eidos', 'antx'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_config_error_keeps_a_folder_that_holds_a_run(tmp_path):
+    # A run folder with a run in it is never removed, whatever the error.
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "checkpoint.pt").write_bytes(b"")
+    proc = run(["hydra.run.dir=run"], tmp_path, check=False)
+    assert proc.returncode == 2 and "already holds a run" in proc.stderr, proc.stderr
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [
+        ".hydra",
+        "checkpoint.pt",
+        "ramco.log",
+    ]
 
 
 def test_partially_observed_eidos_drops_the_oracle_baselines_unless_named(tmp_path):
@@ -402,6 +448,86 @@ def test_antx_walks_after_the_paper_warmup(tmp_path):
         assert last["forward_m"] >= 6, (folder.name, last)
 
 
+def test_the_same_command_runs_again_in_a_numbered_folder_and_resumes_the_latest(tmp_path):
+    # `make demo` twice: the second run is a new run next to the first, not an error; resume=true
+    # continues the latest one (here complete: it reports its stored results, runs nothing).
+    args = ["experiment=smoke", "logger=none", "progress=false"]
+    first = run(args, tmp_path)
+    second = run(args, tmp_path)
+    outputs = tmp_path / "outputs"
+    name = "experiment=smoke,logger=none"
+    assert sorted(p.name for p in outputs.iterdir()) == [name, f"{name},run=2"]
+    assert f"run folder: {outputs / name}\n" in first.stdout
+    assert f"run folder: {outputs / name},run=2\n" in second.stdout
+    a, b = results(outputs / name), results(outputs / f"{name},run=2")
+    assert a["ramco_returns"] == b["ramco_returns"] and a["real_steps"] == b["real_steps"]
+    again = run([*args, "resume=true"], tmp_path)
+    assert f"resuming {outputs / name},run=2 after iteration 1" in again.stdout
+    assert "| RAMCO iteration 0 |" in again.stdout
+    assert sorted(p.name for p in outputs.iterdir()) == [name, f"{name},run=2"]
+
+
+def test_run_folder_policy(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    default = Path("outputs/default")
+    assert folders.run_folder("", False) == str(default)  # the README command, first time
+    assert folders.run_folder("", True) == str(default)  # nothing to resume: a new run there
+    default.mkdir(parents=True)
+    (default / ".hydra").mkdir()
+    assert folders.run_folder("", False) == str(default)  # Hydra's files only: not a run
+    (default / "checkpoint.pt").write_bytes(b"")
+    second = "outputs/default,run=2"
+    assert folders.run_folder("", False) == second
+    assert folders.run_folder("", "false") == second
+    assert folders.run_folder("", True) == folders.run_folder("", "true") == str(default)
+    Path(second).mkdir()
+    assert folders.run_folder("", False) == second  # resolved again while Hydra starts it
+    (Path(second) / "results.json").write_text("{}")
+    assert folders.run_folder("", False) == "outputs/default,run=3"
+    assert folders.run_folder("", True) == folders.run_folder("", False, True) == second
+    assert folders.run_folder("", "outputs/default") == "outputs/default"
+    # Names with glob characters, and another command line's folders, are kept apart.
+    Path("outputs/baselines=[zero]").mkdir()
+    (Path("outputs/baselines=[zero]") / "results.json").write_text("{}")
+    assert folders.run_folder("baselines=[zero]", False) == "outputs/baselines=[zero],run=2"
+    assert folders.runs_of("default") == [default, Path(second)]
+
+
+def test_remove_stub_removes_only_hydra_files(tmp_path):
+    stub = tmp_path / "outputs" / "x"
+    (stub / ".hydra").mkdir(parents=True)
+    (stub / "ramco.log").write_text("")
+    assert folders.remove_stub(stub, root=tmp_path)
+    assert sorted(tmp_path.iterdir()) == []  # outputs/ was empty too
+    run_dir = tmp_path / "run"
+    (run_dir / ".hydra").mkdir(parents=True)
+    (run_dir / "ramco_config.yaml").write_text("")
+    assert not folders.remove_stub(run_dir, root=tmp_path) and run_dir.is_dir()
+
+
+def test_recipes_are_an_installed_package_and_the_library_imports_no_hydra():
+    import ast
+
+    import setuptools
+    from setuptools.config.pyprojecttoml import read_configuration
+
+    # Every subpackage of the library is packaged (setuptools' list is explicit: see pyproject).
+    listed = read_configuration(ROOT / "pyproject.toml")["tool"]["setuptools"]
+    found = setuptools.find_packages(str(ROOT), include=["torchrl_ramco", "torchrl_ramco.*"])
+    missing = sorted(set(found) - set(listed["packages"]))
+    assert not missing, f"add {missing} to [tool.setuptools] packages in pyproject.toml"
+    assert listed["package-dir"] == {"torchrl_ramco_recipes": "recipes"}
+    assert Path(utils.__file__).resolve() == ROOT / "recipes" / "utils.py"
+    for path in (ROOT / "recipes").glob("*.py"):
+        text = path.read_text()
+        assert "sys.path" not in text and "PYTHONPATH" not in text, path
+    for path in (ROOT / "torchrl_ramco").rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        imported = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        imported += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+        assert not [m for m in imported if m.split(".")[0] in ("hydra", "omegaconf")], path
+
+
 def test_resume_by_run_folder_uses_its_own_config(tmp_path):
     run(["experiment=smoke", "logger=none", "planner.alpha=0.5", "hydra.run.dir=first"], tmp_path)
     first = results(tmp_path / "first")
@@ -414,7 +540,7 @@ def test_resume_by_run_folder_uses_its_own_config(tmp_path):
 
 
 def test_sweep_collection_keeps_unlike_runs_apart(tmp_path):
-    import collect_sweep
+    from torchrl_ramco_recipes import collect_sweep
 
     jobs = [("env=antx,seed=0", [1.0]), ("env=antx,seed=1", [3.0]), ("env=eidos,seed=0", [10.0])]
     for k, (overrides, returns) in enumerate(jobs):
@@ -431,3 +557,14 @@ def test_sweep_collection_keeps_unlike_runs_apart(tmp_path):
         ("env=eidos", 1, 10.0),
     ]
     assert "| 0.05 | 5 | 2 | 2 |" in collect_sweep.to_markdown(rows)
+
+
+def test_env_names_come_from_the_registry():
+    from torchrl_ramco.envs import ENVS, ORACLE_ENVS, AntXEnv, EidosEnv
+
+    assert ENVS.names() == ORACLE_ENVS.names() == ("eidos", "antx")
+    assert ENVS.get("eidos") is EidosEnv and ENVS.get("antx") is AntXEnv
+    with pytest.raises(ValueError, match="unknown env 'Eidos': valid choices are 'eidos', 'antx'"):
+        ENVS.get("Eidos")  # no quiet fall-through to AntX
+    with pytest.raises(utils.ConfigError, match="env.name: unknown env 'Eidos'"):
+        utils.make_env(_compose(["env.name=Eidos"]).env, "cpu")

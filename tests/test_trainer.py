@@ -1,3 +1,6 @@
+import logging
+from pathlib import Path
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -8,14 +11,15 @@ from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner
 from torchrl_ramco.modules.world_model import DropoutWorldModel, NonFinitePredictionError
 from torchrl_ramco.trainers.checkpoint import load_checkpoint
+from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtocol
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
-from torchrl_ramco.trainers.rollout import PlannerPolicy
+from torchrl_ramco.trainers.rollout import PlannerPolicy, random_rollouts
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 
 T = 10  # episode length of the tiny env
 
 
-def make_trainer(seed=0, batch=(), iterations=2, **kwargs):
+def make_trainer(seed=0, batch=(), iterations=2, wrap_planner=None, **kwargs):
     torch.manual_seed(seed)
     gens = {n: torch.Generator().manual_seed(seed + k) for k, n in enumerate(["fit", "plan", "m"])}
     env = EidosEnv(state_dim=4, action_dim=2, hidden_dim=16, max_steps=T, batch_size=batch)
@@ -30,9 +34,12 @@ def make_trainer(seed=0, batch=(), iterations=2, **kwargs):
         num_particles=2,
         generator=gens["plan"],
     )
+    if wrap_planner is not None:
+        planner = wrap_planner(planner)
     defaults = dict(
         warmup_frames=40,
         num_iterations=iterations,
+        max_episode_steps=T,
         rollouts_per_iteration=1,
         baseline_episodes=1,
         fit_kwargs={"epochs": 2, "batch_size": 16},
@@ -90,8 +97,11 @@ def test_resume_from_checkpoint_equals_uninterrupted(tmp_path):
 
 
 def test_load_state_dict_leaves_global_rng_to_the_application(tmp_path):
-    trainer = make_trainer(iterations=1, checkpoint_path=tmp_path / "ckpt.pt")
-    trainer.extra_state = lambda: {"saved_by": "the application"}
+    trainer = make_trainer(
+        iterations=1,
+        checkpoint_path=tmp_path / "ckpt.pt",
+        extra_state=lambda: {"saved_by": "the application"},
+    )
     trainer.train()
     state = load_checkpoint(tmp_path / "ckpt.pt")
     assert state["extra"] == {"saved_by": "the application"}
@@ -104,16 +114,25 @@ def test_load_state_dict_leaves_global_rng_to_the_application(tmp_path):
     assert torch.equal(torch.rand(3), expected)  # not rewound to the checkpoint's global state
 
 
+class _CountingPlanner:
+    """A planner around another one, recording the batch size of every call."""
+
+    def __init__(self, planner):
+        self.planner, self.calls = planner, []
+
+    def __call__(self, td):
+        self.calls.append(td.batch_size)
+        return self.planner(td)
+
+    def __getattr__(self, name):  # reset, num_fallbacks, last_info, state_dict, ...
+        return getattr(self.planner, name)
+
+
 def test_batched_env_plans_all_rows_in_one_call():
-    trainer = make_trainer(batch=(2,), iterations=1, rollouts_per_iteration=2)
-    calls = []
-    planner = trainer.planner
-
-    def counting(td):
-        calls.append(td.batch_size)
-        return planner(td)
-
-    trainer.planner = counting
+    trainer = make_trainer(
+        batch=(2,), iterations=1, rollouts_per_iteration=2, wrap_planner=_CountingPlanner
+    )
+    calls = trainer.planner.calls
     trainer.train()
     # C = 2 episodes on B = 2 envs: one batched rollout, one planner call per real step.
     assert calls == [torch.Size([2])] * T
@@ -128,6 +147,9 @@ def test_batched_env_plans_all_rows_in_one_call():
         ({"num_iterations": 0}, "num_iterations"),
         ({"fit_kwargs": {"epochs": 1, "epoch": 2}}, "fit_kwargs"),
         ({"fit_kwargs": {"batch_size": 4}}, "epochs"),
+        ({"fit_kwargs": {"epochs": 0}}, "epochs must be an int >= 1"),
+        ({"baseline_episodes": -1}, "baseline_episodes"),
+        ({"policy_updates": 1.5}, "policy_updates"),
         ({"validation_kwargs": {"horizon": [1]}}, "validation_kwargs"),
         ({"max_episode_steps": 0}, "max_episode_steps"),
     ],
@@ -144,7 +166,13 @@ def test_ppo_policy_updates_rejected_at_construction():
 
     base = make_trainer()
     ppo = PPOWarmup(base.env, hidden_sizes=[8], frames_per_batch=40, minibatch_size=20, seed=0)
-    kwargs = dict(warmup_frames=40, num_iterations=1, fit_kwargs={"epochs": 1}, progress=False)
+    kwargs = dict(
+        warmup_frames=40,
+        num_iterations=1,
+        max_episode_steps=T,
+        fit_kwargs={"epochs": 1},
+        progress=False,
+    )
     with pytest.raises(ValueError, match="policy_updates: num_updates must be None"):
         RAMCOTrainer(base.env, base.world_model, base.planner, ppo, policy_updates=5, **kwargs)
     trainer = RAMCOTrainer(base.env, base.world_model, base.planner, ppo, **kwargs)
@@ -189,3 +217,153 @@ def test_learning_curve_marks_each_phase(tmp_path):
     assert path.stat().st_size > 0
     with pytest.raises(ValueError, match="phases"):
         plot_learning_curve([10, 20], [1.0, 2.0], tmp_path / "d.png", phases=["warmup"])
+
+
+# ------------------------------------------------------------------ the trainer's contracts
+class _FakeAgent:
+    """The smallest warm-up agent: uniform actions, no learning; only WarmupAgentProtocol."""
+
+    has_policy = False
+    last_losses = {}
+    last_update_transitions = None
+
+    def __init__(self, env):
+        self.env, self.episode_returns, self.calls = env, [], []
+        self.generator = torch.Generator().manual_seed(0)
+        self.policy = None  # never used: has_policy is False
+
+    def collect(self, num_frames, *, progress=True):
+        self.calls.append(("collect", num_frames))
+        data = random_rollouts(
+            self.env, num_frames // T, max_steps=T, generator=self.generator
+        ).reshape(-1)
+        self.episode_returns += [float(r) for r in data["next", "reward"].view(-1, T).sum(-1)]
+        return data
+
+    def update(self, data, *, num_updates=None, progress=True):
+        self.calls.append(("update", data.numel(), num_updates))
+        return {"fake_loss": 1.0}
+
+    def check_num_updates(self, num_updates):
+        if num_updates not in (None, 3):
+            raise ValueError(f"num_updates must be None or 3, got {num_updates!r}")
+
+    def state_dict(self):
+        return {"episode_returns": list(self.episode_returns)}
+
+    def load_state_dict(self, state_dict):
+        self.episode_returns = list(state_dict["episode_returns"])
+
+
+class _FakePlanner:
+    """The smallest planner: the mid-box action, one fallback counted per call."""
+
+    def __init__(self):
+        self.num_fallbacks, self.last_info, self.resets = 0, {}, 0
+
+    def __call__(self, td):
+        self.num_fallbacks += 1
+        self.last_info = {"fake_info": 2.0}
+        return td.set("action", torch.full((*td.batch_size, 2), 0.5))
+
+    def reset(self):
+        self.resets += 1
+
+    def state_dict(self):
+        return {"num_fallbacks": self.num_fallbacks}
+
+    def load_state_dict(self, state_dict):
+        self.num_fallbacks = state_dict["num_fallbacks"]
+
+
+def _fake_trainer(agent=None, planner=None, **kwargs):
+    env = EidosEnv(state_dim=4, action_dim=2, hidden_dim=16, max_steps=T)
+    defaults = dict(
+        warmup_frames=2 * T,
+        num_iterations=2,
+        max_episode_steps=T,
+        rollouts_per_iteration=1,
+        baseline_episodes=0,
+        policy_updates=3,
+        fit_kwargs={"epochs": 1, "batch_size": 8},
+        validation_kwargs={"horizons": (1,), "num_samples": 2},
+        generator=torch.Generator().manual_seed(0),
+        progress=False,
+    )
+    defaults.update(kwargs)
+    model = DropoutWorldModel(4, 2, hidden_sizes=(8, 8))
+    return RAMCOTrainer(env, model, planner or _FakePlanner(), agent or _FakeAgent(env), **defaults)
+
+
+def test_protocol_fakes_drive_the_trainer(tmp_path):
+    # No WarmupAgent subclass, no CVaRPlanner: only what the Protocols name.
+    trainer = _fake_trainer(checkpoint_path=tmp_path / "ckpt.pt")
+    assert isinstance(trainer.agent, WarmupAgentProtocol)
+    assert isinstance(trainer.planner, PlannerProtocol)
+    assert trainer.agent.calls == []  # construction is cheap: no real step
+    assert trainer.planner.num_fallbacks == 0
+    summary = trainer.train()
+    assert trainer.agent.calls == [("collect", 2 * T), ("update", T, 3), ("update", T, 3)]
+    assert trainer.planner.resets == 2  # one per controlled episode
+    # Every planner call counted as a fallback by the fake: T per iteration.
+    assert [row["fallbacks"] for row in summary["iterations"]] == [T, T]
+    assert summary["fallbacks"] == 2 * T and summary["real_steps"] == 4 * T
+    assert load_checkpoint(tmp_path / "ckpt.pt")["planner"] == {"num_fallbacks": 2 * T}
+
+
+def test_a_part_missing_a_protocol_member_is_named_at_construction():
+    def bare_planner(td):  # a plain callable: no reset, counters, diagnostics or state
+        return td
+
+    message = (
+        "planner must implement PlannerProtocol; function lacks last_info, load_state_dict, "
+        "num_fallbacks, reset, state_dict"
+    )
+    with pytest.raises(TypeError, match=message):
+        _fake_trainer(planner=bare_planner)
+
+    class Agent:
+        pass
+
+    with pytest.raises(TypeError, match="warmup_agent must implement WarmupAgentProtocol; "):
+        _fake_trainer(agent=Agent())
+    with pytest.raises(ValueError, match="policy_updates: num_updates must be None or 3"):
+        _fake_trainer(policy_updates=2)
+
+
+def test_the_trainer_probes_nothing():
+    # Everything it needs is a Protocol member or a constructor argument.
+    import torchrl_ramco.trainers.ramco as module
+
+    source = Path(module.__file__).read_text()
+    assert "getattr(" not in source and "hasattr(" not in source
+
+
+def test_check_arguments_builds_nothing():
+    agent = _FakeAgent(EidosEnv(state_dim=4, action_dim=2, hidden_dim=16, max_steps=T))
+    settings = RAMCOTrainer.check_arguments(
+        agent,
+        warmup_frames=20,
+        num_iterations=1,
+        max_episode_steps=T,
+        rollouts_per_iteration=1,
+        baseline_episodes=0,
+        policy_updates=None,
+        fit_kwargs={"epochs": 2},
+        validation_kwargs=None,
+        baselines=None,
+    )
+    assert settings["fit_kwargs"] == {"epochs": 2} and settings["validation_kwargs"] == {}
+    assert agent.calls == []
+    with pytest.raises(ValueError, match="baselines: names"):
+        RAMCOTrainer.check_arguments(agent, **{**settings, "baselines": {"ramco": None}})
+
+
+def test_each_phase_logs_one_line(caplog):
+    with caplog.at_level(logging.INFO, logger="torchrl_ramco.trainers.ramco"):
+        _fake_trainer(baseline_episodes=1).train()
+    lines = [r.getMessage() for r in caplog.records]
+    assert lines[0].startswith("baseline random: return ")
+    assert lines[1].startswith("warm-up: 20 real transitions, 2 episodes, return ")
+    assert lines[2].startswith("iteration 1/2: return ") and "10 fallbacks" in lines[2]
+    assert lines[3].startswith("iteration 2/2: ") and len(lines) == 4

@@ -5,7 +5,8 @@ import torch
 from torchrl.envs import GymEnv
 
 from torchrl_ramco.envs.eidos import EidosEnv
-from torchrl_ramco.warmup.base import WarmupAgent, make_warmup_agent, warmup_agent_class
+from torchrl_ramco.trainers.protocols import WarmupAgentProtocol
+from torchrl_ramco.warmup.base import WARMUP_AGENTS, WarmupAgent, make_warmup_agent
 
 TINY = {
     "random": {"frames_per_batch": 40},
@@ -207,7 +208,7 @@ def test_unknown_and_invalid_hyperparameters():
         make_warmup_agent("sac", pendulum(), learning_rate=1e-3)
     with pytest.raises(TypeError, match="utd_ratio"):
         make_warmup_agent("ppo", pendulum(), utd_ratio=1.0)
-    with pytest.raises(ValueError, match="name"):
+    with pytest.raises(ValueError, match="unknown warm-up agent 'td3': valid choices are 'ppo', "):
         make_warmup_agent("td3", pendulum())
     with pytest.raises(ValueError, match="lr"):
         make_warmup_agent("sac", pendulum(), lr=-1.0)
@@ -283,9 +284,50 @@ def test_sac_wrapped_buffer_round_trip_keeps_storage_order():
 
 @pytest.mark.parametrize("name, ok, bad", [("ppo", [None, 0], [5, 1]), ("sac", [None, 0, 5], [-1])])
 def test_check_num_updates_before_any_work(name, ok, bad):
-    cls = warmup_agent_class(name)
+    cls = WARMUP_AGENTS.get(name)
     for value in ok:
         cls.check_num_updates(value)
     for value in bad:
         with pytest.raises(ValueError, match="num_updates"):
             cls.check_num_updates(value)
+
+
+def test_registry_holds_every_agent_and_the_base_imports_none():
+    import ast
+    import inspect
+
+    from torchrl_ramco.warmup import PPOWarmup, RandomWarmup, SACWarmup, base
+
+    assert WARMUP_AGENTS.names() == ("ppo", "random", "sac")
+    for name, cls in [("ppo", PPOWarmup), ("random", RandomWarmup), ("sac", SACWarmup)]:
+        assert WARMUP_AGENTS.get(name) is cls and WARMUP_AGENTS.name_of(cls) == name
+    # Each agent module registers itself; the base module imports no subclass (docstring
+    # examples aside).
+    tree = ast.parse(inspect.getsource(base))
+    imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    assert not [m for m in imported if m.startswith("torchrl_ramco.warmup")], imported
+
+
+@pytest.mark.parametrize("name", ["random", "sac", "ppo"])
+def test_every_agent_implements_the_trainer_protocol(name):
+    a = agent(name, eidos())
+    assert isinstance(a, WarmupAgentProtocol)
+    assert a.last_losses == {} and a.last_update_transitions is None
+
+
+@pytest.mark.parametrize(
+    "name, kwargs, match",
+    [
+        ("sac", {"tau": 1.5}, r"tau must be a float in \[0, 1\], got 1.5"),
+        ("sac", {"init_random_frames": -1}, "init_random_frames must be an int >= 0"),
+        ("sac", {"utd_ratio": 0}, r"utd_ratio must be a float > 0, got 0"),
+        ("ppo", {"entropy_coeff": -0.1}, "entropy_coeff must be a float >= 0"),
+        ("ppo", {"update_frames": 3}, r"update_frames \(3\) must be a multiple"),
+        ("ppo", {"num_epochs": True}, "num_epochs must be an int >= 1, got True"),
+        ("ppo", {"hidden_sizes": [16, 0]}, "hidden_sizes must be a sequence of ints >= 1"),
+        ("random", {"device": "banana"}, "device 'banana' is not usable here"),
+    ],
+)
+def test_invalid_hyperparameters_name_the_argument(name, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        agent(name, eidos((2,)), **kwargs)

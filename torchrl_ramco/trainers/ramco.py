@@ -16,10 +16,17 @@
 
 A checkpoint (see :mod:`~torchrl_ramco.trainers.checkpoint`) is written atomically after the
 warm-up and after every iteration; :meth:`RAMCOTrainer.load_state_dict` continues from it.
+
+The warm-up agent and the planner are whatever objects implement
+:class:`~torchrl_ramco.trainers.protocols.WarmupAgentProtocol` and
+:class:`~torchrl_ramco.trainers.protocols.PlannerProtocol`; everything else the loop needs
+arrives through the constructor, which is cheap (no real step, no file). One line per phase
+goes to the ``logging`` logger of this module (a recipe's log file, e.g. Hydra's).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import time
@@ -32,8 +39,8 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
+from torchrl_ramco._checks import check_int, check_optional_int
 from torchrl_ramco.trainers._helpers import (
-    _check_int,
     _check_kwargs,
     _episode_ends,
     _mean_infos,
@@ -56,6 +63,7 @@ from torchrl_ramco.trainers.episodes import (
     rollout_forward,
     segment_forward,
 )
+from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtocol, check_protocol
 from torchrl_ramco.trainers.rollout import controlled_rollouts
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
 from torchrl_ramco.trainers.world_model_validation import multi_step_validation
@@ -74,6 +82,7 @@ TRANSITION_KEYS: tuple = (
 )
 _FIT_RESERVED = ("model", "data", "optimizer", "generator", "progress")
 _VALIDATION_RESERVED = ("model", "trajectories", "generator")
+_LOG = logging.getLogger(__name__)
 
 
 class RAMCOTrainer:
@@ -83,14 +92,17 @@ class RAMCOTrainer:
         env: the real env, batch size ``()`` or ``(B,)``; with ``B > 1`` every real step plans
             all ``B`` rows in one planner call.
         world_model: the ``DropoutWorldModel`` (trained in place).
-        planner: an MPC planner on a model env of ``world_model`` (e.g. ``CVaRPlanner``),
-            called as ``planner(td)`` on ``td["observation"]`` of shape ``(*batch, obs_dim)``.
-        warmup_agent: an agent of :func:`torchrl_ramco.warmup.base.make_warmup_agent`
-            (``collect``, ``update``, ``policy``, ``has_policy``, ``episode_returns``,
-            ``last_losses``, ``state_dict``, ``load_state_dict``).
+        planner: an MPC planner on a model env of ``world_model`` (e.g. ``CVaRPlanner``)
+            implementing :class:`~torchrl_ramco.trainers.protocols.PlannerProtocol`, called as
+            ``planner(td)`` on ``td["observation"]`` of shape ``(*batch, obs_dim)``.
+        warmup_agent: an agent implementing :class:`~torchrl_ramco.trainers.protocols.
+            WarmupAgentProtocol`, e.g. one of :func:`torchrl_ramco.warmup.base.
+            make_warmup_agent`.
         warmup_frames: real transitions collected by the warm-up agent (paper: 2e4 on AntX, the
             original code 6e4 on Eidos).
         num_iterations: iterations I of Algorithm 1.
+        max_episode_steps: cap of a real episode (AntX and Eidos truncate themselves at their
+            ``max_steps``, 100 by default: pass ``env.max_steps``).
         rollouts_per_iteration: C, real controlled episodes per iteration (original: 2).
         baselines: the baseline controllers by name (see :mod:`~torchrl_ramco.trainers.
             baselines`), each a TensorDict policy or planner run through
@@ -105,17 +117,19 @@ class RAMCOTrainer:
         policy_updates: ``num_updates`` passed to ``warmup_agent.update`` after each iteration
             (``None``: the agent's default; ``0``: the warm-up policy is frozen).
         fit_kwargs: keyword arguments of :func:`~torchrl_ramco.trainers.world_model_fit.
-            fit_world_model` (``epochs`` is required; unknown names raise at once).
+            fit_world_model` (``epochs``, an int >= 1, is required; unknown names raise at
+            once).
         validation_kwargs: keyword arguments of :func:`~torchrl_ramco.trainers.
             world_model_validation.multi_step_validation` (``horizons``, ``num_samples``).
         generator: the generator of model fitting, validation and the baseline's actions.
         generators: every other generator the run's components sample from (planner, model
             env, warm-up agent, ...), by name: their states are checkpointed.
         logger: a TorchRL logger, or ``None``.
+        extra_state: a ``() -> picklable`` whose value every checkpoint stores as
+            ``state["extra"]`` (the recipe saves the process-global RNG states there); the
+            trainer never restores it: that is its caller's business.
         checkpoint_path: where to write checkpoints, or ``None`` for none.
         progress: show tqdm bars (warm-up, model fitting, controlled rollouts).
-        max_episode_steps: cap of a real episode; default ``env.max_steps`` (100 for AntX and
-            Eidos, which truncate themselves).
 
     Examples:
         >>> import torch
@@ -130,8 +144,9 @@ class RAMCOTrainer:
         ...                       optim_steps=1, num_candidates=4, num_particles=2,
         ...                       generator=torch.Generator().manual_seed(0))
         >>> trainer = RAMCOTrainer(env, model, planner, RandomWarmup(env, seed=0),
-        ...                        warmup_frames=20, num_iterations=1, rollouts_per_iteration=1,
-        ...                        fit_kwargs={"epochs": 1}, validation_kwargs={"horizons": [1]},
+        ...                        warmup_frames=20, num_iterations=1, max_episode_steps=5,
+        ...                        rollouts_per_iteration=1, fit_kwargs={"epochs": 1},
+        ...                        validation_kwargs={"horizons": [1]},
         ...                        generator=torch.Generator().manual_seed(0), progress=False)
         >>> summary = trainer.train()
         >>> summary["real_steps"], len(summary["iterations"])
@@ -144,11 +159,12 @@ class RAMCOTrainer:
         self,
         env: EnvBase,
         world_model: torch.nn.Module,
-        planner: Any,
-        warmup_agent: Any,
+        planner: PlannerProtocol,
+        warmup_agent: WarmupAgentProtocol,
         *,
         warmup_frames: int,
         num_iterations: int,
+        max_episode_steps: int,
         rollouts_per_iteration: int = 2,
         baselines: Mapping[str, Callable[[TensorDictBase], TensorDictBase]] | None = None,
         baseline_episodes: int = 2,
@@ -159,33 +175,31 @@ class RAMCOTrainer:
         generator: torch.Generator | None = None,
         generators: Mapping[str, torch.Generator] | None = None,
         logger: Logger | None = None,
+        extra_state: Callable[[], Any] | None = None,
         checkpoint_path: str | os.PathLike | None = None,
         progress: bool = True,
-        max_episode_steps: int | None = None,
     ) -> None:
-        _check_int("warmup_frames", warmup_frames, 1)
-        _check_int("num_iterations", num_iterations, 1)
-        _check_int("rollouts_per_iteration", rollouts_per_iteration, 1)
-        _check_int("baseline_episodes", baseline_episodes, 0)
-        if policy_updates is not None:
-            _check_int("policy_updates", policy_updates, 0)
-        check_num_updates = getattr(warmup_agent, "check_num_updates", None)
-        if check_num_updates is not None:
-            # Fail here, not after the warm-up and C rollouts (PPO takes only None or 0).
-            try:
-                check_num_updates(policy_updates)
-            except ValueError as err:
-                raise ValueError(f"policy_updates: {err}") from None
-        self.fit_kwargs = _check_kwargs("fit_kwargs", fit_kwargs, fit_world_model, _FIT_RESERVED)
-        if "epochs" not in self.fit_kwargs:
-            raise ValueError("fit_kwargs must set 'epochs' (model epochs per iteration)")
-        self.validation_kwargs = _check_kwargs(
-            "validation_kwargs", validation_kwargs, multi_step_validation, _VALIDATION_RESERVED
+        check_protocol("planner", planner, PlannerProtocol)
+        settings = self.check_arguments(
+            warmup_agent,
+            warmup_frames=warmup_frames,
+            num_iterations=num_iterations,
+            max_episode_steps=max_episode_steps,
+            rollouts_per_iteration=rollouts_per_iteration,
+            baseline_episodes=baseline_episodes,
+            policy_updates=policy_updates,
+            fit_kwargs=fit_kwargs,
+            validation_kwargs=validation_kwargs,
+            baselines=baselines,
         )
-        if max_episode_steps is None:
-            max_episode_steps = int(getattr(env, "max_steps", 1000))
-        _check_int("max_episode_steps", max_episode_steps, 1)
-        self.max_episode_steps = max_episode_steps
+        self.warmup_frames = settings["warmup_frames"]
+        self.num_iterations = settings["num_iterations"]
+        self.max_episode_steps = settings["max_episode_steps"]
+        self.rollouts_per_iteration = settings["rollouts_per_iteration"]
+        self.baseline_episodes = settings["baseline_episodes"]
+        self.policy_updates = settings["policy_updates"]
+        self.fit_kwargs = settings["fit_kwargs"]
+        self.validation_kwargs = settings["validation_kwargs"]
 
         self.env, self.world_model, self.planner, self.agent = (
             env,
@@ -193,29 +207,16 @@ class RAMCOTrainer:
             planner,
             warmup_agent,
         )
-        self.warmup_frames, self.num_iterations = warmup_frames, num_iterations
-        self.rollouts_per_iteration, self.baseline_episodes = (
-            rollouts_per_iteration,
-            baseline_episodes,
-        )
-        self.policy_updates = policy_updates
         self.generator = generator
         if baselines is None:
             baselines = {"random": UniformPolicy(env.action_spec, generator)}
-        for name in baselines:
-            if not isinstance(name, str) or not name or name == "ramco":
-                raise ValueError(
-                    f"baselines: names must be non-empty strings but 'ramco', got {name!r}"
-                )
         self.baselines = dict(baselines)
         self.forward_displacement = forward_displacement
         self.generators = dict(generators or {})
         if generator is not None:
             self.generators.setdefault("fit", generator)
         self.logger, self.progress = logger, progress
-        #: Optional ``() -> picklable`` whose value is saved as ``state["extra"]`` in every
-        #: checkpoint (the recipe stores the global RNG states there); restored by the caller.
-        self.extra_state: Callable[[], Any] | None = None
+        self.extra_state = extra_state
         self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
         # The optimiser lives across iterations (and in the checkpoint): Alg. 1 retrains the
         # same model on the growing D rather than starting over.
@@ -232,6 +233,65 @@ class RAMCOTrainer:
         self.episodes: list[dict[str, Any]] = []
         self.iterations: list[dict[str, float]] = []
         self.validation = None
+        self._t0: float | None = None  # perf_counter() when the running train() started
+        self._wall0 = 0.0  # wall_time then
+
+    @staticmethod
+    def check_arguments(
+        warmup_agent: WarmupAgentProtocol,
+        *,
+        warmup_frames: int,
+        num_iterations: int,
+        max_episode_steps: int,
+        rollouts_per_iteration: int,
+        baseline_episodes: int,
+        policy_updates: int | None,
+        fit_kwargs: Mapping[str, Any] | None,
+        validation_kwargs: Mapping[str, Any] | None,
+        baselines: Mapping[str, Any] | None,
+    ) -> dict[str, Any]:
+        """The constructor's checks of the loop's settings, on their own.
+
+        The constructor calls this; a caller that must refuse a bad value before it creates
+        anything the trainer needs (the recipe: its run folder and logger) calls it first.
+
+        Raises:
+            ValueError: naming the argument (``policy_updates`` also when ``warmup_agent``
+                refuses it, e.g. PPO's update takes no gradient-step count).
+            TypeError: if ``warmup_agent`` lacks a member of ``WarmupAgentProtocol``.
+
+        Returns:
+            The settings by argument name, converted (ints, dicts).
+        """
+        check_protocol("warmup_agent", warmup_agent, WarmupAgentProtocol)
+        out = {
+            "warmup_frames": check_int("warmup_frames", warmup_frames, minimum=1),
+            "num_iterations": check_int("num_iterations", num_iterations, minimum=1),
+            "max_episode_steps": check_int("max_episode_steps", max_episode_steps, minimum=1),
+            "rollouts_per_iteration": check_int(
+                "rollouts_per_iteration", rollouts_per_iteration, minimum=1
+            ),
+            "baseline_episodes": check_int("baseline_episodes", baseline_episodes, minimum=0),
+            "policy_updates": check_optional_int("policy_updates", policy_updates, minimum=0),
+        }
+        try:  # here, not after the warm-up and C rollouts (PPO takes only None or 0)
+            warmup_agent.check_num_updates(out["policy_updates"])
+        except ValueError as err:
+            raise ValueError(f"policy_updates: {err}") from None
+        fit = _check_kwargs("fit_kwargs", fit_kwargs, fit_world_model, _FIT_RESERVED)
+        if "epochs" not in fit:
+            raise ValueError("fit_kwargs must set 'epochs' (model epochs per iteration)")
+        fit["epochs"] = check_int("epochs", fit["epochs"], minimum=1)
+        out["fit_kwargs"] = fit
+        out["validation_kwargs"] = _check_kwargs(
+            "validation_kwargs", validation_kwargs, multi_step_validation, _VALIDATION_RESERVED
+        )
+        for name in baselines or {}:
+            if not isinstance(name, str) or not name or name == "ramco":
+                raise ValueError(
+                    f"baselines: names must be non-empty strings but 'ramco', got {name!r}"
+                )
+        return out
 
     # ----------------------------------------------------------------------------- the loop
     def train(self) -> dict[str, Any]:
@@ -261,11 +321,19 @@ class RAMCOTrainer:
             )
             ms = sum(policy.planning_ms) / len(policy.planning_ms)
             forward = rollout_forward(self.forward_displacement, rollouts)
-            for k, ret in enumerate(_returns(rollouts)):
+            returns = _returns(rollouts)
+            for k, ret in enumerate(returns):
                 self.episodes.append(
                     episode_row(name, "baseline", -1, k, 0, ret, forward[k], ms_per_step=ms)
                 )
                 self._log({f"baseline/{name}/episode_return": ret}, step=0)
+            _LOG.info(
+                "baseline %s: return %.3f over %d episodes, %.1f ms per step",
+                name,
+                mean(returns),
+                len(returns),
+                ms,
+            )
 
     def _segment_forward(self, data: TensorDictBase, ends: list[int]) -> list[float]:
         batched = math.prod(self.env.batch_size) > 1
@@ -281,8 +349,14 @@ class RAMCOTrainer:
         for k, (ret, end) in enumerate(zip(returns, ends)):
             self.episodes.append(episode_row("ramco", "warmup", -1, k, end, ret, forward[k]))
             self._log({"warmup/episode_return": ret}, step=end)
-        self._log(_prefixed("warmup/", getattr(self.agent, "last_losses", {}) or {}))
+        self._log(_prefixed("warmup/", self.agent.last_losses))
         self._log({"steps/real": self.real_steps, "time/wall_seconds": self._elapsed()})
+        _LOG.info(
+            "warm-up: %d real transitions, %d episodes, return %.3f",
+            self.real_steps,
+            len(returns),
+            mean(returns),
+        )
 
     def _iterate(self, iteration: int) -> None:
         fit = fit_world_model(
@@ -295,8 +369,8 @@ class RAMCOTrainer:
         )
         self._log(_prefixed("model/", fit.to_dict()))
 
-        fallback = self.agent.policy if getattr(self.agent, "has_policy", False) else None
-        before = int(getattr(self.planner, "num_fallbacks", 0))
+        fallback = self.agent.policy if self.agent.has_policy else None
+        before = int(self.planner.num_fallbacks)
         rollouts, policy = controlled_rollouts(
             self.env,
             self.planner,
@@ -306,7 +380,7 @@ class RAMCOTrainer:
             progress=self.progress,
             description=f"RAMCO iteration {iteration}",
         )
-        fallbacks = int(getattr(self.planner, "num_fallbacks", 0)) - before + policy.num_fallbacks
+        fallbacks = int(self.planner.num_fallbacks) - before + policy.num_fallbacks
         self.num_fallbacks += fallbacks
 
         returns = _returns(rollouts)
@@ -353,10 +427,23 @@ class RAMCOTrainer:
         metrics.update(_prefixed("validation/", self.validation.to_dict()))
         metrics.update(_prefixed("policy/", losses or {}))
         self._log(metrics)
+        _LOG.info(
+            "iteration %d/%d: return %.3f +- %.3f over %d episodes, model train loss %.4g, "
+            "%.1f ms per planner step, %d fallbacks, %d real transitions",
+            iteration + 1,
+            self.num_iterations,
+            row["return_mean"],
+            row["return_std"],
+            len(returns),
+            row["model_train_loss"],
+            row["planner_ms_per_step"],
+            fallbacks,
+            self.real_steps,
+        )
 
     def _merge_update_transitions(self, returns_before: int) -> None:
         """Real frames an on-policy agent collected for its own update (PPO) also go into D."""
-        extra = getattr(self.agent, "last_update_transitions", None)
+        extra = self.agent.last_update_transitions
         if extra is None or extra.numel() == 0:
             return
         start = self.real_steps
@@ -415,7 +502,7 @@ class RAMCOTrainer:
             "world_model": self.world_model.state_dict(),
             "model_optimizer": self.model_optimizer.state_dict(),
             "agent": self.agent.state_dict(),
-            "planner": self.planner.state_dict() if hasattr(self.planner, "state_dict") else {},
+            "planner": self.planner.state_dict(),
             # The trainer's own generators only: global RNGs belong to the application.
             "rng": capture_rng_state(self.generators, include_global=False),
             "env_rng": capture_object_rngs(self.env),
@@ -452,8 +539,9 @@ class RAMCOTrainer:
 
     # ------------------------------------------------------------------------------ helpers
     def _elapsed(self) -> float:
-        t0 = getattr(self, "_t0", None)
-        return self.wall_time if t0 is None else self._wall0 + time.perf_counter() - t0
+        if self._t0 is None:
+            return self.wall_time
+        return self._wall0 + time.perf_counter() - self._t0
 
     def _log(self, metrics: Mapping[str, float], step: int | None = None) -> None:
         if self.logger is None:

@@ -1,6 +1,13 @@
-from torchrl_ramco.warmup.base import WarmupAgent, make_warmup_agent
+from torchrl_ramco.warmup.base import WARMUP_AGENTS, WarmupAgent, make_warmup_agent
 from torchrl_ramco.warmup.ppo import PPOWarmup
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 from torchrl_ramco.warmup.sac import SACWarmup
 
-__all__ = ["PPOWarmup", "RandomWarmup", "SACWarmup", "WarmupAgent", "make_warmup_agent"]
+__all__ = [
+    "PPOWarmup",
+    "RandomWarmup",
+    "SACWarmup",
+    "WARMUP_AGENTS",
+    "WarmupAgent",
+    "make_warmup_agent",
+]

@@ -4,6 +4,12 @@ A warm-up agent produces the world model's first data set D by acting in the rea
 through a TorchRL :class:`~torchrl.collectors.Collector`, learning as it goes, and afterwards
 offers a deterministic policy for the planner's warm start (Eq. 12) and an ``update`` method for
 Algorithm 1's last line ("update the warm-up policy with D").
+
+Agents are found by name in :data:`WARMUP_AGENTS`; each agent module registers its class there
+(``@WARMUP_AGENTS.register("sac")``), and ``torchrl_ramco.warmup`` imports every agent module, so
+this module never imports its subclasses. What :class:`~torchrl_ramco.trainers.ramco.
+RAMCOTrainer` needs of an agent is :class:`~torchrl_ramco.trainers.protocols.WarmupAgentProtocol`;
+:class:`WarmupAgent` implements all of it.
 """
 
 from __future__ import annotations
@@ -12,9 +18,8 @@ import abc
 import contextlib
 import copy
 import inspect
-import math
 from collections.abc import Iterator
-from typing import Any, Literal
+from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -24,7 +29,10 @@ from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
-__all__ = ["WarmupAgent", "make_warmup_agent"]
+from torchrl_ramco._checks import check_device, check_int, check_int_sequence, check_optional_int
+from torchrl_ramco._registry import Registry
+
+__all__ = ["WARMUP_AGENTS", "WarmupAgent", "make_warmup_agent"]
 
 
 class _TanhMedianHead(nn.Module):
@@ -101,6 +109,13 @@ class WarmupAgent(abc.ABC):
         last_losses: mean loss terms of the latest learning step (``{}`` before any).
         last_update_transitions: real transitions collected by the latest ``update`` call
             (PPO with ``update_frames > 0``), to be merged into D by the caller; else None.
+
+    Subclasses register themselves under a name in :data:`WARMUP_AGENTS`:
+
+    Examples:
+        >>> from torchrl_ramco.warmup.random_agent import RandomWarmup
+        >>> WARMUP_AGENTS.get("random") is RandomWarmup, WARMUP_AGENTS.name_of(RandomWarmup)
+        (True, 'random')
     """
 
     #: Whether :attr:`policy` is a real policy (False: random; the planner ignores it, Eq. 12).
@@ -121,16 +136,16 @@ class WarmupAgent(abc.ABC):
             raise ValueError("env must have an 'observation' key in its observation_spec.")
         self.env = env
         self.n_env = max(1, env.batch_size.numel())
-        _check_positive_int("frames_per_batch", frames_per_batch)
+        frames_per_batch = check_int("frames_per_batch", frames_per_batch, minimum=1)
         if frames_per_batch % self.n_env:
             raise ValueError(
                 f"frames_per_batch ({frames_per_batch}) must be a multiple of the env batch "
                 f"numel ({self.n_env})."
             )
-        self.frames_per_batch = int(frames_per_batch)
+        self.frames_per_batch = frames_per_batch
         if device is None:
             device = env.device if env.device is not None else "cpu"
-        self.device = torch.device(device)
+        self.device = check_device(device)
         if generator is None:
             generator = torch.Generator()
             if seed is None:
@@ -174,8 +189,8 @@ class WarmupAgent(abc.ABC):
     def check_num_updates(cls, num_updates: int | None) -> None:
         """Raise ``ValueError`` unless :meth:`update` accepts ``num_updates``.
 
-        Callers (the trainer, the recipe's config check) ask before any real step, so that an
-        unsupported value fails at construction instead of after a warm-up and C rollouts.
+        ``RAMCOTrainer`` asks when it is constructed, before any real step, so that an
+        unsupported value fails at once instead of after a warm-up and C rollouts.
 
         Args:
             num_updates: None (the agent's default) or an int >= 0 (gradient steps).
@@ -187,10 +202,7 @@ class WarmupAgent(abc.ABC):
             ...
             ValueError: num_updates must be None ... got 5.
         """
-        if num_updates is None:
-            return
-        if isinstance(num_updates, bool) or not isinstance(num_updates, int) or num_updates < 0:
-            raise ValueError(f"num_updates must be an int >= 0, got {num_updates!r}.")
+        check_optional_int("num_updates", num_updates, minimum=0)
 
     def _extra_state_dict(self) -> dict[str, Any]:
         return {}
@@ -221,7 +233,7 @@ class WarmupAgent(abc.ABC):
             (plus any other observation keys of the env). Policy-internal keys (``loc``,
             ``scale``, log-probs) and collector keys are dropped.
         """
-        _check_positive_int("num_frames", num_frames)
+        check_int("num_frames", num_frames, minimum=1)
         if num_frames % self.n_env:
             raise ValueError(
                 f"num_frames ({num_frames}) must be a multiple of the env batch numel "
@@ -318,54 +330,20 @@ class WarmupAgent(abc.ABC):
         self._load_extra_state_dict(state_dict)
 
 
-def _check_positive_int(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}.")
-
-
-def _check_positive(name: str, value: Any) -> None:
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}.")
-
-
-def _check_unit(name: str, value: Any, *, closed: bool = True) -> None:
-    ok = isinstance(value, (int, float)) and (0 <= value <= 1 if closed else 0 < value < 1)
-    if not ok:
-        raise ValueError(f"{name} must be in {'[0, 1]' if closed else '(0, 1)'}, got {value!r}.")
-
-
 def _check_hidden_sizes(value: Any) -> list[int]:
-    sizes = list(value) if isinstance(value, (list, tuple)) else None
-    if not sizes or not all(
-        isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in sizes
-    ):
-        raise ValueError(f"hidden_sizes must be a non-empty list of positive ints, got {value!r}.")
-    return sizes
+    """Hidden layer widths of the SAC / PPO networks: a non-empty sequence of ints >= 1."""
+    sizes = check_int_sequence("hidden_sizes", value, minimum=1)
+    if not sizes:
+        raise ValueError(f"hidden_sizes must not be empty, got {value!r}")
+    return list(sizes)
 
 
-def warmup_agent_class(name: str) -> type[WarmupAgent]:
-    """The warm-up agent class of a name: ``"random"``, ``"sac"`` or ``"ppo"``.
-
-    Examples:
-        >>> warmup_agent_class("ppo").__name__
-        'PPOWarmup'
-    """
-    from torchrl_ramco.warmup.ppo import PPOWarmup
-    from torchrl_ramco.warmup.random_agent import RandomWarmup
-    from torchrl_ramco.warmup.sac import SACWarmup
-
-    classes: dict[str, type[WarmupAgent]] = {
-        "random": RandomWarmup,
-        "sac": SACWarmup,
-        "ppo": PPOWarmup,
-    }
-    if name not in classes:
-        raise ValueError(f"name must be one of {sorted(classes)}, got {name!r}.")
-    return classes[name]
+#: Warm-up agent classes by name (``random``, ``sac``, ``ppo``: each module registers its own).
+WARMUP_AGENTS: Registry[type[WarmupAgent]] = Registry("warm-up agent")
 
 
 def make_warmup_agent(
-    name: Literal["random", "sac", "ppo"],
+    name: str,
     env: EnvBase,
     *,
     device: torch.device | str | None = None,
@@ -376,7 +354,8 @@ def make_warmup_agent(
     """Build a warm-up agent by name; ``hyperparameters`` are its constructor's arguments.
 
     Args:
-        name: ``"random"``, ``"sac"`` or ``"ppo"``.
+        name: a name of :data:`WARMUP_AGENTS` (``"random"``, ``"sac"``, ``"ppo"``); an unknown
+            one raises ``ValueError`` listing the valid names.
         env: the real environment (see :class:`WarmupAgent`).
         device: device of the networks and returned data.
         generator: CPU generator of the agent's randomness.
@@ -397,8 +376,12 @@ def make_warmup_agent(
         Traceback (most recent call last):
         ...
         TypeError: unknown hyperparameter(s) for warm-up agent 'sac': ['learning_rate'] ...
+        >>> make_warmup_agent("td3", env)
+        Traceback (most recent call last):
+        ...
+        ValueError: unknown warm-up agent 'td3': valid choices are 'ppo', 'random', 'sac'
     """
-    cls = warmup_agent_class(name)
+    cls = WARMUP_AGENTS.get(name)
     params = inspect.signature(cls.__init__).parameters
     allowed = {k for k in params if k not in ("self", "env", "device", "generator", "seed")}
     unknown = sorted(set(hyperparameters) - allowed)

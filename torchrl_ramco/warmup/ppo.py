@@ -16,12 +16,11 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from torchrl_ramco._checks import check_float, check_int
 from torchrl_ramco.warmup.base import (
+    WARMUP_AGENTS,
     WarmupAgent,
     _check_hidden_sizes,
-    _check_positive,
-    _check_positive_int,
-    _check_unit,
     _deterministic_policy,
 )
 
@@ -37,6 +36,7 @@ def _orthogonal_(net: nn.Module, gain: float) -> None:
             nn.init.zeros_(layer.bias)
 
 
+@WARMUP_AGENTS.register("ppo")
 class PPOWarmup(WarmupAgent):
     """Clipped PPO trained from scratch while it collects D (sec. 4.2.1, Algorithm 1).
 
@@ -108,26 +108,21 @@ class PPOWarmup(WarmupAgent):
             env, frames_per_batch=frames_per_batch, device=device, generator=generator, seed=seed
         )
         hidden_sizes = _check_hidden_sizes(hidden_sizes)
-        _check_positive("lr", lr)
-        _check_positive_int("num_epochs", num_epochs)
-        _check_positive_int("minibatch_size", minibatch_size)
-        _check_positive("clip_epsilon", clip_epsilon)
-        _check_unit("gamma", gamma)
-        _check_unit("lmbda", lmbda)
-        if not isinstance(entropy_coeff, (int, float)) or entropy_coeff < 0:
-            raise ValueError(f"entropy_coeff must be a number >= 0, got {entropy_coeff!r}.")
-        _check_positive("critic_coeff", critic_coeff)
-        _check_positive("max_grad_norm", max_grad_norm)
-        if isinstance(update_frames, bool) or not isinstance(update_frames, int):
-            raise ValueError(f"update_frames must be an int >= 0, got {update_frames!r}.")
-        if update_frames < 0 or update_frames % self.n_env:
+        lr = check_float("lr", lr, 0.0, low_open=True)
+        self.num_epochs = check_int("num_epochs", num_epochs, minimum=1)
+        minibatch_size = check_int("minibatch_size", minibatch_size, minimum=1)
+        clip_epsilon = check_float("clip_epsilon", clip_epsilon, 0.0, low_open=True)
+        gamma = check_float("gamma", gamma, 0.0, 1.0)
+        lmbda = check_float("lmbda", lmbda, 0.0, 1.0)
+        entropy_coeff = check_float("entropy_coeff", entropy_coeff, 0.0)
+        critic_coeff = check_float("critic_coeff", critic_coeff, 0.0, low_open=True)
+        self.max_grad_norm = check_float("max_grad_norm", max_grad_norm, 0.0, low_open=True)
+        self.update_frames = check_int("update_frames", update_frames, minimum=0)
+        if self.update_frames % self.n_env:
             raise ValueError(
-                f"update_frames must be >= 0 and a multiple of the env batch numel "
-                f"({self.n_env}), got {update_frames}."
+                f"update_frames ({update_frames}) must be a multiple of the env batch numel "
+                f"({self.n_env})."
             )
-        self.num_epochs = num_epochs
-        self.max_grad_norm = float(max_grad_norm)
-        self.update_frames = update_frames
         self.num_updates = 0
 
         spec = env.action_spec_unbatched.to(self.device)

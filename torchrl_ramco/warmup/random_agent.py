@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torchrl.envs import EnvBase
 
-from torchrl_ramco.warmup.base import WarmupAgent
+from torchrl_ramco.warmup.base import WARMUP_AGENTS, WarmupAgent
 
 __all__ = ["RandomWarmup", "UniformRandomPolicy"]
 
@@ -51,6 +51,7 @@ class UniformRandomPolicy(TensorDictModuleBase):
         return tensordict.set("action", action)
 
 
+@WARMUP_AGENTS.register("random")
 class RandomWarmup(WarmupAgent):
     """Collects D with TorchRL's uniform ``RandomPolicy``; learns nothing.
 

@@ -16,12 +16,11 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 from tqdm.auto import tqdm
 
+from torchrl_ramco._checks import check_float, check_int
 from torchrl_ramco.warmup.base import (
+    WARMUP_AGENTS,
     WarmupAgent,
     _check_hidden_sizes,
-    _check_positive,
-    _check_positive_int,
-    _check_unit,
     _deterministic_policy,
     _global_rng_from,
 )
@@ -31,6 +30,7 @@ __all__ = ["SACWarmup"]
 _LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
 
 
+@WARMUP_AGENTS.register("sac")
 class SACWarmup(WarmupAgent):
     """Soft Actor-Critic trained from scratch while it collects D (sec. 4.2.1, Algorithm 1).
 
@@ -96,19 +96,14 @@ class SACWarmup(WarmupAgent):
             env, frames_per_batch=frames_per_batch, device=device, generator=generator, seed=seed
         )
         hidden_sizes = _check_hidden_sizes(hidden_sizes)
-        _check_positive("lr", lr)
-        _check_positive_int("batch_size", batch_size)
-        _check_unit("gamma", gamma)
-        _check_unit("tau", tau)
-        _check_positive("alpha_init", alpha_init)
-        if isinstance(init_random_frames, bool) or not isinstance(init_random_frames, int):
-            raise ValueError(f"init_random_frames must be an int >= 0, got {init_random_frames!r}")
-        if init_random_frames < 0:
-            raise ValueError(f"init_random_frames must be >= 0, got {init_random_frames}.")
-        _check_positive("utd_ratio", utd_ratio)
-        _check_positive_int("buffer_size", buffer_size)
-        self.init_random_frames = init_random_frames
-        self.utd_ratio = float(utd_ratio)
+        lr = check_float("lr", lr, 0.0, low_open=True)
+        batch_size = check_int("batch_size", batch_size, minimum=1)
+        gamma = check_float("gamma", gamma, 0.0, 1.0)
+        tau = check_float("tau", tau, 0.0, 1.0)
+        alpha_init = check_float("alpha_init", alpha_init, 0.0, low_open=True)
+        self.init_random_frames = check_int("init_random_frames", init_random_frames, minimum=0)
+        self.utd_ratio = check_float("utd_ratio", utd_ratio, 0.0, low_open=True)
+        buffer_size = check_int("buffer_size", buffer_size, minimum=1)
         self.num_updates = 0
 
         spec = env.action_spec_unbatched.to(self.device)
