@@ -264,13 +264,34 @@ def make_model_env(
 def make_planner(
     cfg: DictConfig, model_env: EnvBase, agent: Any, generator: torch.Generator
 ) -> torch.nn.Module:
-    """``CVaRPlanner`` warm-started by the warm-up agent's policy when it has one (Eq. 12)."""
-    from torchrl_ramco.modules.planners.cvar import CVaRPlanner
+    """The planner named by ``cfg.name`` (``PLANNERS``), warm-started by the agent (Eq. 12).
+
+    ``optimizer`` and ``risk_measure`` are built from their ``_target_`` nodes first (a bad
+    value names its key, e.g. ``risk_measure.alpha``); ``alpha`` is the sweepable CVaR level the
+    risk-measure node interpolates, not a planner argument.
+    """
+    from torchrl_ramco.modules.planners import PLANNERS
 
     kwargs = _container(cfg)
-    kwargs.pop("name")
+    planner_cls = PLANNERS.get(kwargs.pop("name"))
+    kwargs.pop("alpha", None)
+    for key in ("optimizer", "risk_measure"):
+        if isinstance(kwargs.get(key), dict):
+            kwargs[key] = _instantiate(key, kwargs[key])
     policy = agent.policy if agent.has_policy else None
-    return CVaRPlanner(model_env, warm_start_policy=policy, generator=generator, **kwargs)
+    return planner_cls(model_env, warm_start_policy=policy, generator=generator, **kwargs)
+
+
+def _instantiate(key: str, node: dict[str, Any]) -> Any:
+    """``hydra.utils.instantiate`` of a ``_target_`` node; its constructor errors name ``key``."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    try:
+        return instantiate(node)
+    except InstantiationException as err:
+        cause = err.__cause__ if isinstance(err.__cause__, (ValueError, TypeError)) else err
+        raise ValueError(f"{key}: {cause}") from err
 
 
 def make_oracle_env(env_name: str, env: EnvBase) -> EnvBase:

@@ -18,6 +18,9 @@ world_model:
     lr: 1.0e-3
     input_noise: 0.01
     input_noise_scale: mean
+  model_env:
+    num_samples: 1           # K per imagined planning step (the original planned with K = 1)
+    expected_num_samples: 5  # K of the warm start's moment-matched step (Eq. 12; original: 5)
   validation:
     horizons: [1, 5, 10, 50, 100]
     num_samples: 5
@@ -27,7 +30,4 @@ planner:
   num_candidates: 500
   num_particles: 10
   alpha: 0.05
-  optimizer: cmaes
   discount: 0.95
-  num_samples: 1
-  warm_start_num_samples: 5

@@ -18,7 +18,7 @@ risk_measure:
   alpha: ${..alpha}
 optimizer:
   _target_: torchrl_ramco.optimizers.CMAES
-  covariance: full          # diagonal: sep-CMA-ES
+  covariance: null          # null: the class default (CMAES full, SepCMAES diagonal)
   sigma: null               # null: a quarter of the box width (0.5 on the normalised box)
   box_handling: squash      # unbounded search scored at the clip onto the box (docs/planner.md)
   solution: mean            # the final mean, re-scored (best: the best evaluated candidate)

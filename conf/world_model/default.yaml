@@ -21,4 +21,6 @@ validation:
   horizons: [1, 5, 10, 50, 100]
   num_samples: 5
 # DropoutModelEnv.from_env keyword arguments.
-model_env: {}
+model_env:
+  num_samples: 1            # dropout samples K per imagined planning step (Eq. 9; original: 1)
+  expected_num_samples: 5   # K of the warm start's moment-matched step (Eq. 12; original: 5)
