@@ -21,11 +21,9 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-import matplotlib
 from omegaconf import OmegaConf
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from torchrl_ramco.plots import save_figure
 
 # Overrides that do not split groups: seeds are pooled; alpha and H are the table's own columns.
 _POOLED = ("seed", "planner.alpha", "planner.planning_horizon", "resume", "overwrite", "progress")
@@ -86,7 +84,11 @@ def to_markdown(rows: list[dict]) -> str:
 
 
 def plot(rows: list[dict], path: Path) -> Path:
-    fig, (ax_mean, ax_var) = plt.subplots(1, 2, figsize=(10, 4))
+    # A bare Figure (no pyplot, no backend switch), written like every plot of the package.
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4))
+    ax_mean, ax_var = fig.subplots(1, 2)
     groups = sorted({r["group"] for r in rows})
     for group, horizon in sorted({(r["group"], r["planning_horizon"]) for r in rows}):
         sub = sorted(
@@ -104,9 +106,7 @@ def plot(rows: list[dict], path: Path) -> Path:
         ax.legend()
     fig.suptitle("RAMCO sweep: real returns after warm-up")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

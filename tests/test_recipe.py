@@ -345,45 +345,55 @@ def test_antx_planner_baselines_are_opt_in(tmp_path):
 
 
 def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
+    # The same command line twice, as a user would: the first run completes in outputs/<name>,
+    # the second (outputs/<name>,run=2) is killed, and `resume=true` continues it: the latest
+    # run of the command line.
     common = [
         "experiment=smoke",
         "trainer.num_iterations=3",
         "logger=csv",
         "world_model.fit.epochs=3",
     ]
-    run([*common, "hydra.run.dir=full"], tmp_path)
-    full = results(tmp_path / "full")
+    name = ",".join(sorted(common))  # Hydra sorts the overrides in the folder name
+    run(common, tmp_path)
+    full_dir, killed_dir = tmp_path / "outputs" / name, tmp_path / "outputs" / f"{name},run=2"
+    full = results(full_dir)
 
-    cmd = [sys.executable, str(RECIPE), *common, "hydra.run.dir=killed"]
+    cmd = [sys.executable, str(RECIPE), *common]
     proc = subprocess.Popen(
         cmd, cwd=tmp_path, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
-    checkpoint = tmp_path / "killed" / "checkpoint.pt"
+    checkpoint = killed_dir / "checkpoint.pt"
     deadline = time.monotonic() + 240
     while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert not (tmp_path / "killed" / "results.json").exists(), "run finished before the kill"
+    assert not (killed_dir / "results.json").exists(), "run finished before the kill"
     killed_at = torch.load(checkpoint, weights_only=False)["counters"]["iteration"]
     assert killed_at < 3
 
-    run([*common, "hydra.run.dir=killed", "resume=true"], tmp_path)
-    resumed = results(tmp_path / "killed")
+    run([*common, "resume=true"], tmp_path)
+    assert sorted(p.name for p in (tmp_path / "outputs").iterdir()) == [name, f"{name},run=2"]
+    resumed = results(killed_dir)
     assert resumed["ramco_returns"] == full["ramco_returns"]
     assert resumed["baseline_return"] == full["baseline_return"]
-    for name, baseline in full["baselines"].items():
-        assert resumed["baselines"][name]["returns"] == baseline["returns"]
-    assert episodes(tmp_path / "killed") == episodes(tmp_path / "full")
+    for key, baseline in full["baselines"].items():
+        assert resumed["baselines"][key]["returns"] == baseline["returns"]
+    assert episodes(killed_dir) == episodes(full_dir)
     assert resumed["validation"] == full["validation"]
     # No transition lost or duplicated: D of the resumed run is D of the uninterrupted one.
-    d_full = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)["dataset"]
+    d_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)["dataset"]
     d_resumed = torch.load(checkpoint, weights_only=False)["dataset"]
     assert d_resumed.shape == (200 + 3 * 20,)
     assert (d_resumed == d_full).all()
     # The CSV log holds each controlled episode once despite the kill.
-    csv = next((tmp_path / "killed").glob("RAMCO_*/scalars/rollout/episode_return.csv"))
+    csv = next(killed_dir.glob("RAMCO_*/scalars/rollout/episode_return.csv"))
     assert len(csv.read_text().splitlines()) == 3
+    assert (
+        f"resuming {killed_dir} after iteration {killed_at}"
+        in (killed_dir / "ramco.log").read_text()
+    )
 
 
 @pytest.mark.slow
