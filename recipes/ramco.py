@@ -26,8 +26,9 @@ import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
-from torchrl_ramco_recipes import folders, outputs, utils
 from tqdm.contrib.logging import logging_redirect_tqdm
+
+from torchrl_ramco_recipes import folders, outputs, utils
 
 log = logging.getLogger("ramco")
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+
 from torchrl_ramco_recipes import folders, ramco, utils
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,12 +11,6 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.record.loggers import CSVLogger, Logger
 
-from torchrl_ramco._checks import check_int
-
-# Transitional: trainers/ramco.py still imports ``_check_int``; it goes when ramco.py calls
-# ``torchrl_ramco._checks.check_int`` itself.
-_check_int = check_int
-
 
 def _check_kwargs(
     name: str, kwargs: Mapping[str, Any] | None, fn: Any, reserved: tuple[str, ...]

@@ -39,7 +39,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from tensordict import TensorDictBase
 
-__all__ = ["PlannerProtocol", "WarmupAgentProtocol", "check_protocol"]
+__all__ = ["MPCPolicyProtocol", "PlannerProtocol", "WarmupAgentProtocol", "check_protocol"]
 
 
 @runtime_checkable
@@ -67,6 +67,23 @@ class PlannerProtocol(Protocol):
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> Any:
         """Restore what :meth:`state_dict` returned."""
+
+
+@runtime_checkable
+class MPCPolicyProtocol(Protocol):
+    """A controller with an episode reset and diagnostics, as the real rollouts use them.
+
+    Plain TorchRL policies (the random and zero baselines, any ``TensorDictModule``) have
+    neither and are run as they are.
+    """
+
+    last_info: Mapping[str, Any]
+
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Write ``"action"`` for ``tensordict["observation"]``."""
+
+    def reset(self) -> None:
+        """Forget what the controller carries from step to step (at each episode start)."""
 
 
 @runtime_checkable

@@ -24,6 +24,7 @@ from tqdm.auto import tqdm
 from torchrl_ramco._checks import check_int
 from torchrl_ramco.modules.world_model import NonFinitePredictionError
 from torchrl_ramco.trainers.baselines import UniformPolicy
+from torchrl_ramco.trainers.protocols import MPCPolicyProtocol
 
 __all__ = ["PlannerPolicy", "controlled_rollouts", "random_rollouts"]
 
@@ -95,7 +96,10 @@ class PlannerPolicy:
         # The planner already projects, but a real actuator must never see an action outside
         # the box whatever planner is plugged in, so project again against the real spec.
         tensordict.set("action", self.action_spec.project(action))
-        self.infos.append(_scalar_info(getattr(self.planner, "last_info", None)))
+        if isinstance(self.planner, MPCPolicyProtocol):
+            self.infos.append(_scalar_info(self.planner.last_info))
+        else:
+            self.infos.append({})
         if self.progress is not None:
             self.progress.update(1)
         return tensordict
@@ -148,7 +152,7 @@ def controlled_rollouts(
     policy = PlannerPolicy(planner, env.action_spec, fallback_policy=fallback_policy, progress=bar)
     episodes = []
     for _ in range(num_rollouts):
-        if hasattr(planner, "reset"):
+        if isinstance(planner, MPCPolicyProtocol):
             planner.reset()
         with torch.no_grad():
             td = env.rollout(max_steps, policy=policy, break_when_any_done=True)

@@ -15,9 +15,9 @@ them stays in the env.
   :meth:`~ParticleRollout.returns` maps actions ``(*batch, N, H, A)`` to discounted returns
   ``(*batch, N, M)`` (the same particles, i.e. the same sampled models, for every candidate
   and every call: common random numbers; a stochastic step, e.g. a moment-matched draw, still
-  draws its per-step noise as ``env.step`` would), and whose :attr:`~ParticleRollout.state` is the particles' per-particle state as
-  tensordict entries ``(*batch, M)`` for ``env.rollout`` (the generic path, which must give the
-  same returns).
+  draws its per-step noise as ``env.step`` would), and whose :attr:`~ParticleRollout.state`
+  is the particles' per-particle state as tensordict entries ``(*batch, M)`` for
+  ``env.rollout`` (the generic path, which must give the same returns).
 * :class:`ExpectedStepEnv`: ``env.expected_step(observation, action, generator=...)``, the
   state estimate ``E(s')`` used to roll a warm-start policy through the model (Eq. 12).
 
