@@ -1,5 +1,6 @@
 from torchrl_ramco.envs.antx import AntXEnv
 from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.envs.imagined import ImaginedEnvBase
 from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.envs.oracle import AntXOracleEnv, EidosOracleEnv
 from torchrl_ramco.envs.registration import ANTX_ID, EIDOS_ID, register_gymnasium_envs
@@ -14,6 +15,7 @@ __all__ = [
     "ENVS",
     "EidosEnv",
     "EidosOracleEnv",
+    "ImaginedEnvBase",
     "ORACLE_ENVS",
     "register_gymnasium_envs",
 ]

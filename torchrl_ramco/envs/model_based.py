@@ -8,69 +8,19 @@ from typing import Literal
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 from torch import Tensor
-from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
+from torchrl.data import Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase
-from torchrl.envs.model_based import ModelBasedEnvBase
 
-from torchrl_ramco._checks import check_choice, check_device, check_entries, check_int
+from torchrl_ramco._checks import check_choice, check_device, check_int
 from torchrl_ramco.envs._dropout_particles import DropoutParticleRollout
+from torchrl_ramco.envs.imagined import ImaginedEnvBase
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
 _MODES = ("fixed", "fresh", "mean")
-_DONE_KEYS = ("done", "terminated", "truncated")
 
 
-class _ImaginedEnvBase(ModelBasedEnvBase):
-    """A model env whose rollouts start from a real observation and never end.
-
-    Shared by :class:`DropoutModelEnv` and the oracle envs (:mod:`~torchrl_ramco.envs.oracle`):
-    :meth:`reset` needs the observation entries of the spec (``observation_keys``) in its
-    input, ``done``/``terminated``/``truncated`` are always ``False`` and
-    :meth:`any_done`/:meth:`maybe_reset` are no-ops (as TorchRL's ``DreamerEnv``), so a
-    planner's ``env.rollout`` never resets mid-horizon.
-    """
-
-    def _set_done_spec(self) -> None:
-        batch, device = self.batch_size, self.device
-        flag = Categorical(2, (*batch, 1), dtype=torch.bool, device=device)
-        self.full_done_spec = Composite(
-            {k: flag.clone() for k in _DONE_KEYS}, shape=batch, device=device
-        )
-
-    def any_done(self, tensordict: TensorDictBase) -> bool:
-        """Always ``False``: imagined rollouts never terminate (no reset mid-horizon)."""
-        return False
-
-    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """No-op: imagined rollouts need no partial resets."""
-        return tensordict
-
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        keys = self.observation_keys
-        if tensordict is None or any(k not in tensordict.keys(True, True) for k in keys):
-            raise ValueError(
-                f"{type(self).__name__}.reset needs a tensordict with the observation entries "
-                f"{keys}: imagined rollouts start from a real state"
-            )
-        batch_shape = tensordict.batch_size
-        obs = {k: tensordict.get(k).to(self.observation_spec[k].dtype) for k in keys}
-        out = TensorDict(obs, batch_size=batch_shape, device=self.device)
-        return out.update(self._done_td(batch_shape))
-
-    def check_observation(self, tensordict: TensorDictBase, what: str | None = None) -> None:
-        """Raise ``ValueError`` unless every observation entry has the spec's shape and dtype."""
-        check_entries(
-            tensordict, self.observation_spec, self.observation_keys, what or type(self).__name__
-        )
-
-    def _done_td(self, batch_shape: torch.Size) -> TensorDictBase:
-        shape = (*batch_shape, 1)
-        flags = {k: torch.zeros(shape, dtype=torch.bool, device=self.device) for k in _DONE_KEYS}
-        return TensorDict(flags, batch_size=batch_shape)
-
-
-class DropoutModelEnv(_ImaginedEnvBase):
+class DropoutModelEnv(ImaginedEnvBase):
     """A batch-unlocked TorchRL env that steps a :class:`DropoutWorldModel` (Eq. 1, 9).
 
     Each row of the input tensordict is one imagined particle. Rewards come from a known

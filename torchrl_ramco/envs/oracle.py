@@ -25,10 +25,10 @@ from torchrl_ramco._checks import check_optional_int
 from torchrl_ramco.envs._antx_model import NUM_SUBSTEPS, antx_model
 from torchrl_ramco.envs.antx import AntXEnv, _default_num_threads, antx_reward
 from torchrl_ramco.envs.eidos import EidosEnv
-from torchrl_ramco.envs.model_based import _ImaginedEnvBase
+from torchrl_ramco.envs.imagined import ImaginedEnvBase
 
 
-class _OracleEnvBase(_ImaginedEnvBase):
+class _OracleEnvBase(ImaginedEnvBase):
     """Specs from a real env; reset from a given observation, never done (shared by oracles).
 
     Subclasses implement :meth:`_next` ``(observation, action) -> (next_observation, reward)``.
