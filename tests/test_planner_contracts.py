@@ -545,3 +545,26 @@ def test_the_library_never_imports_hydra():
         if name.split(".")[0] in ("hydra", "omegaconf")
     ]
     assert not offending, offending
+
+
+@pytest.mark.parametrize("heading", ["## Writing an optimiser", "## Writing a risk measure"])
+def test_docs_extension_examples_run(heading, monkeypatch):
+    import re
+
+    from torchrl_ramco.optimizers import OPTIMIZERS
+
+    monkeypatch.setattr(OPTIMIZERS, "_entries", dict(OPTIMIZERS._entries))  # keep names clean
+    text = (Path(__file__).parents[1] / "docs" / "planner.md").read_text()
+    section = text.split(heading, 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    assert blocks, f"docs/planner.md lost the example of {heading!r}"
+    namespace: dict = {}
+    exec(compile(blocks[0], "docs/planner.md", "exec"), namespace)
+    if "planner" in namespace:
+        measure = namespace["planner"].risk_measure
+        assert repr(measure) == "Quantile(q=0.1)"
+        assert measure(torch.tensor([[1.0, float("nan")]])).isinf().all()
+    else:
+        torch.testing.assert_close(
+            namespace["opt"].recommend(), namespace["target"].expand(2, 3), atol=0.1, rtol=0
+        )
