@@ -536,10 +536,10 @@ def test_docs_example_runs():
     from pathlib import Path
 
     text = (Path(__file__).parents[1] / "docs" / "planner.md").read_text()
-    blocks = [
-        b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S) if "CVaRPlanner(" in b
-    ]
-    assert len(blocks) == 1
+    section = text.split("## Use `CVaRPlanner` in your own TorchRL pipeline", 1)[1]
+    section = section.split("\n## ", 1)[0]
+    blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    assert len(blocks) == 1 and "CVaRPlanner(" in blocks[0]
     namespace: dict = {}
     exec(compile(blocks[0], "docs/planner.md", "exec"), namespace)
     assert torch.isfinite(namespace["info"]["risk"]).all()
