@@ -377,21 +377,26 @@ def _action_learnability(a: torch.Tensor, y: torch.Tensor, quadratic: bool) -> f
     return float(torch.stack(out).mean())
 
 
+def oracle_planner(n: int, g_steps: int, horizon: int, seed: int) -> CVaRPlanner:
+    """CVaRPlanner on the true AntX dynamics (float64 AntXOracleEnv), M = 1, alpha = 1."""
+    from torchrl_ramco.envs.oracle import AntXOracleEnv
+
+    oracle = AntXOracleEnv(AntXEnv(num_threads=1, dtype=torch.float64), num_threads=1)
+    return CVaRPlanner(
+        oracle, planning_horizon=horizon, optim_steps=g_steps, num_candidates=n,
+        num_particles=1, risk_measure=GaussianCVaR(1.0), discount=1.0,
+        generator=torch.Generator().manual_seed(seed),
+    )  # fmt: skip
+
+
 def oracle_plans(states: torch.Tensor, seed: int, n=200, g_steps=5, horizon=5) -> dict:
     """CVaRPlanner on the true dynamics (AntXOracleEnv, M=1, alpha=1) from ``states``."""
-    from torchrl_ramco.envs.oracle import AntXOracleEnv
 
     key = f"{seed}_{states.shape[0]}_{float(states.sum()):.6f}_{n}_{g_steps}"
     cache = Path(f"/tmp/antx_oracle_plans_{key}.pt")
     if cache.exists():
         return torch.load(cache)
-    ref = AntXEnv(num_threads=1, dtype=torch.float64)
-    oracle = AntXOracleEnv(ref, num_threads=1)
-    planner = CVaRPlanner(
-        oracle, planning_horizon=horizon, optim_steps=g_steps, num_candidates=n,
-        num_particles=1, risk_measure=GaussianCVaR(1.0), discount=1.0,
-        generator=torch.Generator().manual_seed(seed),
-    )  # fmt: skip
+    planner = oracle_planner(n, g_steps, horizon, seed)
     t0 = time.perf_counter()
     planner(TensorDict({"observation": states}, batch_size=(states.shape[0],)))
     plan = planner._to_action(planner._prev[1]).double()
@@ -409,19 +414,13 @@ def oracle_plans(states: torch.Tensor, seed: int, n=200, g_steps=5, horizon=5) -
 
 def oracle_episode(steps: int, seed: int, n=200, g_steps=5, horizon=5) -> dict:
     """One closed-loop episode of CVaRPlanner on the true dynamics (walking transitions)."""
-    from torchrl_ramco.envs.oracle import AntXOracleEnv
 
     cache = Path(f"/tmp/antx_oracle_episode_{seed}_{steps}_{n}_{g_steps}.pt")
     if cache.exists():
         return torch.load(cache)
     env = AntXEnv(batch_size=(1,), num_threads=1, dtype=torch.float64)
     env.set_seed(seed + 123)
-    oracle = AntXOracleEnv(AntXEnv(num_threads=1, dtype=torch.float64), num_threads=1)
-    planner = CVaRPlanner(
-        oracle, planning_horizon=horizon, optim_steps=g_steps, num_candidates=n,
-        num_particles=1, risk_measure=GaussianCVaR(1.0), discount=1.0,
-        generator=torch.Generator().manual_seed(seed),
-    )  # fmt: skip
+    planner = oracle_planner(n, g_steps, horizon, seed)
     td = env.reset()
     obs, act, nxt, rew, plans = [], [], [], [], []
     t0 = time.perf_counter()

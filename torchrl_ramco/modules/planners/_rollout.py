@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
-from tensordict import NestedKey, TensorDict, TensorDictBase
+from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 from torchrl.envs import EnvBase
@@ -85,17 +85,25 @@ def generic_returns(
 
 
 def policy_action(
-    policy: Callable, observation: Tensor, observation_key: NestedKey, action_key: NestedKey
+    policy: Callable,
+    tensordict: TensorDictBase,
+    observation_key: NestedKey | None,
+    action_key: NestedKey,
 ) -> Tensor:
-    """Apply a warm-start policy to ``observation (b, obs_dim)``, returning ``(b, A)``.
+    """Apply a warm-start policy to the states of ``tensordict (b)``, returning ``(b, A)``.
 
-    The policy is a TensorDictModule (``observation_key`` -> ``action_key``) or a plain
-    callable ``Tensor -> Tensor``.
+    A TensorDictModule reads ``tensordict`` (a shallow copy) and writes ``action_key``; a plain
+    callable ``Tensor -> Tensor`` gets ``tensordict[observation_key]``, so it needs the env's
+    single observation entry (``observation_key=None``: the env has several).
     """
     if isinstance(policy, TensorDictModuleBase):
-        td = TensorDict({observation_key: observation}, batch_size=observation.shape[:-1])
-        return policy(td).get(action_key)
-    return policy(observation)
+        return policy(tensordict.clone(False)).get(action_key)
+    if observation_key is None:
+        raise ValueError(
+            "a plain-callable warm_start_policy needs an env with one observation entry; this "
+            "env has several: use a TensorDictModule"
+        )
+    return policy(tensordict.get(observation_key))
 
 
 def env_warm_start(
@@ -116,18 +124,11 @@ def env_warm_start(
     Returns:
         actions ``(b, H, A)`` in env units (``b`` = ``tensordict.shape[0]``).
     """
+    keys = env.observation_keys
+    obs_key = keys[0] if len(keys) == 1 else None
 
     def _act(td: TensorDictBase) -> Tensor:
-        if isinstance(policy, TensorDictModuleBase):
-            a = policy(td.clone(False)).get(action_key)
-        else:
-            keys = env.observation_keys
-            if len(keys) != 1:
-                raise ValueError(
-                    f"a plain-callable warm_start_policy needs one observation entry, the env "
-                    f"has {keys}: use a TensorDictModule"
-                )
-            a = policy(td.get(keys[0]))
+        a = policy_action(policy, td, obs_key, action_key)
         return a if project is None else project(a)
 
     if not advance_state:

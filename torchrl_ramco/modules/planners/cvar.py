@@ -16,7 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 import torch
-from tensordict import NestedKey, TensorDictBase
+from tensordict import NestedKey, TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.data import Bounded
 from torchrl.envs import EnvBase
@@ -247,7 +247,8 @@ class CVaRPlanner(MPCPlannerBase):
         obs_key = self.observation_keys[0]
         obs, out = td.get(obs_key), []
         for t in range(h):
-            a = self._project(_rollout.policy_action(policy, obs, obs_key, key))
+            state = TensorDict({obs_key: obs}, batch_size=obs.shape[:-1])
+            a = self._project(_rollout.policy_action(policy, state, obs_key, key))
             out.append(a)
             if not self.warm_start_advance_state:
                 return torch.stack([a] * h, dim=-2)
