@@ -12,7 +12,7 @@ Examples:
     >>> ENVS.get("ant")
     Traceback (most recent call last):
     ...
-    ValueError: unknown env 'ant': valid choices are 'eidos', 'antx'
+    ValueError: unknown env 'ant': valid choices are 'eidos', 'antx', 'gym'
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from torchrl.envs import EnvBase
 from torchrl_ramco._registry import Registry
 from torchrl_ramco.envs.antx import AntXEnv
 from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.envs.gym import GymTaskEnv
 from torchrl_ramco.envs.oracle import AntXOracleEnv, EidosOracleEnv
 
 __all__ = ["ENVS", "ORACLE_ENVS"]
@@ -30,6 +31,7 @@ __all__ = ["ENVS", "ORACLE_ENVS"]
 ENVS: Registry[type[EnvBase]] = Registry("env")
 ENVS.register("eidos", EidosEnv)
 ENVS.register("antx", AntXEnv)
+ENVS.register("gym", GymTaskEnv)  # any gymnasium id: env.id=Pendulum-v1
 
 #: Oracle model envs by the name of their real env: ``ORACLE_ENVS.build(name, env)``.
 ORACLE_ENVS: Registry[type[EnvBase]] = Registry("oracle env")
