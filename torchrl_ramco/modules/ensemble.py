@@ -159,22 +159,29 @@ class GaussianEnsembleWorldModel(nn.Module):
 
     # the batched network ----------------------------------------------------------------
 
-    def normalized_output(self, observation: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
+    def normalized_output(
+        self, observation: Tensor, action: Tensor, members: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
         """Every member on its own block of rows: normalised ``(mean, logvar)``.
 
         Args:
             observation: ``(E, *batch, observation_dim)`` raw units; member ``e`` reads
                 ``observation[e]`` (e.g. its own bootstrap minibatch).
             action: ``(E, *batch, action_dim)``, broadcastable with ``observation``.
+            members: ``(U,)`` long member indices: block ``u`` (then ``observation`` is
+                ``(U, *batch, observation_dim)``) goes through member ``members[u]``, e.g. the
+                members a particle rollout has grouped its rows by; ``None``: all ``E`` in order.
 
         Returns:
-            ``(mean, logvar)``, each ``(E, *batch, output_dim)``: the normalised delta (then the
-            normalised reward with a reward head); ``logvar`` within the soft bounds.
+            ``(mean, logvar)``, each ``(E, *batch, output_dim)`` (``(U, ...)`` with
+            ``members``): the normalised delta (then the normalised reward with a reward head);
+            ``logvar`` within the soft bounds.
         """
         obs, act = self._broadcast(observation, action)
-        if obs.ndim < 2 or obs.shape[0] != self.ensemble_size:
+        blocks = self.ensemble_size if members is None else members.shape[0]
+        if obs.ndim < 2 or obs.shape[0] != blocks:
             raise ValueError(
-                f"observation must have shape (E={self.ensemble_size}, ..., "
+                f"observation must have shape ({'E' if members is None else 'U'}={blocks}, ..., "
                 f"{self.observation_dim}), got {tuple(observation.shape)}"
             )
         lead = obs.shape[:-1]
@@ -185,16 +192,21 @@ class GaussianEnsembleWorldModel(nn.Module):
                 (act - norm.action_mean) / norm.action_std,
             ],
             dim=-1,
-        ).reshape(self.ensemble_size, -1, obs.shape[-1] + act.shape[-1])
-        out = self._layers(x)
+        ).reshape(blocks, -1, obs.shape[-1] + act.shape[-1])
+        out = self._layers(x, members)
         mean, raw = out.reshape(*lead, 2 * self.output_dim).chunk(2, dim=-1)
         return mean, self._bound_logvar(raw)
 
-    def _layers(self, x: Tensor) -> Tensor:
-        """``(E, rows, in) -> (E, rows, 2 * output_dim)``: one ``baddbmm`` per layer."""
+    def _layers(self, x: Tensor, members: Tensor | None = None) -> Tensor:
+        """``(E, rows, in) -> (E, rows, 2 * output_dim)``: one ``baddbmm`` per layer.
+
+        With ``members (U,)``, ``(U, rows, in)`` through those members' weights.
+        """
         inplace = not torch.is_grad_enabled()
         last = self.num_layers - 1
         for i, (weight, bias) in enumerate(zip(self.weights, self.biases)):
+            if members is not None:
+                weight, bias = weight.index_select(0, members), bias.index_select(0, members)
             x = torch.baddbmm(bias, x, weight)
             if i < last:
                 x = self._act(x, inplace)
@@ -256,17 +268,40 @@ class GaussianEnsembleWorldModel(nn.Module):
                                act.reshape(-1, self.action_dim),
                                self._check_members(members, lead), sample, generator)  # fmt: skip
             out = out.reshape(*lead, self.output_dim)
-        return self._denormalize(obs, out)
+        return self.denormalize(obs, out)
 
-    def _routed(
-        self,
-        obs: Tensor,
-        act: Tensor,
-        members: Tensor,
-        sample: bool,
-        generator: torch.Generator | None,
-    ) -> Tensor:
-        """Rows ``(n, .)`` through their members ``(n,)``: normalised outputs ``(n, out)``."""
+    def member_output(
+        self, observation: Tensor, action: Tensor, members: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """Each row under its own member: normalised ``(mean, logvar)``, no sampling.
+
+        The routing of :meth:`forward` (one stable sort, padding to the largest group, one
+        ``baddbmm`` per layer), for a caller that draws its own noise, e.g. in a layout of
+        its own (``EnsembleModelEnv`` draws it in row order, so that its fast particle path
+        can reproduce it); :meth:`denormalize` turns a draw into raw units.
+
+        Args:
+            observation: ``(*batch, observation_dim)`` raw units.
+            action: ``(*batch, action_dim)``; leading dims broadcast with ``observation``.
+            members: ``(*batch,)`` (or broadcastable) long member indices.
+
+        Returns:
+            ``(mean, logvar)``, each ``(*batch, output_dim)``, normalised.
+        """
+        obs, act = self._broadcast(observation, action)
+        lead = obs.shape[:-1]
+        members = self._check_members(members, lead)
+        order, mean, logvar = self._sorted_output(
+            obs.reshape(-1, self.observation_dim), act.reshape(-1, self.action_dim), members
+        )
+        out_mean, out_logvar = torch.empty_like(mean), torch.empty_like(logvar)
+        out_mean[order], out_logvar[order] = mean, logvar
+        return out_mean.reshape(*lead, -1), out_logvar.reshape(*lead, -1)
+
+    def _sorted_output(
+        self, obs: Tensor, act: Tensor, members: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Rows ``(n, .)`` through members ``(n,)``: ``(order, mean, logvar)`` in sorted order."""
         n, e = obs.shape[0], self.ensemble_size
         order = torch.argsort(members, stable=True)
         sorted_members = members[order]
@@ -282,7 +317,18 @@ class GaussianEnsembleWorldModel(nn.Module):
         padded_obs[sorted_members, rank] = obs[order]
         padded_act[sorted_members, rank] = act[order]
         mean, logvar = self.normalized_output(padded_obs, padded_act)
-        mean, logvar = mean[sorted_members, rank], logvar[sorted_members, rank]
+        return order, mean[sorted_members, rank], logvar[sorted_members, rank]
+
+    def _routed(
+        self,
+        obs: Tensor,
+        act: Tensor,
+        members: Tensor,
+        sample: bool,
+        generator: torch.Generator | None,
+    ) -> Tensor:
+        """Rows ``(n, .)`` through their members ``(n,)``: normalised outputs ``(n, out)``."""
+        order, mean, logvar = self._sorted_output(obs, act, members)
         if sample:
             noise = torch.randn(
                 mean.shape, generator=generator, dtype=mean.dtype, device=mean.device
@@ -292,7 +338,18 @@ class GaussianEnsembleWorldModel(nn.Module):
         out[order] = mean
         return out
 
-    def _denormalize(self, obs: Tensor, out: Tensor) -> tuple[Tensor, Tensor | None]:
+    def denormalize(self, observation: Tensor, output: Tensor) -> tuple[Tensor, Tensor | None]:
+        """A normalised output ``(*batch, output_dim)`` (a member's mean or a draw) in raw units.
+
+        Args:
+            observation: ``(*batch, observation_dim)`` in the model's dtype, the state the
+                delta starts from.
+            output: ``(*batch, output_dim)`` normalised (delta, then reward with a head).
+
+        Returns:
+            ``(next_observation (*batch, observation_dim), reward (*batch, 1) or None)``.
+        """
+        obs, out = observation, output
         norm = self.normalizer
         d = self.observation_dim
         next_obs = obs + out[..., :d] * norm.delta_std + norm.delta_mean
