@@ -62,6 +62,10 @@ def _deterministic_policy(net: nn.Module, env: EnvBase, device: torch.device) ->
     return TensorDictModule(head, in_keys=["observation"], out_keys=["action"])
 
 
+#: ids of the generators whose scope (:func:`_global_rng_from`) is open right now.
+_ACTIVE_SCOPES: set[int] = set()
+
+
 @contextlib.contextmanager
 def _global_rng_from(generator: torch.Generator, device: torch.device) -> Iterator[None]:
     """Run TorchRL code that draws from the global RNG on the agent's ``generator``.
@@ -71,7 +75,25 @@ def _global_rng_from(generator: torch.Generator, device: torch.device) -> Iterat
     ``generator`` (and, on CUDA, the device RNG by a seed drawn from it); on exit the global state
     is restored and ``generator`` advanced to where the scope left off. The caller's global
     stream is never changed, and the agent's randomness is checkpointable through ``generator``.
+
+    Re-entrant: inside an open scope of the same ``generator`` (a loop such as MBPO's that
+    holds the scope around calls that open it themselves) it does nothing, so the draws go on
+    in the one forked stream. While a scope is open, ``generator`` itself is stale (the stream
+    lives in the global RNG): read its state only outside.
     """
+    if id(generator) in _ACTIVE_SCOPES:
+        yield
+        return
+    _ACTIVE_SCOPES.add(id(generator))
+    try:
+        with _forked_rng(generator, device):
+            yield
+    finally:
+        _ACTIVE_SCOPES.discard(id(generator))
+
+
+@contextlib.contextmanager
+def _forked_rng(generator: torch.Generator, device: torch.device) -> Iterator[None]:
     cuda = [device] if device.type == "cuda" else []
     cuda_seed = int(torch.randint(0, 2**62, (), generator=generator)) if cuda else None
     with torch.random.fork_rng(devices=cuda, device_type="cuda"):
@@ -109,6 +131,10 @@ class WarmupAgent(abc.ABC):
         last_losses: mean loss terms of the latest learning step (``{}`` before any).
         last_update_transitions: real transitions collected by the latest ``update`` call
             (PPO with ``update_frames > 0``), to be merged into D by the caller; else None.
+
+    Two ways to act: :meth:`collect` (one call, a fresh collector and env reset each time:
+    the warm-up) and :meth:`stream` (a persistent collector whose episodes run on across
+    calls, e.g. one real step per call in MBPO's loop) closed by :meth:`close_stream`.
 
     Subclasses register themselves under a name in :data:`WARMUP_AGENTS`:
 
@@ -161,6 +187,9 @@ class WarmupAgent(abc.ABC):
         self.episode_returns: list[float] = []
         self.last_losses: dict[str, float] = {}
         self.last_update_transitions: TensorDictBase | None = None
+        # the persistent collector of ``stream``: (collector, iterator), running returns
+        self._stream: tuple[Collector, Iterator[TensorDictBase]] | None = None
+        self._stream_running: torch.Tensor | None = None
 
     # ----------------------------------------------------------------- subclass interface
     @property
@@ -178,6 +207,9 @@ class WarmupAgent(abc.ABC):
 
     def _learn(self, batch: TensorDictBase) -> None:  # noqa: B027 - optional hook
         """Learn from one collected batch of shape ``(n_env, T)``; sets ``last_losses``."""
+
+    def _store(self, batch: TensorDictBase) -> None:  # noqa: B027 - optional hook
+        """Keep one collected batch ``(n_env, T)`` without learning (``stream(learn=False)``)."""
 
     @abc.abstractmethod
     def update(
@@ -276,6 +308,103 @@ class WarmupAgent(abc.ABC):
         bar.close()
         return torch.cat(batches, 0)
 
+    def rng_scope(self) -> contextlib.AbstractContextManager[None]:
+        """The scope in which the global torch RNG is the agent's ``generator`` stream.
+
+        :meth:`collect`, :meth:`stream` and the learning steps open it themselves; a loop
+        that interleaves them with its own TorchRL sampling (the SAC actor on model states, a
+        replay buffer's sampler) holds it around all of them, so that every draw comes from
+        the agent's one checkpointable stream. Re-entrant; :meth:`state_dict` refuses to run
+        inside it (the generator is stale there).
+        """
+        return _global_rng_from(self.generator, self.device)
+
+    @property
+    def stream_open(self) -> bool:
+        """Whether :meth:`stream` has a running collector (see :meth:`close_stream`)."""
+        return self._stream is not None
+
+    def stream(
+        self, num_frames: int, *, learn: bool = True, progress: bool = False
+    ) -> TensorDictBase:
+        """Act for ``num_frames`` more real steps, continuing the running episode.
+
+        Unlike :meth:`collect`, the TorchRL ``Collector`` (one env step per batch) persists
+        across calls, so episodes run on from call to call (MBPO acts one real step at a time,
+        Janner et al. 2019, Alg. 2). The first call after construction, a
+        :meth:`load_state_dict` or a :meth:`close_stream` opens it: the env is reseeded from
+        the agent's generator and reset, as :meth:`collect` does, so that the data depend only
+        on the agent's state. The agent's ``init_random_frames`` (SAC) still count from its
+        total ``frames``.
+
+        An open stream holds the env's running episode, which no checkpoint can hold:
+        :meth:`close_stream` (at an episode boundary, so no episode is cut) before
+        :meth:`state_dict`.
+
+        Args:
+            num_frames: real env steps (all envs together), a positive multiple of the env
+                batch numel.
+            learn: learn from each step as :meth:`collect` does (SAC: store and take
+                ``utd_ratio`` gradient steps per frame); False only keeps the transitions (SAC:
+                in its replay buffer) for a caller that trains the agent itself.
+            progress: show a tqdm bar.
+
+        Returns:
+            The transitions, batch ``(num_frames,)`` ordered by step, then env, with the keys
+            of :meth:`collect`. Returns of episodes that end go to :attr:`episode_returns`.
+        """
+        check_int("num_frames", num_frames, minimum=1)
+        if num_frames % self.n_env:
+            raise ValueError(
+                f"num_frames ({num_frames}) must be a multiple of the env batch numel "
+                f"({self.n_env})."
+            )
+        batches = []
+        bar = tqdm(total=num_frames, desc=f"stream {type(self).__name__}", disable=not progress)
+        with self.rng_scope():
+            if self._stream is None:
+                self._open_stream()
+            _, iterator = self._stream
+            for _ in range(num_frames // self.n_env):
+                batch = next(iterator).reshape(self.n_env, -1)
+                self.frames += batch.numel()
+                self._stream_running = self._record_returns(batch, self._stream_running)
+                if learn:
+                    self._learn(batch)
+                else:
+                    self._store(batch)
+                batches.append(self._env_keys(batch).reshape(-1))
+                bar.update(batch.numel())
+        bar.close()
+        return torch.cat(batches, 0)
+
+    def _open_stream(self) -> None:
+        # Inside the scope: the env seed is the next draw of the agent's forked stream.
+        self.env.set_seed(int(torch.randint(0, 2**31 - 1, ())))
+        collector = Collector(
+            self.env,
+            self._collector_policy(),
+            frames_per_batch=self.n_env,
+            total_frames=-1,  # endless: a finished Collector would close the shared env
+            init_random_frames=self._init_random_frames_left(),
+            policy_device=self.device,
+            storing_device=self.device,
+            auto_register_policy_transforms=False,
+        )
+        self._stream = (collector, iter(collector))
+        self._stream_running = torch.zeros(self.n_env, dtype=torch.float64)
+
+    def close_stream(self) -> None:
+        """Shut the :meth:`stream` collector down (the env stays open); no-op if none.
+
+        A running episode is abandoned: its return is not recorded and the next
+        :meth:`stream` call starts a new one. Call it at an episode boundary.
+        """
+        if self._stream is not None:
+            self._stream[0].shutdown(close_env=False)
+        self._stream = None
+        self._stream_running = None
+
     def _env_keys(self, data: TensorDictBase, *, strict: bool = True) -> TensorDictBase:
         env = self.env
         root = [*env.observation_spec.keys(True, True), *env.action_keys, *env.done_keys]
@@ -307,7 +436,15 @@ class WarmupAgent(abc.ABC):
 
         Like ``nn.Module.state_dict``, tensors may share memory with the live agent: save it
         (``torch.save``) or deep-copy it before the agent trains further.
+
+        Raises:
+            RuntimeError: inside :meth:`rng_scope` (the generator is stale there) or while a
+                :meth:`stream` is open (its running episode is not part of the state).
         """
+        if id(self.generator) in _ACTIVE_SCOPES:
+            raise RuntimeError("state_dict() inside rng_scope(): the generator is stale there.")
+        if self._stream is not None:
+            raise RuntimeError("state_dict() with an open stream: call close_stream() first.")
         return {
             "frames": self.frames,
             "episode_returns": list(self.episode_returns),
@@ -323,6 +460,7 @@ class WarmupAgent(abc.ABC):
         optimiser's ``load_state_dict`` would otherwise keep them).
         """
         state_dict = copy.deepcopy(state_dict)
+        self.close_stream()
         self.frames = int(state_dict["frames"])
         self.episode_returns = list(state_dict["episode_returns"])
         self.last_losses = dict(state_dict["last_losses"])

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
@@ -10,7 +10,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import InteractionType, TensorDictModule
 from tensordict.nn.distributions import NormalParamExtractor
 from torch import nn
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
@@ -25,7 +25,7 @@ from torchrl_ramco.warmup.base import (
     _global_rng_from,
 )
 
-__all__ = ["SACWarmup"]
+__all__ = ["SACWarmup", "load_replay_state_dict", "replay_state_dict"]
 
 _LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
 
@@ -40,6 +40,11 @@ class SACWarmup(WarmupAgent):
     ``sota-implementations/sac``. Collection goes through a TorchRL ``Collector``; the first
     ``init_random_frames`` frames are uniformly random, then after every batch of
     ``frames_per_batch`` frames it takes ``utd_ratio * frames_per_batch`` gradient steps.
+
+    Other loops reuse this one SAC: :meth:`~torchrl_ramco.warmup.base.WarmupAgent.stream`
+    (``learn=False``) acts with the stochastic actor and only stores the transitions in
+    :attr:`replay_buffer`, and :meth:`gradient_steps` trains on minibatches the caller supplies
+    (MBPO's mix of real and model data, Janner et al. 2019).
 
     After the warm-up, :meth:`update` extends the replay buffer with the new real transitions of
     D (planner rollouts, Algorithm 1 line 8) and trains off-policy on the whole buffer, which SAC
@@ -168,16 +173,55 @@ class SACWarmup(WarmupAgent):
     def _init_random_frames_left(self) -> int:
         return max(0, self.init_random_frames - self.frames)
 
-    def _learn(self, batch: TensorDictBase) -> None:
+    def _store(self, batch: TensorDictBase) -> None:
         self.replay_buffer.extend(self._env_keys(batch).reshape(-1))
+
+    def _learn(self, batch: TensorDictBase) -> None:
+        self._store(batch)
         if self.frames >= self.init_random_frames:
             self._gradient_steps(int(self.utd_ratio * batch.numel()), progress=False)
 
-    def _gradient_steps(self, n: int, *, progress: bool) -> None:
-        """``n`` SAC updates on replay minibatches; caller holds the agent's RNG scope."""
+    def gradient_steps(
+        self,
+        num_steps: int,
+        *,
+        sample: Callable[[], TensorDictBase] | None = None,
+        progress: bool = False,
+    ) -> dict[str, float]:
+        """``num_steps`` SAC updates (actor, twin critics, temperature, then the targets).
+
+        Args:
+            num_steps: gradient steps, ``>= 0``.
+            sample: ``() -> minibatch``, a tensordict of transitions with ``"observation"``,
+                ``"action"`` and ``("next", ...)`` ``"observation"``, ``"reward"``, ``"done"``,
+                ``"terminated"`` (e.g. MBPO's mix of real and model rows); called once per
+                step inside the agent's :meth:`rng_scope`. ``None``: a minibatch of
+                :attr:`replay_buffer`.
+            progress: show a tqdm bar.
+
+        Returns:
+            The mean loss terms of these steps (:attr:`last_losses`; unchanged when
+            ``num_steps`` is 0).
+        """
+        num_steps = check_int("num_steps", num_steps, minimum=0)
+        if sample is not None and not callable(sample):
+            raise ValueError(f"sample must be None or a callable, got {type(sample).__name__}")
+        with self.rng_scope():
+            self._gradient_steps(num_steps, progress=progress, sample=sample)
+        return dict(self.last_losses)
+
+    def _gradient_steps(
+        self, n: int, *, progress: bool, sample: Callable[[], TensorDictBase] | None = None
+    ) -> None:
+        """``n`` SAC updates on minibatches of ``sample`` (default: the replay buffer's).
+
+        The caller holds the agent's RNG scope.
+        """
+        if sample is None:
+            sample = self.replay_buffer.sample
         sums = dict.fromkeys(_LOSS_KEYS, 0.0)
         for _ in tqdm(range(n), desc="SAC update", disable=not progress):
-            loss_td = self.loss_module(self.replay_buffer.sample())
+            loss_td = self.loss_module(sample())
             loss = loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -227,32 +271,50 @@ class SACWarmup(WarmupAgent):
         self.num_updates = int(state["num_updates"])
 
     def _replay_state_dict(self) -> dict[str, Any]:
-        """The replay buffer's state with only its filled rows, not its whole capacity.
-
-        ``ReplayBuffer.state_dict`` holds the ``LazyTensorStorage`` at full ``buffer_size``
-        (1e6 rows: ~140 MB on Eidos-10 for a few hundred transitions); here ``"_storage"`` is
-        replaced by ``{"rows": the first len(buffer) rows (a copy), "len": len(buffer)}``.
-        Writer (cursor, write count), sampler and counters are kept as TorchRL saves them.
-        """
-        state = self.replay_buffer.state_dict()
-        storage = self.replay_buffer.storage
-        n = len(storage)
-        # A clone: saving a view would serialise the whole underlying storage again.
-        rows = storage.get(slice(0, n)).clone() if n else None
-        state["_storage"] = {"rows": rows, "len": n}
-        return state
+        return replay_state_dict(self.replay_buffer)
 
     def _load_replay_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`_replay_state_dict`: the same rows at the same storage indices."""
-        state = dict(state)
-        saved = state.pop("_storage")
-        rb = self.replay_buffer
-        rb.empty()
-        if saved["rows"] is None:
-            return
-        # Rows 0..n-1 in storage order (a wrapped buffer is full, so its order is kept too);
-        # then TorchRL restores writer cursor, sampler and counters onto the filled storage.
-        rb.extend(saved["rows"].to(self.device))
-        rb.load_state_dict({**state, "_storage": rb.storage.state_dict()})
-        if len(rb) != saved["len"]:
-            raise ValueError(f"replay buffer restored {len(rb)} rows, expected {saved['len']}.")
+        load_replay_state_dict(self.replay_buffer, state, self.device)
+
+
+def replay_state_dict(buffer: ReplayBuffer) -> dict[str, Any]:
+    """A replay buffer's state with only its filled rows, not its whole capacity.
+
+    ``ReplayBuffer.state_dict`` holds the ``LazyTensorStorage`` at full capacity (1e6 rows:
+    ~140 MB on Eidos-10 for a few hundred transitions); here ``"_storage"`` is replaced by
+    ``{"rows": the first len(buffer) rows (a copy), "len": len(buffer)}``. Writer (cursor,
+    write count), sampler and counters are kept as TorchRL saves them.
+
+    Args:
+        buffer: a ``ReplayBuffer`` on a ``LazyTensorStorage`` (round-robin writer).
+    """
+    state = buffer.state_dict()
+    storage = buffer.storage
+    n = len(storage)
+    # A clone: saving a view would serialise the whole underlying storage again.
+    rows = storage.get(slice(0, n)).clone() if n else None
+    state["_storage"] = {"rows": rows, "len": n}
+    return state
+
+
+def load_replay_state_dict(
+    buffer: ReplayBuffer, state: dict[str, Any], device: torch.device | str | None = None
+) -> None:
+    """Restore :func:`replay_state_dict` into ``buffer``: the same rows at the same indices.
+
+    Args:
+        buffer: a buffer built like the saved one (same storage capacity).
+        state: what :func:`replay_state_dict` returned.
+        device: where the rows go (the storage's device).
+    """
+    state = dict(state)
+    saved = state.pop("_storage")
+    buffer.empty()
+    if saved["rows"] is None:
+        return
+    # Rows 0..n-1 in storage order (a wrapped buffer is full, so its order is kept too);
+    # then TorchRL restores writer cursor, sampler and counters onto the filled storage.
+    buffer.extend(saved["rows"].to(device) if device is not None else saved["rows"])
+    buffer.load_state_dict({**state, "_storage": buffer.storage.state_dict()})
+    if len(buffer) != saved["len"]:
+        raise ValueError(f"replay buffer restored {len(buffer)} rows, expected {saved['len']}.")
