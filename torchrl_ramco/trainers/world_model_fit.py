@@ -1,27 +1,39 @@
-"""Fitting a :class:`~torchrl_ramco.modules.world_model.DropoutWorldModel` on transitions.
+"""Fitting a world model on transitions: one epoch loop for both of the package's models.
 
-The routine of paper sec. 4.2: Adam on minibatches of the Eq. 5 loss (SSE on normalised state
-deltas plus the keep-probability-scaled L2 term), optional Gaussian input noise (sec. 4.2.1),
-early stopping on a held-out split of the data.
+For a :class:`~torchrl_ramco.modules.world_model.DropoutWorldModel`, the routine of paper
+sec. 4.2: Adam on minibatches of the Eq. 5 loss (SSE on normalised state deltas plus the
+keep-probability-scaled L2 term), optional Gaussian input noise (sec. 4.2.1), early stopping on
+a held-out split of the data. For a :class:`~torchrl_ramco.modules.ensemble.
+GaussianEnsembleWorldModel`, the routine of PETS and MBPO (Chua et al. 2018; Janner et al.
+2019): each member on its own bootstrap of the training rows, the Gaussian NLL of
+:class:`~torchrl_ramco.objectives.ensemble_loss.GaussianEnsembleLoss`, early stopping on the
+per-member holdout error, and the elites set from it. What differs between the two lives in a
+small private strategy object picked structurally (:class:`_DropoutFit`, :class:`_EnsembleFit`).
 """
 
 from __future__ import annotations
 
 import copy
+import inspect
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, ClassVar, Literal, Union
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torch import nn
 from torchrl.data import ReplayBuffer
 from tqdm.auto import tqdm
 
 from torchrl_ramco._checks import check_float, check_int, check_optional_int
+from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.objectives.world_model_loss import DropoutWorldModelLoss
+from torchrl_ramco.objectives.ensemble_loss import EnsembleDynamicsModel, GaussianEnsembleLoss
+from torchrl_ramco.objectives.world_model_loss import DropoutDynamicsModel, DropoutWorldModelLoss
+
+WorldModel = Union[DropoutWorldModel, GaussianEnsembleWorldModel]
 
 _KEYS: tuple = ("observation", "action", ("next", "observation"))
 _REWARD = ("next", "reward")
@@ -31,22 +43,34 @@ _REWARD = ("next", "reward")
 class FitResult:
     """What :func:`fit_world_model` did.
 
-    Losses are per-row means of the squared error on *normalised* state deltas (the SSE of
-    Eq. 5 divided by the number of rows, without the L2 term), so that train and holdout values
-    and values of different batch sizes are comparable.
+    Dropout model: losses are per-row means of the squared error on *normalised* state deltas
+    (the SSE of Eq. 5 divided by the number of rows, without the L2 term), so that train and
+    holdout values and values of different batch sizes are comparable. Ensemble: the train
+    loss is the Gaussian NLL per row and member (``loss_model`` of
+    :class:`~torchrl_ramco.objectives.ensemble_loss.GaussianEnsembleLoss` over the members,
+    without the bound and decay terms), the holdout loss the squared error of the members'
+    means on normalised targets (delta, and reward with a reward head), averaged over members.
 
     Attributes:
         train_loss: per epoch, the mean over the epoch's minibatches, dropout on (fresh masks).
         holdout_loss: per epoch, on the held-out split with ``mode="mean"`` (no dropout: the
             deterministic approximation of the predictive mean, so the early-stopping signal is
-            not Monte Carlo noise). Empty when ``holdout_fraction == 0``.
+            not Monte Carlo noise); for the ensemble, the mean of the per-member errors. Empty
+            when ``holdout_fraction == 0``.
         best_epoch: index (0-based) of the epoch with the lowest holdout loss (the last epoch
-            when there is no holdout split).
+            when there is no holdout split). Ensemble: the last epoch at which some member
+            improved its own best holdout error by more than 1 % (the snapshot restored).
         stopped_early: whether early stopping ended the fit before ``epochs``.
         num_train: rows used for the gradient steps.
         num_holdout: rows held out.
-        samples_per_second: training rows processed per second of gradient steps.
+        samples_per_second: training rows processed per second of gradient steps (for the
+            ensemble, member-rows: ``E`` per bootstrap row index).
         optimizer: the optimiser used; pass it back in to continue training.
+        holdout_loss_per_member: ensemble only: each member's holdout error ``(E,)`` at
+            ``best_epoch`` with ``restore_best`` (the weights kept), else at the last epoch;
+            ``None`` for the dropout model or without a holdout split.
+        elites: ensemble only: the member indices kept by ``model.set_elites`` (sorted);
+            ``None`` for the dropout model.
     """
 
     train_loss: list[float]
@@ -57,6 +81,8 @@ class FitResult:
     num_holdout: int
     samples_per_second: float
     optimizer: torch.optim.Optimizer = field(repr=False)
+    holdout_loss_per_member: list[float] | None = None
+    elites: list[int] | None = None
 
     @property
     def epochs_run(self) -> int:
@@ -64,7 +90,7 @@ class FitResult:
         return len(self.train_loss)
 
     def to_dict(self) -> dict[str, float]:
-        """Scalars of the final state for a logger."""
+        """Scalars of the final state for a logger (ensemble: also ``num_elites``)."""
         out = {
             "train_loss": self.train_loss[-1] if self.train_loss else math.nan,
             "best_epoch": float(self.best_epoch),
@@ -74,22 +100,28 @@ class FitResult:
         if self.holdout_loss:
             out["holdout_loss"] = self.holdout_loss[-1]
             out["best_holdout_loss"] = self.holdout_loss[self.best_epoch]
+        if self.holdout_loss_per_member is not None:
+            for e, value in enumerate(self.holdout_loss_per_member):
+                out[f"holdout_loss_member{e}"] = value
+        if self.elites is not None:
+            out["num_elites"] = float(len(self.elites))
         return out
 
 
 def fit_world_model(
-    model: DropoutWorldModel,
+    model: WorldModel,
     data: ReplayBuffer | TensorDictBase,
     *,
     epochs: int,
     batch_size: int = 512,
     lr: float = 1e-3,
-    weight_decay_l2: float = 1e-4,
+    weight_decay_l2: float | Sequence[float] | None = None,
+    loss_kwargs: Mapping[str, Any] | None = None,
     input_noise: float = 0.0,
     input_noise_scale: Literal["std", "mean"] = "std",
     holdout_fraction: float = 0.1,
     holdout_data: ReplayBuffer | TensorDictBase | None = None,
-    early_stopping_patience: int | None = None,
+    early_stopping_patience: int | None | Literal["auto"] = "auto",
     optimizer: torch.optim.Optimizer | None = None,
     update_normalizer: bool | None = None,
     restore_best: bool = True,
@@ -97,24 +129,48 @@ def fit_world_model(
     progress: bool = True,
     device: torch.device | str | None = None,
 ) -> FitResult:
-    """Train a dropout world model on transitions with Adam (paper sec. 4.2, Eq. 5).
+    """Train a dropout world model (paper sec. 4.2, Eq. 5) or a Gaussian ensemble (PETS).
 
     Each epoch shuffles the training rows with ``generator`` and takes one Adam step per
-    minibatch on ``loss_model + loss_l2`` of
-    :class:`~torchrl_ramco.objectives.world_model_loss.DropoutWorldModelLoss`.
+    minibatch on the sum of the training loss's terms:
+
+    * ``DropoutWorldModel``: ``loss_model + loss_l2`` of
+      :class:`~torchrl_ramco.objectives.world_model_loss.DropoutWorldModelLoss`, minibatches
+      ``(batch_size,)``.
+    * ``GaussianEnsembleWorldModel``: all terms of
+      :class:`~torchrl_ramco.objectives.ensemble_loss.GaussianEnsembleLoss`. Once per call,
+      each member draws its bootstrap, ``N`` row indices with replacement out of the ``N``
+      training rows (Chua et al. 2018, sec. 4.1; as PETS' and mbrl-lib's code); an epoch walks
+      one shuffled order of the ``N`` positions, so minibatches are ``(E, batch_size)``,
+      member ``e`` on rows of its own bootstrap. The holdout split scores every member on every
+      held-out row (squared error of its mean, normalised, ``(E,)``). Best weights: a snapshot
+      of the whole model is kept whenever *some* member improves its own best holdout error
+      by more than 1 % (mbrl-lib's ``improvement_threshold=0.01``, MBPO's rule); patience
+      counts epochs without such an improvement; ``restore_best`` reloads the last snapshot.
+      At the end ``model.set_elites`` keeps the ``num_elites`` members with the lowest holdout
+      error *of the weights kept* (without a holdout split: of the training rows, as mbrl-lib).
 
     Args:
-        model: the ``DropoutWorldModel`` to train, in place.
+        model: the ``DropoutWorldModel`` or ``GaussianEnsembleWorldModel`` to train, in place.
+            Another model raises a ``ValueError``.
         data: a TorchRL ``ReplayBuffer`` (e.g. on a ``LazyTensorStorage``) or a tensordict of
             transitions of any batch shape with the keys ``"observation"``
             ``(*batch, observation_dim)``, ``"action"`` ``(*batch, action_dim)`` and
             ``("next", "observation")`` ``(*batch, observation_dim)``. All of it is read once
             per call and flattened to rows.
         epochs: maximal number of passes over the training split.
-        batch_size: rows per Adam step (the original used 512).
+        batch_size: rows per Adam step (the original used 512; per member for the ensemble).
         lr: Adam learning rate, used only when ``optimizer`` is ``None``.
-        weight_decay_l2: lambda of the L2 term of Eq. 5, ``loss_l2`` of the loss module, whose
-            default it shares (the original code left the term out: pass 0 to reproduce it).
+        weight_decay_l2: the weight decay of the training loss; ``None`` (default): that
+            loss's own default. Dropout model: lambda of the L2 term of Eq. 5 (``loss_l2``,
+            one float, default ``1e-4``; the original code left the term out: pass 0 to
+            reproduce it). Ensemble: ``weight_decay`` of ``GaussianEnsembleLoss``, one float
+            for every layer or one per layer (default PETS' ``(2.5e-5, 5e-5, 7.5e-5, 7.5e-5,
+            1e-4)`` at the PETS size).
+        loss_kwargs: further keyword arguments of the training loss module, e.g.
+            ``{"bound_coef": 0.01}`` for the ensemble. The model, the weight decay (use
+            ``weight_decay_l2``), the generator and the dropout loss's ``reduction`` (the log
+            assumes Eq. 5's sum) are set here and refused.
         input_noise: std of zero-mean Gaussian noise added to the inputs ``(s, a)`` of every
             minibatch (paper sec. 4.2.1), in the unit chosen by ``input_noise_scale``. The noise
             is added to ``s`` and ``s'`` alike, so the regression target ``s' - s`` stays clean.
@@ -130,7 +186,10 @@ def fit_world_model(
             instead of drawing one; then every row of ``data`` is trained on and
             ``holdout_fraction`` is ignored.
         early_stopping_patience: stop after this many epochs without a new best holdout loss;
-            ``None`` trains all ``epochs``.
+            ``None`` trains all ``epochs``. ``"auto"`` (default): the model's usual rule,
+            ``None`` for the dropout model (the paper trains fixed epochs), 5 for the ensemble
+            (MBPO's ``max_epochs_since_update``, mbrl-lib's MBPO ``patience``); ``None``
+            without a holdout split.
         optimizer: an optimiser over ``model.parameters()`` to continue with (the RAMCO loop
             retrains each iteration, Alg. 1); a new Adam when ``None``.
         update_normalizer: refit the model's normaliser on the training split of ``data``
@@ -139,7 +198,8 @@ def fit_world_model(
             original code (statistics of the warm-up data, never updated).
         restore_best: with a holdout split, load the weights of the best holdout epoch at the
             end.
-        generator: drives the split, the shuffling, the input noise and the dropout masks.
+        generator: drives the split, the bootstrap, the shuffling, the input noise and the
+            dropout masks.
         progress: show a tqdm bar over epochs.
         device: where to train (the model is moved there); default the model's device.
 
@@ -147,8 +207,9 @@ def fit_world_model(
         A :class:`FitResult`.
 
     Raises:
-        ValueError: empty data, a missing key, shapes that do not match the model, non-finite
-            values (the key is named), bad arguments, or a non-finite loss during training.
+        ValueError: an unsupported model, empty data, a missing key, shapes that do not match
+            the model, non-finite values (the key is named), bad arguments, or a non-finite
+            loss during training.
 
     Examples:
         >>> import torch
@@ -167,13 +228,25 @@ def fit_world_model(
         (3, 230, 26)
         >>> result.holdout_loss[-1] < result.holdout_loss[0]
         True
+
+        The same call fits an ensemble and picks its elites:
+
+        >>> from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
+        >>> ensemble = GaussianEnsembleWorldModel(3, 2, ensemble_size=4, num_elites=2,
+        ...                                       hidden_sizes=(32, 32))
+        >>> result = fit_world_model(ensemble, td, epochs=3, batch_size=64, generator=g,
+        ...                          progress=False)
+        >>> len(result.holdout_loss_per_member), result.elites == ensemble.elite_indices.tolist()
+        (4, True)
     """
+    strategy_cls = _strategy_for(model)
     _check_args(epochs, batch_size, holdout_fraction, early_stopping_patience, input_noise)
     if input_noise_scale not in ("std", "mean"):
         raise ValueError(f"input_noise_scale must be 'std' or 'mean', got {input_noise_scale!r}")
     device = model.device if device is None else torch.device(device)
     model.to(device)
     gen_device = _generator_device(generator)
+    strategy = strategy_cls(model, weight_decay_l2, loss_kwargs, generator)
 
     rows = _read_transitions(data, model).to(device)
     if holdout_data is not None:
@@ -190,37 +263,35 @@ def fit_world_model(
             reward,
         )
     num_holdout = holdout.shape[0]
+    if early_stopping_patience == "auto":
+        early_stopping_patience = strategy.default_patience if num_holdout else None
     if early_stopping_patience is not None and num_holdout == 0:
         raise ValueError("early_stopping_patience needs holdout_fraction > 0 or holdout_data")
     noise_std = _noise_std(train, input_noise, input_noise_scale)
-
-    loss_module = DropoutWorldModelLoss(model, lambda_l2=weight_decay_l2, generator=generator)
-    holdout_module = DropoutWorldModelLoss(model, lambda_l2=0.0, mode="mean")
+    strategy.prepare(train, gen_device)
     if optimizer is None:
         optimizer = torch.optim.Adam(model.parameters(), lr=lr)
 
     train_losses: list[float] = []
     holdout_losses: list[float] = []
-    best, best_epoch, best_state, since_best = math.inf, 0, None, 0
+    best_epoch, best_state, since_best = 0, None, 0
     stopped_early = False
     rows_done, step_time = 0, 0.0
     bar = tqdm(range(epochs), desc="world model", disable=not progress, leave=False)
     for epoch in bar:
         t0 = time.perf_counter()
-        order = torch.randperm(train.shape[0], generator=generator, device=gen_device)
         total, count = 0.0, 0
-        for idx in order.split(batch_size):
-            batch = train[idx.to(device)]
+        for batch in strategy.minibatches(train, batch_size, gen_device):
             if noise_std is not None:
                 batch = _add_input_noise(batch, noise_std, generator)
-            losses = loss_module(batch)
+            losses = strategy.train_loss(batch)
             loss = sum(losses.values())
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-            # The loss term is a sum over rows (Eq. 5); the log is per row.
-            total += losses["loss_model"].detach().item()
-            count += batch.shape[0]
+            value, rows_in_batch = strategy.logged(losses, batch)
+            total += value
+            count += rows_in_batch
         step_time += time.perf_counter() - t0
         rows_done += count
         train_losses.append(total / count)
@@ -228,10 +299,10 @@ def fit_world_model(
             raise ValueError(f"the training loss became non-finite at epoch {epoch}; lower lr")
         postfix = {"train": f"{train_losses[-1]:.4g}"}
         if num_holdout:
-            holdout_losses.append(_holdout_loss(holdout_module, holdout, batch_size))
+            holdout_losses.append(strategy.holdout_loss(holdout, batch_size))
             postfix["holdout"] = f"{holdout_losses[-1]:.4g}"
-            if holdout_losses[-1] < best:
-                best, best_epoch, since_best = holdout_losses[-1], epoch, 0
+            if strategy.improved(holdout_losses[-1]):
+                best_epoch, since_best = epoch, 0
                 if restore_best:
                     best_state = copy.deepcopy(model.state_dict())
             else:
@@ -245,6 +316,7 @@ def fit_world_model(
     bar.close()
     if best_state is not None:
         model.load_state_dict(best_state)
+    per_member, elites = strategy.finish(train, batch_size, restored=best_state is not None)
     return FitResult(
         train_loss=train_losses,
         holdout_loss=holdout_losses,
@@ -254,6 +326,215 @@ def fit_world_model(
         num_holdout=num_holdout,
         samples_per_second=rows_done / max(step_time, 1e-12),
         optimizer=optimizer,
+        holdout_loss_per_member=per_member,
+        elites=elites,
+    )
+
+
+# -- what differs between the models --------------------------------------------------------
+
+
+class _FitStrategy:
+    """The model-specific parts of :func:`fit_world_model`'s one epoch loop.
+
+    A subclass serves the models that satisfy its ``protocol`` (checked structurally) and
+    builds the loss modules, draws the minibatches, scores the holdout split, decides what a
+    new best epoch is and finishes the fit.
+    """
+
+    protocol: ClassVar[type]
+    default_patience: ClassVar[int | None]
+    #: ``loss_kwargs`` keys the fit sets itself (with the argument to use instead).
+    reserved: ClassVar[dict[str, str]]
+    loss_cls: ClassVar[type[nn.Module]]
+
+    def __init__(
+        self,
+        model: nn.Module,
+        weight_decay: float | Sequence[float] | None,
+        loss_kwargs: Mapping[str, Any] | None,
+        generator: torch.Generator | None,
+    ) -> None:
+        self.model = model
+        self.generator = generator
+        self.loss_kwargs = self._check_loss_kwargs(loss_kwargs)
+
+    def _check_loss_kwargs(self, loss_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
+        if loss_kwargs is None:
+            return {}
+        if not isinstance(loss_kwargs, Mapping):
+            raise ValueError(
+                f"loss_kwargs must be a mapping or None, got {type(loss_kwargs).__name__}"
+            )
+        params = inspect.signature(self.loss_cls).parameters
+        allowed = sorted(set(params) - set(self.reserved) - {"world_model"})
+        for key in loss_kwargs:
+            if key in self.reserved or key == "world_model":
+                instead = self.reserved.get(key, "model")
+                raise ValueError(f"loss_kwargs: {key!r} is set by fit_world_model (use {instead})")
+            if key not in params:
+                raise ValueError(
+                    f"loss_kwargs: unknown argument {key!r} of {self.loss_cls.__name__}; "
+                    f"allowed: {allowed}"
+                )
+        return dict(loss_kwargs)
+
+    def prepare(self, train: TensorDict, gen_device: torch.device) -> None:
+        """Called once, after the split and the normaliser, before the first epoch."""
+
+    def minibatches(
+        self, train: TensorDict, batch_size: int, gen_device: torch.device
+    ) -> Iterator[TensorDict]:
+        """One epoch's minibatches of training rows."""
+        raise NotImplementedError
+
+    def train_loss(self, batch: TensorDict) -> TensorDictBase:
+        """The loss terms whose sum is minimised."""
+        return self.loss_module(batch)
+
+    def logged(self, losses: TensorDictBase, batch: TensorDict) -> tuple[float, int]:
+        """``(value, rows)`` of one minibatch; the epoch logs ``sum(value) / sum(rows)``."""
+        raise NotImplementedError
+
+    def holdout_loss(self, holdout: TensorDict, batch_size: int) -> float:
+        """The epoch's holdout score (lower is better)."""
+        raise NotImplementedError
+
+    def improved(self, holdout_loss: float) -> bool:
+        """Whether the epoch just scored is a new best (snapshot, patience reset)."""
+        raise NotImplementedError
+
+    def finish(
+        self, train: TensorDict, batch_size: int, restored: bool
+    ) -> tuple[list[float] | None, list[int] | None]:
+        """After the loop: ``(holdout_loss_per_member, elites)`` of the :class:`FitResult`."""
+        return None, None
+
+
+class _DropoutFit(_FitStrategy):
+    """``DropoutWorldModel``: shuffled ``(batch_size,)`` minibatches, Eq. 5, best = lowest."""
+
+    protocol = DropoutDynamicsModel
+    default_patience = None
+    reserved = {
+        "lambda_l2": "weight_decay_l2",
+        "generator": "generator",
+        "reduction": "Eq. 5's sum, fixed",
+    }
+    loss_cls = DropoutWorldModelLoss
+
+    def __init__(self, model, weight_decay, loss_kwargs, generator) -> None:
+        super().__init__(model, weight_decay, loss_kwargs, generator)
+        lam = 1e-4 if weight_decay is None else check_float("weight_decay_l2", weight_decay, 0.0)
+        self.loss_module = DropoutWorldModelLoss(
+            model, lambda_l2=lam, generator=generator, **self.loss_kwargs
+        )
+        self.holdout_module = DropoutWorldModelLoss(model, lambda_l2=0.0, mode="mean")
+        self.best = math.inf
+
+    def minibatches(self, train, batch_size, gen_device):
+        order = torch.randperm(train.shape[0], generator=self.generator, device=gen_device)
+        for idx in order.split(batch_size):
+            yield train[idx.to(train.device)]
+
+    def logged(self, losses, batch):
+        # The loss term is a sum over rows (Eq. 5); the log is per row.
+        return losses["loss_model"].detach().item(), batch.shape[0]
+
+    def holdout_loss(self, holdout, batch_size):
+        return _holdout_loss(self.holdout_module, holdout, batch_size)
+
+    def improved(self, holdout_loss):
+        if holdout_loss < self.best:
+            self.best = holdout_loss
+            return True
+        return False
+
+
+class _EnsembleFit(_FitStrategy):
+    """``GaussianEnsembleWorldModel``: ``(E, batch_size)`` bootstrap minibatches, NLL, elites."""
+
+    protocol = EnsembleDynamicsModel
+    default_patience = 5
+    #: relative improvement of a member's holdout error that counts (mbrl-lib, MBPO: 1 %).
+    improvement_threshold: ClassVar[float] = 0.01
+    reserved = {"weight_decay": "weight_decay_l2"}
+    loss_cls = GaussianEnsembleLoss
+
+    def __init__(self, model, weight_decay, loss_kwargs, generator) -> None:
+        super().__init__(model, weight_decay, loss_kwargs, generator)
+        try:
+            self.loss_module = GaussianEnsembleLoss(
+                model, weight_decay=weight_decay, **self.loss_kwargs
+            )
+        except ValueError as err:
+            msg = str(err)
+            if msg.startswith("weight_decay"):
+                msg = "weight_decay_l2" + msg[len("weight_decay") :]
+            raise ValueError(msg) from None
+        self.best = torch.full((model.ensemble_size,), math.inf, dtype=torch.float64)
+        self.last: torch.Tensor | None = None
+        self.kept: torch.Tensor | None = None
+        self.bootstrap: torch.Tensor | None = None
+
+    def prepare(self, train, gen_device):
+        n, e = train.shape[0], self.model.ensemble_size
+        self.bootstrap = torch.randint(n, (e, n), generator=self.generator, device=gen_device).to(
+            train.device
+        )
+
+    def minibatches(self, train, batch_size, gen_device):
+        order = torch.randperm(train.shape[0], generator=self.generator, device=gen_device)
+        for pos in order.split(batch_size):
+            yield train[self.bootstrap[:, pos.to(train.device)]]
+
+    def logged(self, losses, batch):
+        # loss_model sums over members the per-row means: times B over E*B member-rows.
+        return losses["loss_model"].detach().item() * batch.shape[1], batch.numel()
+
+    @torch.no_grad()
+    def member_loss(self, rows: TensorDict, batch_size: int) -> torch.Tensor:
+        """Every member's squared error on every one of ``rows``: ``(E,)`` float64."""
+        total = torch.zeros(self.model.ensemble_size, dtype=torch.float64)
+        for idx in _chunks(rows.shape[0], max(batch_size, 4096)):
+            chunk = rows[idx]
+            total += self.loss_module.member_mse(chunk).double().cpu() * chunk.shape[0]
+        return total / rows.shape[0]
+
+    def holdout_loss(self, holdout, batch_size):
+        self.last = self.member_loss(holdout, batch_size)
+        return float(self.last.mean())
+
+    def improved(self, holdout_loss):
+        better = self.last < (1.0 - self.improvement_threshold) * self.best
+        if not bool(better.any()):
+            return False
+        self.best = torch.where(better, self.last, self.best)
+        self.kept = self.last.clone()
+        return True
+
+    def finish(self, train, batch_size, restored):
+        scores = self.kept if restored else self.last
+        per_member = None if scores is None else [float(x) for x in scores]
+        if scores is None:  # no holdout split: rank on the training rows (as mbrl-lib)
+            scores = self.member_loss(train, batch_size)
+        elites = self.model.set_elites(scores)
+        return per_member, [int(i) for i in elites]
+
+
+_STRATEGIES: tuple[type[_FitStrategy], ...] = (_EnsembleFit, _DropoutFit)
+
+
+def _strategy_for(model: Any) -> type[_FitStrategy]:
+    """The strategy whose protocol ``model`` satisfies; a clear error for any other model."""
+    if isinstance(model, nn.Module):
+        for strategy in _STRATEGIES:
+            if isinstance(model, strategy.protocol):
+                return strategy
+    raise ValueError(
+        "model must be a DropoutWorldModel or a GaussianEnsembleWorldModel (an nn.Module "
+        "satisfying DropoutDynamicsModel or EnsembleDynamicsModel of torchrl_ramco.objectives), "
+        f"got {type(model).__name__}"
     )
 
 
@@ -261,13 +542,19 @@ def _check_args(
     epochs: int,
     batch_size: int,
     holdout_fraction: float,
-    patience: int | None,
+    patience: int | None | str,
     input_noise: float,
 ) -> None:
     check_int("epochs", epochs, minimum=1)
     check_int("batch_size", batch_size, minimum=1)
     check_float("holdout_fraction", holdout_fraction, 0.0, 1.0, high_open=True)
-    check_optional_int("early_stopping_patience", patience, minimum=1)
+    if not (isinstance(patience, str) and patience == "auto"):
+        try:
+            check_optional_int("early_stopping_patience", patience, minimum=1)
+        except ValueError:
+            raise ValueError(
+                f"early_stopping_patience must be 'auto', None or an int >= 1, got {patience!r}"
+            ) from None
     check_float("input_noise", input_noise, 0.0)
 
 
@@ -293,7 +580,7 @@ def _split(
 
 
 def _read_transitions(
-    data: ReplayBuffer | TensorDictBase, model: DropoutWorldModel, name: str = "data"
+    data: ReplayBuffer | TensorDictBase, model: WorldModel, name: str = "data"
 ) -> TensorDict:
     """All transitions of ``data`` as a flat ``(N,)`` tensordict, checked."""
     if isinstance(data, ReplayBuffer):
