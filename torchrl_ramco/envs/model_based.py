@@ -200,35 +200,7 @@ class DropoutModelEnv(ImaginedEnvBase):
         key (``observation_key=`` picks one of several), the action entry the env's
         ``action_key``. ``kwargs`` go to the constructor.
         """
-        index = (0,) * len(env.batch_size)
-        action_spec = env.full_action_spec[env.action_key]
-        kwargs.setdefault("action_key", env.action_key)
-        key = kwargs.pop("observation_key", None)
-        if key is None:
-            keys = env.observation_keys
-            key = keys[0] if len(keys) == 1 else "observation"
-        observation_spec = env.observation_spec[key]
-        if index:
-            action_spec, observation_spec = action_spec[index], observation_spec[index]
-        if reward_fn is None and callable(getattr(env, "reward_fn", None)):
-            probe = observation_spec.zero().to(world_model.dtype)
-            try:
-                env.reward_fn(probe, action_spec.zero().to(world_model.dtype), probe)
-                reward_fn = env.reward_fn
-            except NotImplementedError as err:
-                if not world_model.reward_head:
-                    raise ValueError(
-                        f"{type(env).__name__}.reward_fn is unavailable ({err}) and the world "
-                        "model has no reward head (build it with reward_head=True)"
-                    ) from err
-        return cls(
-            world_model,
-            action_spec=action_spec,
-            observation_spec=observation_spec,
-            reward_fn=reward_fn,
-            observation_key=key,
-            **kwargs,
-        )
+        return cls(world_model, **cls._from_env_arguments(env, world_model, reward_fn, kwargs))
 
     # common random numbers for TorchRL's planners ----------------------------------------
 
