@@ -1,5 +1,8 @@
 # Risk-neutral baseline: the same planner with the cross-entropy method and the mean return
 # (PETS-style trajectory sampling through the dropout model). Keys as in planner/cvar.yaml.
+defaults:
+  - risk_measure: mean      # risk-neutral; alpha 1 recorded in results.json (Mean takes no alpha)
+  - _self_
 name: cvar
 planning_horizon: 5
 optim_steps: 5
@@ -8,9 +11,6 @@ num_particles: 10
 discount: 0.95
 shift_warm_start: true
 warm_start_advance_state: true
-alpha: 1.0                  # risk-neutral; recorded in results.json (Mean takes no alpha)
-risk_measure:
-  _target_: torchrl_ramco.objectives.Mean
 optimizer:
   _target_: torchrl_ramco.optimizers.CEM
   std: null                 # null: a quarter of the box width (0.5 on the normalised box)

@@ -3,6 +3,11 @@
 # Hydra's `_target_` (any Optimizer / RiskMeasure class, yours included); every other key is a
 # constructor argument. Smaller than the paper (N=500, G=5, H=5, M=10: experiment/paper_*) so
 # that the default run finishes in minutes on a laptop CPU.
+# planner/risk_measure (a group: gaussian_cvar, empirical_cvar, mean) sets risk_measure and alpha,
+# the CVaR level (Eq. 2) the measure reads; sweep it with planner.alpha=0.05,1.0.
+defaults:
+  - risk_measure: gaussian_cvar
+  - _self_
 name: cvar
 planning_horizon: 5
 optim_steps: 5
@@ -11,11 +16,6 @@ num_particles: 10
 discount: 0.95
 shift_warm_start: true
 warm_start_advance_state: true
-# The CVaR level (Eq. 2), read by the risk measure below; sweep it with planner.alpha=0.05,1.0.
-alpha: 0.05
-risk_measure:
-  _target_: torchrl_ramco.objectives.GaussianCVaR
-  alpha: ${..alpha}
 optimizer:
   _target_: torchrl_ramco.optimizers.CMAES
   covariance: null          # null: the class default (CMAES full, SepCMAES diagonal)
