@@ -7,8 +7,9 @@
     python recipes/ramco.py resume=true                  # continue the latest run of this command
 
 Reads top to bottom: config check, seed, env, warm-up agent, world model, planner, baselines,
-trainer arguments (all built and checked, nothing written), then the run folder and logger,
-the trainer, the loop. Every stage's factory is in recipes/utils.py (installed as
+trainer arguments (all built and checked, nothing written: ``utils.build_components``, which
+recipes/baselines.py shares), then the run folder and logger, the trainer, the loop. Every
+stage's factory is in recipes/utils.py (installed as
 ``torchrl_ramco_recipes.utils``), its config section in conf/, the run-folder policy in
 recipes/folders.py.
 """
@@ -16,19 +17,16 @@ recipes/folders.py.
 from __future__ import annotations
 
 import logging
-import random
 import sys
 from pathlib import Path
-from typing import Any
 
 import hydra
-import numpy as np
-import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tqdm.contrib.logging import logging_redirect_tqdm
 
 from torchrl_ramco_recipes import folders, outputs, utils
+from torchrl_ramco_recipes.utils import build_components  # shared with recipes/baselines.py
 
 log = logging.getLogger("ramco")
 
@@ -76,60 +74,6 @@ def main(cfg: DictConfig) -> float:
     if logger is not None:
         logger.close()
     return results["iterations"][-1]["return_mean"]
-
-
-def build_components(cfg: DictConfig) -> dict[str, Any]:
-    """Seed, then env, warm-up agent, world model, planner, baselines: the trainer's arguments.
-
-    Every constructor checks its arguments here; no real step is taken and no file written.
-    """
-    # Seed once, here; every component samples from its own generator (all checkpointed).
-    if cfg.num_threads is not None:
-        torch.set_num_threads(cfg.num_threads)
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    random.seed(cfg.seed)
-    generators = utils.make_generators(cfg.seed, cfg.device)
-
-    # Real environment (shapes of everything below come from its specs).
-    env = utils.build("env", utils.make_env, cfg.env, cfg.device)
-
-    # Warm-up agent: collects D, then warm-starts the planner (Eq. 12) and keeps learning.
-    agent = utils.build(
-        "warmup",
-        utils.make_warmup_agent,
-        cfg.warmup,
-        env,
-        cfg.device,
-        generators["warmup"],
-        cfg.seed,
-    )
-
-    # MC-dropout world model and the imagined env built on it.
-    world_model = utils.build(
-        "world_model", utils.make_world_model, cfg.world_model, env, cfg.device
-    )
-    model_env = utils.build(
-        "world_model.model_env",
-        utils.make_model_env,
-        cfg.world_model,
-        env,
-        world_model,
-        generators["model_env"],
-        keys={k: f"world_model.model_env.{k}" for k in cfg.world_model.get("model_env") or {}},
-    )
-
-    # Risk-aware planner (CVaR of the imagined returns, CMA-ES over action sequences).
-    planner = utils.build(
-        "planner", utils.make_planner, cfg.planner, model_env, agent, generators["planner"]
-    )
-
-    # Baselines RAMCO must beat: random and zero actions, the same planner on the true dynamics
-    # (oracle) and greedy on it (horizon 1). Run before the warm-up, not added to D.
-    baselines = utils.make_baselines(cfg, env, agent, generators)
-
-    # The loop's settings (trainer section, model fit / validation), checked like the rest.
-    return utils.trainer_arguments(cfg, env, world_model, planner, agent, baselines, generators)
 
 
 if __name__ == "__main__":

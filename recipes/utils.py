@@ -1,10 +1,12 @@
-"""Factories of the RAMCO recipe: one ``make_*`` per config section (``conf/<section>/``).
+"""Factories of the recipes: one ``make_*`` per config section (``conf/<section>/``).
 
 Each factory takes its config section, pops the selector key (``name`` / ``backend``), finds the
-class in its registry (``ENVS``, ``WARMUP_AGENTS``, ``PLANNERS``) and passes every other key to
-the constructor unchanged: YAML keys are constructor argument names, so a typo or a bad value
-fails at construction, before any real step, and :func:`build` names the key. Shapes come from
-the env specs. :func:`check_config` checks only what no constructor can (logger, run flags).
+class in its registry (``ENVS``, ``WARMUP_AGENTS``, ``WORLD_MODELS``, ``PLANNERS``) and passes
+every other key to the constructor unchanged: YAML keys are constructor argument names, so a
+typo or a bad value fails at construction, before any real step, and :func:`build` names the
+key. Shapes come from the env specs. :func:`check_config` checks only what no constructor can
+(logger, run flags). :func:`build_components` builds every component of a ``RAMCOTrainer`` run
+(RAMCO, PETS, MBMF).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import random
 import re
 import warnings
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -23,7 +26,10 @@ from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger, generate_exp_name, get_logger
 
 from torchrl_ramco._checks import check_device, check_int, check_optional_int
+from torchrl_ramco._registry import Registry
+from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.envs.registry import ENVS, ORACLE_ENVS
+from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME, find_checkpoint, load_checkpoint
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
 from torchrl_ramco.warmup import WARMUP_AGENTS
@@ -45,6 +51,27 @@ DEFAULT_BASELINES = {
     "antx": ("random", "zero"),
 }
 RUN_CONFIG = "ramco_config.yaml"  # the config a run started with, for resume=<run folder>
+
+
+@dataclass(frozen=True)
+class WorldModelKind:
+    """A world-model class and the imagined env its planner rolls out on (``world_model.name``).
+
+    Attributes:
+        model: the model class, built as ``model(observation_dim=, action_dim=, device=,
+            **section)`` (``DropoutWorldModel``, ``GaussianEnsembleWorldModel``).
+        model_env: the model env class, built as ``model_env.from_env(env, model,
+            reward_fn=, generator=, **section.model_env)``.
+    """
+
+    model: type[torch.nn.Module]
+    model_env: type[EnvBase]
+
+
+#: ``world_model.name`` -> its :class:`WorldModelKind`: ``dropout`` (RAMCO's MC-dropout MLP,
+#: also MBMF's deterministic MLP with ``dropout: 0``), ``ensemble`` (PETS / MBPO).
+WORLD_MODELS: Registry[WorldModelKind] = Registry("world model")
+WORLD_MODELS.register("dropout", WorldModelKind(DropoutWorldModel, DropoutModelEnv))
 
 
 class ConfigError(ValueError):
@@ -231,16 +258,18 @@ def make_warmup_agent(
 
 
 def make_world_model(cfg: DictConfig, env: EnvBase, device: str) -> torch.nn.Module:
-    """``DropoutWorldModel`` sized from the env specs; ``reward_head: null`` picks it for you."""
-    from torchrl_ramco.modules.world_model import DropoutWorldModel
+    """The world model ``WORLD_MODELS[cfg.name].model`` sized from the env specs.
 
+    ``reward_head: null`` learns a reward head only if the env has no ``reward_fn``.
+    """
     kwargs = _container(cfg)
+    kind = build("world_model.name", WORLD_MODELS.get, kwargs.pop("name", None))
     for section in ("fit", "validation", "model_env"):
         kwargs.pop(section, None)
     if kwargs.get("reward_head") is None:
         kwargs["reward_head"] = not has_reward_fn(env)
     kwargs["dtype"] = _dtype(kwargs.get("dtype", "float32"))
-    return DropoutWorldModel(
+    return kind.model(
         observation_dim=env.observation_spec["observation"].shape[-1],
         action_dim=env.action_spec.shape[-1],
         device=device,
@@ -251,12 +280,14 @@ def make_world_model(cfg: DictConfig, env: EnvBase, device: str) -> torch.nn.Mod
 def make_model_env(
     cfg: DictConfig, env: EnvBase, world_model: torch.nn.Module, generator: torch.Generator
 ) -> EnvBase:
-    """The imagined env the planner rolls out on, with the real env's specs and ``reward_fn``."""
-    from torchrl_ramco.envs.model_based import DropoutModelEnv
+    """The imagined env ``WORLD_MODELS[cfg.name].model_env`` on ``world_model``.
 
+    It has the real env's specs, and its ``reward_fn`` unless the model learns the reward.
+    """
+    kind = build("world_model.name", WORLD_MODELS.get, cfg.get("name"))
     kwargs = _container(cfg.get("model_env") or {})
     reward_fn = env.reward_fn if not world_model.reward_head else None
-    return DropoutModelEnv.from_env(
+    return kind.model_env.from_env(
         env, world_model, reward_fn=reward_fn, generator=generator, **kwargs
     )
 
@@ -388,6 +419,58 @@ def trainer_arguments(
         progress=bool(cfg.progress),
         **settings,
     )
+
+
+def build_components(cfg: DictConfig) -> dict[str, Any]:
+    """Seed, then env, warm-up agent, world model, planner, baselines: the trainer's arguments.
+
+    The components of every run of ``RAMCOTrainer``: RAMCO (``recipes/ramco.py``), PETS and
+    MBMF (``recipes/baselines.py``), which differ only in their config sections. Every
+    constructor checks its arguments here; no real step is taken and no file written.
+    """
+    # Seed once, here; every component samples from its own generator (all checkpointed).
+    if cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    random.seed(cfg.seed)
+    generators = make_generators(cfg.seed, cfg.device)
+
+    # Real environment (shapes of everything below come from its specs).
+    env = build("env", make_env, cfg.env, cfg.device)
+
+    # Warm-up agent: collects D, then warm-starts the planner (Eq. 12) and keeps learning.
+    agent = build(
+        "warmup",
+        make_warmup_agent,
+        cfg.warmup,
+        env,
+        cfg.device,
+        generators["warmup"],
+        cfg.seed,
+    )
+
+    # World model (WORLD_MODELS[world_model.name]) and the imagined env built on it.
+    world_model = build("world_model", make_world_model, cfg.world_model, env, cfg.device)
+    model_env = build(
+        "world_model.model_env",
+        make_model_env,
+        cfg.world_model,
+        env,
+        world_model,
+        generators["model_env"],
+        keys={k: f"world_model.model_env.{k}" for k in cfg.world_model.get("model_env") or {}},
+    )
+
+    # MPC planner: the risk measure of the imagined returns, minimised by the optimiser.
+    planner = build("planner", make_planner, cfg.planner, model_env, agent, generators["planner"])
+
+    # Baselines RAMCO must beat: random and zero actions, the same planner on the true dynamics
+    # (oracle) and greedy on it (horizon 1). Run before the warm-up, not added to D.
+    baselines = make_baselines(cfg, env, agent, generators)
+
+    # The loop's settings (trainer section, model fit / validation), checked like the rest.
+    return trainer_arguments(cfg, env, world_model, planner, agent, baselines, generators)
 
 
 def make_trainer(arguments: dict[str, Any], logger: Logger | None, run_dir: Path) -> RAMCOTrainer:

@@ -1,4 +1,6 @@
-# DropoutWorldModel arguments (observation/action dims come from the env specs).
+# DropoutWorldModel arguments (observation/action dims come from the env specs); `name` selects
+# the model and its model env in recipes/utils.py WORLD_MODELS (dropout: DropoutModelEnv).
+name: dropout
 hidden_sizes: [200, 200]   # paper/original: [500, 500] (experiment/paper_*)
 dropout: 0.1               # original: keep-prob 0.9 on the inputs of every layer
 activation: relu
