@@ -573,7 +573,8 @@ def test_sweep_collection_keeps_unlike_runs_apart(tmp_path):
 def test_env_names_come_from_the_registry():
     from torchrl_ramco.envs import ENVS, ORACLE_ENVS, AntXEnv, EidosEnv
 
-    assert ENVS.names() == ORACLE_ENVS.names() == ("eidos", "antx")
+    assert ENVS.names() == ("eidos", "antx", "gym")  # gym: any gymnasium id, no oracle
+    assert ORACLE_ENVS.names() == ("eidos", "antx")
     assert ENVS.get("eidos") is EidosEnv and ENVS.get("antx") is AntXEnv
     with pytest.raises(ValueError, match="unknown env 'Eidos': valid choices are 'eidos', 'antx'"):
         ENVS.get("Eidos")  # no quiet fall-through to AntX
