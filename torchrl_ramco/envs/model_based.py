@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Literal
 
 import torch
@@ -14,9 +14,9 @@ from torchrl.envs import EnvBase
 from torchrl_ramco._checks import check_choice, check_device, check_int
 from torchrl_ramco.envs._dropout_particles import DropoutParticleRollout
 from torchrl_ramco.envs.imagined import ImaginedEnvBase
+from torchrl_ramco.envs.rewards import RewardFn
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 
-RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
 _MODES = ("fixed", "fresh", "mean")
 
 
