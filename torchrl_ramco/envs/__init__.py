@@ -1,5 +1,6 @@
 from torchrl_ramco.envs.antx import AntXEnv
 from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.gym import GymTaskEnv
 from torchrl_ramco.envs.imagined import ImaginedEnvBase
 from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -22,6 +23,7 @@ __all__ = [
     "ENVS",
     "EidosEnv",
     "EidosOracleEnv",
+    "EnsembleModelEnv",
     "GymTaskEnv",
     "ImaginedEnvBase",
     "ORACLE_ENVS",

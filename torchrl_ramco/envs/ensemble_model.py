@@ -1,0 +1,398 @@
+"""Imagined environment on a :class:`GaussianEnsembleWorldModel` (PETS, Chua et al. 2018)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import torch
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from torch import Tensor
+from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
+from torchrl.envs import EnvBase
+
+from torchrl_ramco._checks import check_bool, check_choice, check_device, check_int
+from torchrl_ramco.envs._ensemble_particles import EnsembleParticleRollout
+from torchrl_ramco.envs.imagined import ImaginedEnvBase
+from torchrl_ramco.envs.rewards import RewardFn, TerminationFn
+from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
+
+__all__ = ["EnsembleModelEnv"]
+
+_PROPAGATIONS = ("ts1", "tsinf", "expectation")
+
+
+class EnsembleModelEnv(ImaginedEnvBase):
+    """A batch-unlocked TorchRL env that steps a :class:`GaussianEnsembleWorldModel` (PETS).
+
+    Each row of the input tensordict is one imagined particle. The propagation methods of PETS
+    (Chua et al. 2018, sec. 5; mbrl-lib's ``propagation_method``) decide which member steps it:
+
+    * ``"tsinf"`` (default; TS-inf, mbrl-lib's ``"fixed_model"``): one member per particle for
+      the whole rollout. The member index lives in the tensordict under :attr:`member_key`
+      (``"ensemble_member"``, long, shape ``(*batch,)``), declared in the state spec, so
+      ``env.rollout`` carries it from step to step. :meth:`reset` keeps members found in its
+      input (a planner plants its particles' members, expanded over candidates: common random
+      numbers) and draws missing ones uniformly among the elites with :attr:`generator`; a step
+      that finds none (TorchRL's ``CEMPlanner`` rolls out from the real tensordict without a
+      reset) draws them and writes them into the input tensordict, which ``step`` updates in
+      place anyway. Members found in the input must be long, ``(*batch,)`` and in
+      ``[0, ensemble_size)``.
+    * ``"ts1"`` (TS-1, ``"random_model"``): a fresh uniformly drawn elite for every row at
+      every step, from :attr:`generator`.
+    * ``"expectation"``: the mean over the elites' means, deterministic (``sample`` is
+      ignored).
+
+    With ``sample=True`` (default) the member's ``s'`` is drawn from its Gaussian (PETS'
+    trajectory sampling, the aleatoric part); ``sample=False`` takes its mean. The Gaussian
+    noise is drawn from :attr:`generator` in the rows' order, ``(*batch, output_dim)``, after
+    the ``ts1`` member draw, so the particle path below can reproduce it exactly.
+
+    Rewards come from a known ``reward_fn(observation, action, next_observation) -> (..., 1)``
+    (the real env's) or, with ``reward_fn=None``, from the model's reward head (the member's
+    reward, sampled or its mean as ``s'``). With a ``termination_fn(observation, action,
+    next_observation) -> (..., 1)`` bool, a particle earns nothing after the step that ends it
+    (its own reward is kept: PETS' and mbrl-lib's ``ModelEnv`` semantics). The env itself never
+    ends (``done`` is always ``False``, as for every :class:`ImaginedEnvBase`: a planner's
+    rollout must not reset mid-horizon); instead each row carries an :attr:`alive_key` entry
+    (``"alive"``, bool ``(*batch, 1)``, in the state spec; ``True`` where missing): a step
+    multiplies its reward by the flag it finds (``where``, so a diverged dead particle adds
+    ``0``, not ``nan``), then writes the updated flag both to ``("next", "alive")`` and over the
+    input's ``"alive"`` (TorchRL's ``step_mdp`` carries state entries from the step's input, so
+    in an ``env.rollout`` record the root ``"alive"`` of step ``t`` is the flag *after* it).
+
+    Planners' fast interface (:mod:`~torchrl_ramco.modules.planners.imagination`,
+    ``docs/architecture.md``): :meth:`particle_rollout` gives the returns of ``M`` particles per
+    row from plain tensors (TS-inf: rows grouped by member once per planning call, one batched
+    ensemble call per imagined step, see
+    :class:`~torchrl_ramco.envs._ensemble_particles.EnsembleParticleRollout`); its ``state``
+    holds the same particles' members for ``env.rollout``, so ``fast_path=True`` and
+    ``fast_path=False`` give the same returns. :meth:`expected_step` is the expectation step,
+    used to roll a warm-start policy through the model (RAMCO Eq. 12).
+
+    Args:
+        world_model: the ensemble.
+        action_spec: unbatched action spec, e.g. ``Bounded(-1, 1, (action_dim,))``.
+        observation_spec: unbatched spec of the observation entry (a leaf, or a ``Composite``
+            holding it).
+        reward_fn: known reward function, or ``None`` for the model's reward head.
+        termination_fn: known termination rule, or ``None`` (particles never end).
+        propagation: ``"tsinf"``, ``"ts1"`` or ``"expectation"``.
+        sample: draw ``s'`` from the member's Gaussian (else its mean).
+        generator: randomness of the member draws and of the Gaussian draws.
+        device: device of the env (defaults to the model's).
+        batch_size: env batch size; ``()`` (the default) accepts any tensordict batch shape.
+        observation_key: the observation entry (the model's ``s``). Defaults to
+            ``"observation"``.
+        action_key: the action entry (the model's ``a``). Defaults to ``"action"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded, Unbounded
+        >>> model = GaussianEnsembleWorldModel(3, 2, ensemble_size=4, hidden_sizes=(16, 16))
+        >>> env = EnsembleModelEnv(
+        ...     model,
+        ...     action_spec=Bounded(-1, 1, (2,)),
+        ...     observation_spec=Unbounded((3,)),
+        ...     reward_fn=lambda s, a, s2: -s2.pow(2).sum(-1, keepdim=True),
+        ...     generator=torch.Generator().manual_seed(0),
+        ... )
+        >>> td = env.reset(TensorDict(observation=torch.zeros(6, 3), batch_size=[6]))
+        >>> roll = env.rollout(4, auto_reset=False, tensordict=td)
+        >>> roll["next", "reward"].shape, roll[env.member_key].shape
+        (torch.Size([6, 4, 1]), torch.Size([6, 4]))
+        >>> bool((roll[env.member_key] == td[env.member_key][:, None]).all())  # TS-inf
+        True
+    """
+
+    member_key: NestedKey = "ensemble_member"
+    """Tensordict key of each row's ensemble member (``propagation="tsinf"``)."""
+    alive_key: NestedKey = "alive"
+    """Tensordict key of each row's survival flag (with a ``termination_fn``)."""
+
+    def __init__(
+        self,
+        world_model: GaussianEnsembleWorldModel,
+        *,
+        action_spec: TensorSpec,
+        observation_spec: TensorSpec,
+        reward_fn: RewardFn | None = None,
+        termination_fn: TerminationFn | None = None,
+        propagation: Literal["tsinf", "ts1", "expectation"] = "tsinf",
+        sample: bool = True,
+        generator: torch.Generator | None = None,
+        device: torch.device | str | None = None,
+        batch_size: Sequence[int] | torch.Size = (),
+        observation_key: NestedKey = "observation",
+        action_key: NestedKey = "action",
+    ) -> None:
+        if not isinstance(world_model, GaussianEnsembleWorldModel):
+            raise ValueError(
+                "world_model must be a GaussianEnsembleWorldModel, got "
+                f"{type(world_model).__name__}"
+            )
+        check_choice("propagation", propagation, _PROPAGATIONS)
+        check_bool("sample", sample)
+        for name, fn in (("reward_fn", reward_fn), ("termination_fn", termination_fn)):
+            if fn is not None and not callable(fn):
+                raise ValueError(f"{name} must be callable or None, got {type(fn).__name__}")
+        if reward_fn is None and not world_model.reward_head:
+            raise ValueError(
+                "reward_fn is None and the world model has no reward head "
+                "(build it with reward_head=True or pass the env's reward_fn)"
+            )
+        device = check_device(device) if device is not None else world_model.device
+        super().__init__(
+            world_model, device=device, batch_size=torch.Size(batch_size),
+            allow_done_after_reset=True,
+        )  # fmt: skip
+        self.reward_fn = reward_fn
+        self.termination_fn = termination_fn
+        self.propagation = propagation
+        self.sample = sample
+        self.generator = generator
+        self.observation_key = observation_key
+        batch = self.batch_size
+        if isinstance(observation_spec, Composite):
+            observation_spec = observation_spec[observation_key]
+        obs_dim, act_dim = world_model.observation_dim, world_model.action_dim
+        if observation_spec.shape[-1:] != (obs_dim,):
+            raise ValueError(
+                f"observation_spec must have shape ({obs_dim},), "
+                f"got {tuple(observation_spec.shape)}"
+            )
+        if action_spec.shape[-1:] != (act_dim,):
+            raise ValueError(
+                f"action_spec must have shape ({act_dim},), got {tuple(action_spec.shape)}"
+            )
+        obs_spec = observation_spec.clone().to(device).expand(*batch, obs_dim)
+        self.observation_spec = Composite({observation_key: obs_spec}, shape=batch, device=device)
+        act_spec = action_spec.clone().to(device).expand(*batch, act_dim)
+        self.full_action_spec = Composite({action_key: act_spec}, shape=batch, device=device)
+        self.reward_spec = Unbounded((*batch, 1), dtype=obs_spec.dtype, device=device)
+        self._set_done_spec()
+        state = Composite(shape=batch, device=device)
+        if propagation == "tsinf":
+            e = world_model.ensemble_size
+            state[self.member_key] = Categorical(e, batch, dtype=torch.long, device=device)
+        if termination_fn is not None:
+            state[self.alive_key] = Categorical(2, (*batch, 1), dtype=torch.bool, device=device)
+        self.state_spec = state
+
+    @classmethod
+    def from_env(
+        cls,
+        env: EnvBase,
+        world_model: GaussianEnsembleWorldModel,
+        reward_fn: RewardFn | None = None,
+        termination_fn: TerminationFn | None = None,
+        **kwargs,
+    ) -> EnsembleModelEnv:
+        """Builds the model env with the (unbatched) specs of a real env.
+
+        As :meth:`DropoutModelEnv.from_env
+        <torchrl_ramco.envs.model_based.DropoutModelEnv.from_env>`: ``env.reward_fn`` when
+        ``reward_fn`` is ``None`` and the env can compute it (else the model's reward head), the
+        env's observation and action keys. ``termination_fn=None`` takes ``env.termination_fn``
+        when the env has a callable one that does not raise ``NotImplementedError``
+        (:class:`~torchrl_ramco.envs.gym.GymTaskEnv` sets it from
+        :data:`~torchrl_ramco.envs.rewards.TERMINATION_FNS`); an env without one never ends in
+        imagination. ``kwargs`` go to the constructor.
+        """
+        args = cls._from_env_arguments(env, world_model, reward_fn, kwargs)
+        if termination_fn is None and callable(getattr(env, "termination_fn", None)):
+            obs = args["observation_spec"].zero().to(world_model.dtype)
+            act = args["action_spec"].zero().to(world_model.dtype)
+            try:
+                env.termination_fn(obs, act, obs)
+                termination_fn = env.termination_fn
+            except NotImplementedError:
+                termination_fn = None
+        return cls(world_model, termination_fn=termination_fn, **args)
+
+    # reset / step -------------------------------------------------------------------------
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        out = super()._reset(tensordict)
+        out.update(self._state_td(tensordict))
+        return out
+
+    def _state_td(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The state entries of ``tensordict``: checked where present, filled where missing."""
+        batch = tensordict.batch_size
+        state = TensorDict(batch_size=batch, device=self.device)
+        keys = tensordict.keys(True)
+        if self.propagation == "tsinf":
+            if self.member_key in keys:
+                state.set(self.member_key, self._check_members(tensordict))
+            else:
+                state.set(self.member_key, self.sample_members(batch))
+        if self.termination_fn is not None:
+            if self.alive_key in keys:
+                state.set(self.alive_key, self._check_alive(tensordict))
+            else:
+                state.set(self.alive_key, torch.ones(*batch, 1, dtype=torch.bool,
+                                                     device=self.device))  # fmt: skip
+        return state
+
+    def sample_members(self, batch_shape: Sequence[int] | torch.Size) -> Tensor:
+        """Uniform elite members ``batch_shape`` (long), from :attr:`generator`."""
+        return self.world_model.sample_elite_members(tuple(batch_shape), self.generator)
+
+    def _check_members(self, tensordict: TensorDictBase) -> Tensor:
+        members = tensordict.get(self.member_key)
+        batch = tuple(tensordict.batch_size)
+        e = self.world_model.ensemble_size
+        if members.dtype != torch.long or tuple(members.shape) != batch:
+            raise ValueError(
+                f"{self.member_key!r} must be a long tensor of shape (*batch,) = {batch} (the "
+                f"state spec), got {members.dtype} {tuple(members.shape)}"
+            )
+        if members.numel() and (int(members.min()) < 0 or int(members.max()) >= e):
+            raise ValueError(
+                f"{self.member_key!r} must hold ensemble indices in [0, {e}), got values in "
+                f"[{int(members.min())}, {int(members.max())}]"
+            )
+        return members
+
+    def _check_alive(self, tensordict: TensorDictBase) -> Tensor:
+        alive = tensordict.get(self.alive_key)
+        want = (*tensordict.batch_size, 1)
+        if alive.dtype != torch.bool or tuple(alive.shape) != want:
+            raise ValueError(
+                f"{self.alive_key!r} must be a bool tensor of shape (*batch, 1) = {want} (the "
+                f"state spec), got {alive.dtype} {tuple(alive.shape)}"
+            )
+        return alive
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs = tensordict.get(self.observation_key)
+        action = tensordict.get(self.action_key)
+        batch_shape = tensordict.batch_size
+        if "done" not in tensordict.keys():
+            # First step without a reset (TorchRL's planners roll out from the real td): fill
+            # what a reset would have, in the input that ``step`` updates in place anyway, so
+            # that every step of the rollout has the same keys and step_mdp carries the state.
+            tensordict.update(self._done_td(batch_shape))
+        tensordict.update(self._state_td(tensordict))
+        members = None
+        if self.propagation == "tsinf":
+            members = tensordict.get(self.member_key)
+        elif self.propagation == "ts1":
+            members = self.sample_members(batch_shape)
+        next_obs, reward = self.predict_step(obs, action, members)
+        reward = reward.to(self.reward_spec.dtype).expand(*batch_shape, 1)
+        out = TensorDict(batch_size=batch_shape, device=self.device)
+        if self.termination_fn is not None:
+            alive = tensordict.get(self.alive_key)
+            reward, alive = self.apply_termination(obs, action, next_obs, reward, alive)
+            tensordict.set(self.alive_key, alive)  # step_mdp carries it from the input
+            out.set(self.alive_key, alive)
+        out.set(self.observation_key, next_obs)
+        out.set("reward", reward)
+        return out.update(self._done_td(batch_shape))
+
+    def predict_step(
+        self, observation: Tensor, action: Tensor, members: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """One imagined step on plain tensors (:meth:`step` without the termination flag).
+
+        Args:
+            observation: ``(*batch, obs_dim)``.
+            action: ``(*batch, A)``, broadcastable with ``observation``.
+            members: ``(*batch,)`` long member per row (``"tsinf"``, ``"ts1"``); ``None``:
+                the expectation over the elites.
+
+        Returns:
+            ``(next_observation (*batch, obs_dim), reward (*batch, 1))``, the observation in the
+            spec's dtype; non-finite where the model diverges (never raised).
+        """
+        model = self.world_model
+        if members is None:
+            next_obs, reward = model(observation, action)
+        else:
+            mean, logvar = model.member_output(observation, action, members)
+            next_obs, reward = model.denormalize(
+                observation.to(model.dtype), self.draw(mean, logvar)
+            )
+        next_obs = next_obs.to(self.observation_spec[self.observation_key].dtype)
+        if self.reward_fn is not None:
+            reward = self.reward_fn(observation, action, next_obs)
+        return next_obs, reward
+
+    def draw(self, mean: Tensor, logvar: Tensor) -> Tensor:
+        """A member's normalised output: ``mean + eps * exp(logvar / 2)`` (``sample=True``).
+
+        ``eps`` has ``mean``'s shape and comes from :attr:`generator` in row order.
+        """
+        if not self.sample:
+            return mean
+        noise = torch.randn(mean.shape, generator=self.generator, dtype=mean.dtype,
+                            device=mean.device)  # fmt: skip
+        return mean + noise * (0.5 * logvar).exp()
+
+    def apply_termination(
+        self, observation: Tensor, action: Tensor, next_observation: Tensor, reward: Tensor,
+        alive: Tensor,
+    ) -> tuple[Tensor, Tensor]:  # fmt: skip
+        """``(reward where alive else 0, alive & ~termination_fn(...))``, shapes ``(*batch, 1)``.
+
+        Raises:
+            ValueError: if ``termination_fn`` does not return a bool tensor.
+        """
+        ended = self.termination_fn(observation, action, next_observation)
+        if not isinstance(ended, Tensor) or ended.dtype != torch.bool:
+            raise ValueError(
+                "termination_fn must return a bool tensor (..., 1), got "
+                f"{getattr(ended, 'dtype', type(ended).__name__)}"
+            )
+        reward = torch.where(alive, reward, torch.zeros_like(reward))
+        return reward, alive & ~ended.expand_as(alive)
+
+    # planners' fast interface (torchrl_ramco.modules.planners.imagination) ------------------
+
+    def particle_rollout(
+        self,
+        tensordict: TensorDictBase,
+        num_particles: int,
+        *,
+        generator: torch.Generator | None = None,
+    ) -> EnsembleParticleRollout:
+        """``num_particles`` imagined particles from each row of ``tensordict`` (fast path).
+
+        With ``"tsinf"`` each particle's member is drawn here, once, from ``generator`` (the
+        env's when ``None``): each row's ``M`` particles are spread over the elites as evenly as
+        possible (counts differ by at most one; PETS' code and mbrl-lib split the particles
+        evenly over the members in a random order), shared by every candidate and every
+        generation of a planning call (common random numbers). The ``ts1`` members and the
+        Gaussian noise come from the env's :attr:`generator` per step, as in :meth:`step`. See
+        :class:`~torchrl_ramco.envs._ensemble_particles.EnsembleParticleRollout`.
+
+        Raises:
+            ValueError: if the observation entry is missing or has the wrong shape or dtype.
+        """
+        check_int("num_particles", num_particles, minimum=1)
+        self.check_observation(tensordict, f"{type(self).__name__}.particle_rollout")
+        gen = self.generator if generator is None else generator
+        return EnsembleParticleRollout(self, tensordict, num_particles, gen)
+
+    def expected_step(
+        self, observation: Tensor, action: Tensor, *, generator: torch.Generator | None = None
+    ) -> Tensor:
+        """``E(s')``: the mean over the elites' means (the expectation step; deterministic).
+
+        Used to roll a warm-start policy through the model (RAMCO Eq. 12). ``generator`` is
+        accepted for the :class:`~torchrl_ramco.modules.planners.imagination.ExpectedStepEnv`
+        protocol and unused.
+        """
+        next_obs, _ = self.world_model(observation, action)
+        return next_obs.to(observation.dtype)
+
+    def _set_seed(self, seed: int | None) -> None:
+        """Seeds :attr:`generator` (creating one if needed); the global RNG is left alone."""
+        if seed is None:
+            return
+        if self.generator is None:
+            self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(int(seed))
