@@ -98,7 +98,10 @@ def one_step_mse(
     paper's Monte Carlo estimate.
 
     Args:
-        model: a ``DropoutWorldModel``.
+        model: a ``DropoutWorldModel`` or a ``GaussianEnsembleWorldModel`` (any model with
+            ``predict(obs, act, num_samples=K, generator=g) -> (mean, std)`` and a
+            ``normalizer``); for the ensemble the ``K`` samples are draws from uniformly drawn
+            elites' Gaussians.
         transitions: tensordict of any batch shape with ``"observation"``, ``"action"`` and
             ``("next", "observation")``.
         num_samples: K, dropout samples per transition.
@@ -153,7 +156,10 @@ def multi_step_validation(
     prefixes of the same rollouts as a longer one's.
 
     Args:
-        model: a ``DropoutWorldModel``.
+        model: a ``DropoutWorldModel`` or a ``GaussianEnsembleWorldModel`` (any model with
+            ``predict(obs, act, num_samples=K, generator=g) -> (mean, std)`` and a
+            ``normalizer``); for the ensemble the ``K`` samples are draws from uniformly drawn
+            elites' Gaussians.
         trajectories: tensordict of batch shape ``(num_traj, T)`` (or ``(*num_traj, T)``,
             flattened) with ``"observation"``, ``"action"`` and ``("next", "observation")``,
             consecutive in time along the last batch dim (no resets inside a trajectory).
