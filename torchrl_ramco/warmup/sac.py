@@ -102,7 +102,7 @@ class SACWarmup(WarmupAgent):
         )
         hidden_sizes = _check_hidden_sizes(hidden_sizes)
         lr = check_float("lr", lr, 0.0, low_open=True)
-        batch_size = check_int("batch_size", batch_size, minimum=1)
+        self.batch_size = check_int("batch_size", batch_size, minimum=1)
         gamma = check_float("gamma", gamma, 0.0, 1.0)
         tau = check_float("tau", tau, 0.0, 1.0)
         alpha_init = check_float("alpha_init", alpha_init, 0.0, low_open=True)
@@ -158,7 +158,7 @@ class SACWarmup(WarmupAgent):
             lr=lr,
         )
         self.replay_buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(buffer_size, device=self.device), batch_size=batch_size
+            storage=LazyTensorStorage(buffer_size, device=self.device), batch_size=self.batch_size
         )
         self._policy = _deterministic_policy(actor_net, env, self.device)
 
