@@ -102,10 +102,8 @@ class EnsembleParticleRollout:
         slot[group, rank] = order  # padding slots repeat particle 0: finite, then dropped
         valid[group, rank] = True
         e = self.env.world_model.ensemble_size
-        all_in_order = used.numel() == e and bool(
-            (used == torch.arange(e, device=used.device)).all()
-        )
-        self._used = None if all_in_order else used
+        # All members in use (PETS: every member is an elite): no weight gather per step.
+        self._used = None if torch.equal(used, torch.arange(e, device=used.device)) else used
         self._slot, self._valid = slot, valid
         self._slot_b, self._slot_m = slot // self.num_particles, slot % self.num_particles
 
@@ -168,7 +166,7 @@ class EnsembleParticleRollout:
                 reward = env.reward_fn(obs, act, next_obs)
             reward = reward.to(returns.dtype)
             if alive is not None:
-                reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
+                reward, alive = env._apply_termination(obs, act, next_obs, reward, alive)
             returns += weights[t] * reward.squeeze(-1)
             obs = next_obs
         out = returns.new_empty(b * m, n)
@@ -201,7 +199,7 @@ class EnsembleParticleRollout:
             next_obs, reward = env.predict_step(obs, act, members_of(rows))
             reward = reward.to(returns.dtype)
             if alive is not None:
-                reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
+                reward, alive = env._apply_termination(obs, act, next_obs, reward, alive)
             returns += weights[t] * reward.squeeze(-1)
             obs = next_obs
         return returns

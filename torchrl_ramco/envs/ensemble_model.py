@@ -286,7 +286,7 @@ class EnsembleModelEnv(ImaginedEnvBase):
         out = TensorDict(batch_size=batch_shape, device=self.device)
         if self.termination_fn is not None:
             alive = tensordict.get(self.alive_key)
-            reward, alive = self.apply_termination(obs, action, next_obs, reward, alive)
+            reward, alive = self._apply_termination(obs, action, next_obs, reward, alive)
             tensordict.set(self.alive_key, alive)  # step_mdp carries it from the input
             out.set(self.alive_key, alive)
         out.set(self.observation_key, next_obs)
@@ -314,14 +314,14 @@ class EnsembleModelEnv(ImaginedEnvBase):
         else:
             mean, logvar = model.member_output(observation, action, members)
             next_obs, reward = model.denormalize(
-                observation.to(model.dtype), self.draw(mean, logvar)
+                observation.to(model.dtype), self._draw(mean, logvar)
             )
         next_obs = next_obs.to(self.observation_spec[self.observation_key].dtype)
         if self.reward_fn is not None:
             reward = self.reward_fn(observation, action, next_obs)
         return next_obs, reward
 
-    def draw(self, mean: Tensor, logvar: Tensor) -> Tensor:
+    def _draw(self, mean: Tensor, logvar: Tensor) -> Tensor:
         """A member's normalised output: ``mean + eps * exp(logvar / 2)`` (``sample=True``).
 
         ``eps`` has ``mean``'s shape and comes from :attr:`generator` in row order.
@@ -332,7 +332,7 @@ class EnsembleModelEnv(ImaginedEnvBase):
                             device=mean.device)  # fmt: skip
         return mean + noise * (0.5 * logvar).exp()
 
-    def apply_termination(
+    def _apply_termination(
         self, observation: Tensor, action: Tensor, next_observation: Tensor, reward: Tensor,
         alive: Tensor,
     ) -> tuple[Tensor, Tensor]:  # fmt: skip
