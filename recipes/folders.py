@@ -21,8 +21,9 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-#: What Hydra writes into a run folder before ``main`` runs (``.hydra/`` and the job log).
-HYDRA_FILES = (".hydra", "ramco.log")
+#: What Hydra writes into a run folder before ``main`` runs (``.hydra/`` and the job log, named
+#: after the recipe: recipes/ramco.py, recipes/baselines.py).
+HYDRA_FILES = (".hydra", "ramco.log", "baselines.log")
 #: Where single runs live, relative to the working directory.
 OUTPUTS = Path("outputs")
 _NUMBERED = re.compile(r",run=(\d+)$")

@@ -27,8 +27,10 @@ from torchrl.record.loggers import Logger, generate_exp_name, get_logger
 
 from torchrl_ramco._checks import check_device, check_int, check_optional_int
 from torchrl_ramco._registry import Registry
+from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.envs.registry import ENVS, ORACLE_ENVS
+from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME, find_checkpoint, load_checkpoint
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
@@ -72,6 +74,7 @@ class WorldModelKind:
 #: also MBMF's deterministic MLP with ``dropout: 0``), ``ensemble`` (PETS / MBPO).
 WORLD_MODELS: Registry[WorldModelKind] = Registry("world model")
 WORLD_MODELS.register("dropout", WorldModelKind(DropoutWorldModel, DropoutModelEnv))
+WORLD_MODELS.register("ensemble", WorldModelKind(GaussianEnsembleWorldModel, EnsembleModelEnv))
 
 
 class ConfigError(ValueError):
@@ -129,7 +132,10 @@ def check_config(cfg: DictConfig) -> None:
 
 
 def resolve_resume(
-    cfg: DictConfig, output_dir: str, overrides: list[str] | tuple[str, ...] = ()
+    cfg: DictConfig,
+    output_dir: str,
+    overrides: list[str] | tuple[str, ...] = (),
+    run_config: str = RUN_CONFIG,
 ) -> tuple[DictConfig, Path, dict | None]:
     """Pick the run folder and the checkpoint to continue from.
 
@@ -137,7 +143,8 @@ def resolve_resume(
     checkpoint unless ``overwrite=true``. ``resume=true``: the checkpoint of the
     output folder (the same command line names the same folder), or a new run if it has none.
     ``resume=<run folder>``: that folder's checkpoint and the config the run started with
-    (``ramco_config.yaml``; Hydra's own ``.hydra/config.yaml`` is rewritten on every call).
+    (``run_config``: ``ramco_config.yaml``, ``baselines_config.yaml``; Hydra's own
+    ``.hydra/config.yaml`` is rewritten on every call).
 
     Returns:
         ``(config, run_dir, checkpoint state or None)``.
@@ -164,7 +171,7 @@ def resolve_resume(
     ignored = [o for o in overrides if not o.startswith("resume=")]
     if ignored:
         warnings.warn(f"resume={run_dir} uses that run's config; ignoring {ignored}", stacklevel=2)
-    saved = run_dir / RUN_CONFIG
+    saved = run_dir / run_config
     if saved.is_file():
         cfg = OmegaConf.merge(OmegaConf.load(saved), {"resume": str(run_dir)})
     return cfg, run_dir, load_checkpoint(ckpt)
