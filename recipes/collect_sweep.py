@@ -4,7 +4,8 @@
     python recipes/collect_sweep.py multirun/2026-01-01_12-00-00
 
 Reads every ``results.json`` under the sweep folder (one per job), groups the controlled-rollout
-returns by ``(alpha, planning_horizon)`` and every other override of the job (its
+returns (phase ``control``; alpha and H from its ``details``) by ``(alpha, planning_horizon)``
+and every other override of the job (its
 ``.hydra/overrides.yaml``: ``env=...``, ``warmup=...``, ...) except ``seed`` (all seeds and
 iterations of a group together, unlike runs never merged), and writes ``sweep_results.md``,
 ``sweep_results.json`` and ``sweep_results.png`` into the folder.
@@ -24,6 +25,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from torchrl_ramco.plots import save_figure
+from torchrl_ramco.trainers.results import phase_returns
 
 # Overrides that do not split groups: seeds are pooled; alpha and H are the table's own columns.
 _POOLED = ("seed", "planner.alpha", "planner.planning_horizon", "resume", "overwrite", "progress")
@@ -48,8 +50,9 @@ def collect(sweep_dir: Path) -> list[dict]:
     runs: dict[tuple[str, float, int], int] = defaultdict(int)
     for path in sorted(sweep_dir.glob("**/results.json")):
         result = json.loads(path.read_text())
-        key = (group_of(path.parent), float(result["alpha"]), int(result["planning_horizon"]))
-        groups[key].extend(float(r) for r in result["ramco_returns"])
+        details = result["details"]
+        key = (group_of(path.parent), float(details["alpha"]), int(details["planning_horizon"]))
+        groups[key].extend(phase_returns(result, "control"))
         runs[key] += 1
     rows = []
     for (group, alpha, horizon), returns in sorted(groups.items()):

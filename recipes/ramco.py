@@ -73,7 +73,7 @@ def main(cfg: DictConfig) -> float:
     log.info("%s\nrun folder: %s", outputs.format_summary(results), run_dir)
     if logger is not None:
         logger.close()
-    return results["iterations"][-1]["return_mean"]
+    return results["details"]["iterations"][-1]["return_mean"]
 
 
 if __name__ == "__main__":

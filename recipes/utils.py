@@ -410,7 +410,9 @@ def trainer_arguments(
     keys.update({k: f"world_model.fit.{k}" for k in cfg.world_model.fit})
     keys.update({k: f"world_model.validation.{k}" for k in cfg.world_model.validation})
     keys.update(fit_kwargs="world_model.fit", validation_kwargs="world_model.validation")
-    keys.update(baselines="baselines")
+    keys.update(baselines="baselines", env_name="env.name", seed="seed")
+    settings.setdefault("env_name", cfg.env.name)  # the labels of the results rows
+    settings.setdefault("seed", cfg.seed)
     settings = build(
         "trainer", RAMCOTrainer.check_arguments, agent, baselines=baselines, keys=keys, **settings
     )

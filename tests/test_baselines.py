@@ -72,18 +72,18 @@ def test_baselines_run_are_recorded_by_name_and_stay_out_of_d():
     summary = trainer.train()
     assert trainer.dataset.shape == (40 + T,)  # warm-up + C = 1 episode: no baseline frame
     names = ["random", "zero", "greedy_h1", "oracle"]
-    rows = [e for e in trainer.episodes if e["phase"] == "baseline"]
+    rows = [e for e in trainer.episodes if e["phase"] == "eval"]
     assert [e["algorithm"] for e in rows] == [n for n in names for _ in range(2)]
-    assert [e["episode"] for e in rows] == [0, 1] * 4
-    assert all(e["steps"] == 0 and e["iteration"] == -1 for e in rows)
-    assert {e["algorithm"] for e in trainer.episodes if e["phase"] != "baseline"} == {"ramco"}
-    assert list(summary["baselines"]) == names
+    assert [e["episode"] for e in rows] == list(range(8))  # counted over the run's rows
+    assert all(e["real_steps_end"] == 0 and e["iteration"] == -1 for e in rows)
+    assert {e["algorithm"] for e in trainer.episodes if e["phase"] != "eval"} == {"ramco"}
+    assert list(summary["eval"]) == names
     for name in names:
-        b = summary["baselines"][name]
+        b = summary["eval"][name]
         assert len(b["returns"]) == 2 and all(math.isfinite(r) for r in b["returns"])
         assert math.isnan(b["forward_m"])  # no forward_displacement given
-    zero = summary["baselines"]["zero"]
-    assert zero["planner_ms_per_step"] < summary["baselines"]["oracle"]["planner_ms_per_step"]
+    ms = summary["details"]["baseline_ms_per_step"]
+    assert list(ms) == names and ms["zero"] < ms["oracle"]
 
 
 def test_forward_displacement_of_every_real_episode_matches_d():
@@ -92,12 +92,13 @@ def test_forward_displacement_of_every_real_episode_matches_d():
     d = trainer.dataset
     start = 0
     for e in trainer.episodes:
-        if e["phase"] == "baseline":
+        if e["phase"] == "eval":
             assert math.isfinite(e["forward_m"])
             continue
-        # Warm-up and RAMCO episodes are contiguous in D, ending at e["steps"].
-        end = e["steps"]
-        if e["phase"] == "ramco":
+        # Warm-up and RAMCO episodes are contiguous in D, ending at e["real_steps_end"].
+        end = e["real_steps_end"]
+        assert e["length"] == end - start
+        if e["phase"] == "control":
             start = end - T
         expected = d["next", "observation"][end - 1, 0] - d["observation"][start, 0]
         assert e["forward_m"] == pytest.approx(float(expected), abs=1e-6), e
@@ -113,9 +114,14 @@ def test_batched_warmup_data_get_no_forward_displacement():
     )
     trainer.train()
     warmup = [e["forward_m"] for e in trainer.episodes if e["phase"] == "warmup"]
-    ramco = [e["forward_m"] for e in trainer.episodes if e["phase"] == "ramco"]
+    ramco = [e["forward_m"] for e in trainer.episodes if e["phase"] == "control"]
     assert warmup and all(math.isnan(f) for f in warmup)
     assert len(ramco) == 2 and all(math.isfinite(f) for f in ramco)
+    # Lengths likewise: unknown in the interleaved warm-up data, T for each controlled episode.
+    lengths = {e["phase"]: set() for e in trainer.episodes}
+    for e in trainer.episodes:
+        lengths[e["phase"]].add(e["length"])
+    assert lengths == {"eval": {T}, "warmup": {-1}, "control": {T}}
 
 
 def test_reserved_name_is_refused():
@@ -136,8 +142,8 @@ def test_resume_keeps_the_baselines(tmp_path):
     resumed.baselines = {n: (lambda td, n=n: calls.append(n)) for n in resumed.baselines}
     resumed.train()
     assert calls == []  # the baselines are not run again on resume
-    returns = {n: b["returns"] for n, b in full.summary()["baselines"].items()}
-    assert {n: b["returns"] for n, b in resumed.summary()["baselines"].items()} == returns
+    returns = {n: b["returns"] for n, b in full.summary()["eval"].items()}
+    assert {n: b["returns"] for n, b in resumed.summary()["eval"].items()} == returns
     assert [e["return"] for e in resumed.episodes] == [e["return"] for e in full.episodes]
 
 
@@ -148,7 +154,7 @@ def test_learning_curve_draws_each_baseline(tmp_path):
         [10, 20],
         [1.0, 2.0],
         tmp_path / "c.png",
-        phases=["warmup", "ramco"],
+        phases=["warmup", "control"],
         baselines={"random": 0.1, "zero": 1.5, "oracle": float("nan")},
     )
     assert path.stat().st_size > 0

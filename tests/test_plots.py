@@ -53,7 +53,7 @@ def test_plots_are_written_without_a_display_pyplot_or_backend_switch(tmp_path):
         from torchrl_ramco.plots import plot_learning_curve, plot_return_histogram
 
         curve = plot_learning_curve([10, 20, 30], [1.0, 2.0, 3.0], {str(tmp_path)!r} + "/a/c.png",
-                                    warmup_steps=15, phases=["warmup", "ramco", "ramco"],
+                                    warmup_steps=15, phases=["warmup", "control", "control"],
                                     baselines={{"random": 0.5}})
         hist = plot_return_histogram([1.0, 2.0, 2.5], {str(tmp_path)!r} + "/h.pdf")
         assert "matplotlib.pyplot" not in sys.modules

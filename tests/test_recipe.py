@@ -14,6 +14,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from torchrl_ramco.trainers.results import phase_returns, read_episodes_csv
 from torchrl_ramco_recipes import folders, ramco, utils
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,6 +68,11 @@ def episodes(folder):
         return list(csv.DictReader(handle))
 
 
+def _without_wall(rows):
+    # Wall seconds differ between two runs of the same command; every other column is equal.
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
 @pytest.mark.parametrize("warmup", ["random", "sac", "ppo"])
 def test_every_env_with_every_warmup(tmp_path, warmup):
     sweep = tmp_path / "sweep"
@@ -89,16 +95,22 @@ def test_every_env_with_every_warmup(tmp_path, warmup):
         res = results(folder)
         extra = 20 if warmup == "ppo" else 0  # PPO's own update frames join D
         assert res["real_steps"] == 200 + 20 + extra
-        assert len(res["ramco_returns"]) == 1 and math.isfinite(res["ramco_returns"][0])
-        assert math.isfinite(res["baseline_return"])
+        control = phase_returns(res, "control")
+        assert len(control) == 1 and math.isfinite(control[0])
+        assert math.isfinite(res["eval"]["random"]["return_mean"])
         # The env's default baselines, one smoke episode each; Eidos has no position.
         antx = res["env"] == "antx"
         names = ["random", "zero"] if antx else ["random", "zero", "greedy_h1", "oracle"]
-        assert list(res["baselines"]) == names
+        assert list(res["eval"]) == names and res["seed"] == 0
+        assert res["algorithm"] == "ramco" and res["details"]["warmup"] == warmup
         rows = episodes(folder)
-        assert [r["algorithm"] for r in rows if r["phase"] == "baseline"] == names
-        assert {r["algorithm"] for r in rows if r["phase"] != "baseline"} == {"ramco"}
-        assert [r["phase"] for r in rows].count("ramco") == 1
+        assert [r["algorithm"] for r in rows if r["phase"] == "eval"] == names
+        assert {r["algorithm"] for r in rows if r["phase"] != "eval"} == {"ramco"}
+        assert [r["phase"] for r in rows].count("control") == 1
+        assert {(r["env"], r["seed"]) for r in rows} == {(res["env"], "0")}
+        # The typed reader gives the same rows, and the summary's returns are theirs.
+        typed = read_episodes_csv(folder / "episodes.csv")
+        assert res["returns"] == [r["return"] for r in typed if r["phase"] != "eval"]
         assert all(r["forward_m"] != "" for r in rows if r["phase"] != "warmup") == antx
         assert all(r["forward_m"] == "" for r in rows) == (not antx)
         for plot in ("learning_curve.png", "return_histogram.png", "multi_step_error.png"):
@@ -116,7 +128,7 @@ def test_default_folder_and_summary_table(tmp_path):
         assert f"| {name} (baseline) |" in proc.stdout
     assert "| RAMCO iteration 0 |" in proc.stdout
     res = results(folder)
-    best = max(("random", "zero", "greedy_h1"), key=lambda n: res["baselines"][n]["return_mean"])
+    best = max(("random", "zero", "greedy_h1"), key=lambda n: res["eval"][n]["return_mean"])
     assert f"verdict: RAMCO (last iteration) vs best trivial controller ({best}): " in proc.stdout
     assert (folder / "results.json").is_file()
     assert list((folder / "wandb").glob("offline-run-*"))  # wandb stayed offline
@@ -216,7 +228,7 @@ def _check(cfg):
         ("planner.num_candidates=0", "planner.num_candidates must be an int >= 1"),
         ("trainer.warmup_frames=0", "trainer.warmup_frames must be an int >= 1"),
         ("trainer.rollouts_per_iteration=0", "trainer.rollouts_per_iteration must be"),
-        ("trainer.num_iterations=0", "trainer.num_iterations must be an int >= 1"),
+        ("trainer.num_iterations=0", "trainer.num_iterations must be None or an int >= 1"),
         ("trainer.baseline_episodes=-1", "trainer.baseline_episodes must be an int >= 0"),
         ("trainer.max_episode_steps=0", "trainer.max_episode_steps must be an int >= 1"),
         ("world_model.fit.epochs=0", "world_model.fit.epochs must be an int >= 1"),
@@ -340,7 +352,7 @@ def test_antx_planner_baselines_are_opt_in(tmp_path):
         ],
         tmp_path,
     )
-    rows = [r for r in episodes(tmp_path / "run") if r["phase"] == "baseline"]
+    rows = [r for r in episodes(tmp_path / "run") if r["phase"] == "eval"]
     assert [r["algorithm"] for r in rows] == ["zero", "greedy_h1", "oracle"]
     assert all(math.isfinite(float(r["forward_m"])) for r in rows)
 
@@ -377,12 +389,11 @@ def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
     run([*common, "resume=true"], tmp_path)
     assert sorted(p.name for p in (tmp_path / "outputs").iterdir()) == [name, f"{name},run=2"]
     resumed = results(killed_dir)
-    assert resumed["ramco_returns"] == full["ramco_returns"]
-    assert resumed["baseline_return"] == full["baseline_return"]
-    for key, baseline in full["baselines"].items():
-        assert resumed["baselines"][key]["returns"] == baseline["returns"]
-    assert episodes(killed_dir) == episodes(full_dir)
-    assert resumed["validation"] == full["validation"]
+    assert resumed["returns"] == full["returns"] and resumed["phases"] == full["phases"]
+    for key, baseline in full["eval"].items():
+        assert resumed["eval"][key]["returns"] == baseline["returns"]
+    assert _without_wall(episodes(killed_dir)) == _without_wall(episodes(full_dir))
+    assert resumed["details"]["validation"] == full["details"]["validation"]
     # No transition lost or duplicated: D of the resumed run is D of the uninterrupted one.
     d_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)["dataset"]
     d_resumed = torch.load(checkpoint, weights_only=False)["dataset"]
@@ -412,10 +423,11 @@ def test_default_run_beats_greedy_and_nears_the_oracle(tmp_path):
     """
     proc = run(["hydra.run.dir=demo", "progress=false"], tmp_path, timeout=1500)
     res = results(tmp_path / "demo")
-    base = res["baselines"]
-    last = res["iterations"][-1]["return_mean"]
-    assert len(res["ramco_returns"]) == 6 and len(base["random"]["returns"]) == 3
-    assert min(res["ramco_returns"]) > max(base["random"]["returns"]), proc.stdout
+    base = res["eval"]
+    last = res["details"]["iterations"][-1]["return_mean"]
+    control = phase_returns(res, "control")
+    assert len(control) == 6 and len(base["random"]["returns"]) == 3
+    assert min(control) > max(base["random"]["returns"]), proc.stdout
     assert last > base["greedy_h1"]["return_mean"], proc.stdout
     assert last >= 0.95 * base["oracle"]["return_mean"], proc.stdout
 
@@ -454,7 +466,7 @@ def test_antx_walks_after_the_paper_warmup(tmp_path):
         raise RuntimeError(f"sweep failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
     for folder in folders:
         res = results(folder)
-        last = res["iterations"][-1]
+        last = res["details"]["iterations"][-1]
         assert last["return_mean"] >= 150, (folder.name, last)
         assert last["forward_m"] >= 6, (folder.name, last)
 
@@ -471,7 +483,7 @@ def test_the_same_command_runs_again_in_a_numbered_folder_and_resumes_the_latest
     assert f"run folder: {outputs / name}\n" in first.stdout
     assert f"run folder: {outputs / name},run=2\n" in second.stdout
     a, b = results(outputs / name), results(outputs / f"{name},run=2")
-    assert a["ramco_returns"] == b["ramco_returns"] and a["real_steps"] == b["real_steps"]
+    assert a["returns"] == b["returns"] and a["real_steps"] == b["real_steps"]
     again = run([*args, "resume=true"], tmp_path)
     assert f"resuming {outputs / name},run=2 after iteration 1" in again.stdout
     assert "| RAMCO iteration 0 |" in again.stdout
@@ -546,7 +558,7 @@ def test_resume_by_run_folder_uses_its_own_config(tmp_path):
     # no other folder is created.
     run([f"resume='{tmp_path / 'first'}'"], tmp_path)
     again = results(tmp_path / "first")
-    assert again["alpha"] == 0.5 and again["ramco_returns"] == first["ramco_returns"]
+    assert again["details"]["alpha"] == 0.5 and again["returns"] == first["returns"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["first"]
 
 
@@ -559,7 +571,11 @@ def test_sweep_collection_keeps_unlike_runs_apart(tmp_path):
         (job / ".hydra").mkdir(parents=True)
         items = [*overrides.split(","), "planner.alpha=0.05", "hydra.job.chdir=false"]
         (job / ".hydra" / "overrides.yaml").write_text("".join(f"- {o}\n" for o in items))
-        result = {"alpha": 0.05, "planning_horizon": 5, "ramco_returns": returns}
+        result = {
+            "returns": [-1.0, *returns],  # a warm-up episode, then the controlled ones
+            "phases": ["warmup"] + ["control"] * len(returns),
+            "details": {"alpha": 0.05, "planning_horizon": 5},
+        }
         (job / "results.json").write_text(json.dumps(result))
     rows = collect_sweep.collect(tmp_path)
     # Seeds pooled, envs apart: one AntX row over 2 runs, one Eidos row.

@@ -1,4 +1,5 @@
 import logging
+import math
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,7 @@ from torchrl_ramco.modules.world_model import DropoutWorldModel, NonFinitePredic
 from torchrl_ramco.trainers.checkpoint import load_checkpoint
 from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtocol
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
+from torchrl_ramco.trainers.results import EPISODE_COLUMNS, read_episodes_csv, write_episodes_csv
 from torchrl_ramco.trainers.rollout import PlannerPolicy, random_rollouts
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 
@@ -46,6 +48,7 @@ def make_trainer(seed=0, batch=(), iterations=2, wrap_planner=None, **kwargs):
         validation_kwargs={"horizons": (1, 5), "num_samples": 2},
         generator=gens["fit"],
         generators=gens,
+        seed=seed,  # the rows' label (seeding is done above)
         progress=False,
     )
     defaults.update(kwargs)
@@ -59,13 +62,13 @@ def test_algorithm_1_fills_dataset_and_reports():
     # (the random baseline episodes are not part of D).
     assert trainer.dataset.shape == (40 + 2 * T,)
     assert summary["real_steps"] == 40 + 2 * T
-    assert len(summary["iterations"]) == 2
-    assert [e["phase"] for e in trainer.episodes].count("ramco") == 2
-    assert [e["phase"] for e in trainer.episodes].count("baseline") == 1
+    assert len(summary["details"]["iterations"]) == 2
+    assert [e["phase"] for e in trainer.episodes].count("control") == 2
+    assert [e["phase"] for e in trainer.episodes].count("eval") == 1
     actions = trainer.dataset["action"]
     assert bool(((actions >= -1) & (actions <= 1)).all())
     assert trainer.validation.horizons == [1, 5]
-    for row in summary["iterations"]:
+    for row in summary["details"]["iterations"]:
         assert row["planner_ms_per_step"] > 0
         assert row["fallbacks"] == 0
 
@@ -94,6 +97,66 @@ def test_resume_from_checkpoint_equals_uninterrupted(tmp_path):
     resumed.train()
     assert (resumed.dataset == full.dataset).all()
     assert [e["return"] for e in resumed.episodes] == [e["return"] for e in full.episodes]
+
+
+def _without_wall(rows):
+    return [{k: v for k, v in r.items() if k not in ("wall_s", "forward_m")} for r in rows]
+
+
+def test_rows_follow_the_results_format(tmp_path):
+    trainer = make_trainer(seed=7, algorithm="pets", env_name="eidos")
+    summary = trainer.train()
+    rows = trainer.episodes
+    assert all(tuple(r) == EPISODE_COLUMNS for r in rows)
+    assert [r["episode"] for r in rows] == list(range(7))
+    assert [r["phase"] for r in rows] == ["eval"] + ["warmup"] * 4 + ["control"] * 2
+    assert [r["algorithm"] for r in rows] == ["random"] + ["pets"] * 6
+    assert {(r["env"], r["seed"]) for r in rows} == {("eidos", 7)}
+    assert [r["length"] for r in rows] == [T] * 7
+    # The baseline takes no training step; warm-up and control episodes end where D does.
+    assert [r["real_steps_end"] for r in rows] == [0, 10, 20, 30, 40, 50, 60]
+    assert [r["iteration"] for r in rows] == [-1] * 5 + [0, 1]
+    walls = [r["wall_s"] for r in rows]
+    assert walls == sorted(walls) and 0 < walls[-1] <= summary["wall_s"]
+    assert all(math.isnan(r["forward_m"]) for r in rows)
+    assert summary["algorithm"] == "pets" and list(summary["eval"]) == ["random"]
+    assert summary["returns"] == [r["return"] for r in rows[1:]]
+    back = read_episodes_csv(write_episodes_csv(rows, tmp_path / "episodes.csv"))
+    assert [{k: v for k, v in r.items() if k != "forward_m"} for r in back] == [
+        {k: v for k, v in r.items() if k != "forward_m"} for r in rows
+    ]
+
+
+def test_total_frames_ends_the_run_after_a_whole_iteration(caplog):
+    # 40 warm-up steps, then T per iteration: 50 < 51 after the first, so a second one runs.
+    with caplog.at_level(logging.INFO, logger="torchrl_ramco.trainers.ramco"):
+        summary = make_trainer(iterations=None, total_frames=40 + T + 1).train()
+    assert summary["real_steps"] == 40 + 2 * T and len(summary["details"]["iterations"]) == 2
+    assert any(r.getMessage().startswith("iteration 2: return ") for r in caplog.records)
+    # With both, the first reached ends the run.
+    assert make_trainer(iterations=5, total_frames=45).train()["real_steps"] == 40 + T
+    assert make_trainer(iterations=1, total_frames=500).train()["real_steps"] == 40 + T
+    with pytest.raises(ValueError, match="num_iterations and total_frames are both None"):
+        make_trainer(iterations=None)
+    with pytest.raises(ValueError, match="total_frames must be >= warmup_frames"):
+        make_trainer(total_frames=39)
+    with pytest.raises(ValueError, match="algorithm must be a non-empty string"):
+        make_trainer(algorithm="")
+
+
+def test_resume_under_a_real_step_budget_equals_uninterrupted(tmp_path):
+    full = make_trainer(iterations=None, total_frames=40 + 2 * T)
+    full.train()
+    first = make_trainer(iterations=None, total_frames=40 + 2 * T, checkpoint_path=tmp_path / "c")
+    first.num_iterations = 1  # stop after the first iteration's checkpoint
+    first.train()
+    resumed = make_trainer(iterations=None, total_frames=40 + 2 * T)
+    resumed.load_state_dict(load_checkpoint(tmp_path / "c"))
+    resumed.train()
+    assert resumed.iteration == 2 and (resumed.dataset == full.dataset).all()
+    assert _without_wall(resumed.episodes) == _without_wall(full.episodes)
+    # Wall time continues across the resume.
+    assert resumed.episodes[-1]["wall_s"] >= first.episodes[-1]["wall_s"]
 
 
 def test_load_state_dict_leaves_global_rng_to_the_application(tmp_path):
@@ -212,7 +275,7 @@ def test_learning_curve_marks_each_phase(tmp_path):
     from torchrl_ramco.plots import plot_learning_curve
 
     path = plot_learning_curve(
-        [10, 20, 30], [1.0, 2.0, 3.0], tmp_path / "c.png", phases=["warmup", "ramco", "update"]
+        [10, 20, 30], [1.0, 2.0, 3.0], tmp_path / "c.png", phases=["warmup", "control", "update"]
     )
     assert path.stat().st_size > 0
     with pytest.raises(ValueError, match="phases"):
@@ -306,8 +369,8 @@ def test_protocol_fakes_drive_the_trainer(tmp_path):
     assert trainer.agent.calls == [("collect", 2 * T), ("update", T, 3), ("update", T, 3)]
     assert trainer.planner.resets == 2  # one per controlled episode
     # Every planner call counted as a fallback by the fake: T per iteration.
-    assert [row["fallbacks"] for row in summary["iterations"]] == [T, T]
-    assert summary["fallbacks"] == 2 * T and summary["real_steps"] == 4 * T
+    assert [row["fallbacks"] for row in summary["details"]["iterations"]] == [T, T]
+    assert summary["details"]["fallbacks"] == 2 * T and summary["real_steps"] == 4 * T
     assert load_checkpoint(tmp_path / "ckpt.pt")["planner"] == {"num_fallbacks": 2 * T}
 
 

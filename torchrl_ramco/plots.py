@@ -40,11 +40,13 @@ __all__ = [
     "save_figure",
 ]
 
-#: Legend label, marker and colour of each episode phase of ``RAMCOTrainer.episodes``.
+#: Legend label, marker and colour of each training phase of the results rows
+#: (:data:`torchrl_ramco.trainers.results.PHASES`).
 _PHASE_STYLE = {
     "warmup": ("warm-up agent", "o", "C0"),
-    "ramco": ("RAMCO (planner)", "^", "C1"),
+    "control": ("MPC (planner)", "^", "C1"),
     "update": ("PPO update (own rollouts)", "s", "C2"),
+    "train": ("training episodes", "D", "C3"),
 }
 
 
@@ -115,9 +117,10 @@ def plot_learning_curve(
             planner on the true dynamics, ...): one dashed horizontal line each, named in the
             legend. NaN values are skipped.
         title: figure title.
-        phases: ``(num_episodes,)`` the phase of each episode (``"warmup"``, ``"ramco"``,
-            ``"update"``: PPO's own update rollouts, or any name); each phase gets its own
-            marker, colour and legend entry, on a thin line through all episodes in order.
+        phases: ``(num_episodes,)`` the phase of each episode (``"warmup"``, ``"control"``,
+            ``"update"``: PPO's own update rollouts, ``"train"``, or any name); each phase gets
+            its own marker, colour and legend entry, on a thin line through all episodes in
+            order.
 
     Returns:
         The written path.
@@ -126,7 +129,7 @@ def plot_learning_curve(
         >>> import tempfile
         >>> p = plot_learning_curve([100, 200, 300], [1.0, 2.0, 4.0],
         ...                         f"{tempfile.mkdtemp()}/curve.png", warmup_steps=200,
-        ...                         phases=["warmup", "warmup", "ramco"],
+        ...                         phases=["warmup", "warmup", "control"],
         ...                         baselines={"random": 0.5, "zero": 3.0})
         >>> p.is_file()
         True

@@ -1,42 +1,63 @@
-"""Small helpers of :class:`~torchrl_ramco.trainers.ramco.RAMCOTrainer` (private)."""
+"""What :class:`~torchrl_ramco.trainers.ramco.RAMCOTrainer` reports to its logger (private).
+
+An iteration's summary row (``results.json``'s ``details.iterations``) and its logger scalars
+(named as in ``docs/recipes.md``, "Logged metrics"), metric dicts made scalars, and a restored
+``CSVLogger``'s files made to agree with its checkpointed history.
+"""
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
 from torchrl.record.loggers import CSVLogger, Logger
 
-
-def _check_kwargs(
-    name: str, kwargs: Mapping[str, Any] | None, fn: Any, reserved: tuple[str, ...]
-) -> dict[str, Any]:
-    kwargs = dict(kwargs or {})
-    allowed = set(inspect.signature(fn).parameters) - set(reserved)
-    unknown = sorted(set(kwargs) - allowed)
-    if unknown:
-        raise ValueError(f"{name}: unknown keys {unknown}; allowed: {sorted(allowed)}")
-    return kwargs
+from torchrl_ramco.trainers.results import mean, std
+from torchrl_ramco.trainers.rollout import PlannerPolicy
+from torchrl_ramco.trainers.world_model_validation import ValidationTable
 
 
-def _returns(rollouts: TensorDictBase) -> list[float]:
-    """Undiscounted return of every episode of ``(num_episodes, T)`` rollouts."""
-    return [float(r) for r in rollouts.get(("next", "reward")).sum(dim=(-2, -1))]
+def iteration_row(
+    iteration: int,
+    rows: list[dict[str, Any]],
+    policy: PlannerPolicy,
+    fallbacks: int,
+    model_train_loss: float,
+) -> dict[str, float]:
+    """The summary of an iteration's controlled episodes (its results ``rows``)."""
+    returns = [r["return"] for r in rows]
+    return {
+        "iteration": float(iteration),
+        "episodes": float(len(rows)),
+        "return_mean": mean(returns),
+        "return_std": std(returns),
+        "forward_m": mean([r["forward_m"] for r in rows]),
+        "planner_ms_per_step": mean(policy.planning_ms),
+        "fallbacks": float(fallbacks),
+        "model_train_loss": model_train_loss,
+    }
 
 
-def _episode_ends(data: TensorDictBase, num_episodes: int, total: int) -> list[int]:
-    """Real step (index in D, 1-based) at which each finished warm-up episode ended."""
-    flat = data.reshape(-1)
-    done = flat.get(("next", "done")).reshape(-1)
-    ends = (torch.nonzero(done).reshape(-1) + 1).tolist()
-    if len(ends) == num_episodes:
-        return ends
-    # Agents that report returns differently from the done flags: spread them evenly.
-    return [round(total * (k + 1) / max(num_episodes, 1)) for k in range(num_episodes)]
+def iteration_metrics(
+    row: Mapping[str, float],
+    policy: PlannerPolicy,
+    validation: ValidationTable,
+    losses: Mapping[str, Any] | None,
+) -> dict[str, float]:
+    """Logger scalars of an iteration: rollouts, planner, validation and policy update."""
+    metrics = {
+        "rollout/return_mean": row["return_mean"],
+        "rollout/return_std": row["return_std"],
+        "planner/ms_per_step": row["planner_ms_per_step"],
+        "planner/fallbacks": row["fallbacks"],
+        "steps/iteration": row["iteration"],
+    }
+    metrics.update(_prefixed("planner/", _mean_infos(policy.infos)))
+    metrics.update(_prefixed("validation/", validation.to_dict()))
+    metrics.update(_prefixed("policy/", losses or {}))
+    return metrics
 
 
 def _prefixed(prefix: str, metrics: Mapping[str, Any]) -> dict[str, float]:

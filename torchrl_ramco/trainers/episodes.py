@@ -1,10 +1,20 @@
-"""The episode log of a RAMCO run: one row per real episode, and what is read off it.
+"""A run's episode log: one results row per real episode, read off the real data.
 
-:class:`~torchrl_ramco.trainers.ramco.RAMCOTrainer` appends one row (a plain dict, so that it
-is checkpointed as it is) per real episode of every phase: ``{"algorithm", "phase",
-"iteration", "episode", "steps", "return", "forward_m", ...}``. ``algorithm`` is ``"ramco"``
-or a baseline's name; ``forward_m`` the forward displacement in metres (NaN without a
-position). The recipe writes the rows to ``episodes.csv``.
+:class:`EpisodeLog` records the rows (:mod:`~torchrl_ramco.trainers.results`) of every phase
+of a loop from the real data it produced; the functions below read the per-episode quantities
+(return, end, length, forward displacement) off that data.
+
+Real episodes reach a loop in two layouts:
+
+* *rollouts* of batch ``(num_episodes, T)``, one contiguous episode per row (what
+  :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` returns);
+* an agent's *flat data* (what a warm-up agent's ``collect`` returns), a ``(N,)`` stream of
+  transitions in which done flags delimit the episodes, and whose returns the agent reports
+  itself (``episode_returns``).
+
+Only an unbatched env's flat data are in time order (a batch's are ordered by env, then time):
+its episodes' lengths and forward displacements are exact, a batched env's are unknown (-1 and
+NaN). The rows these quantities go into are defined in :mod:`~torchrl_ramco.trainers.results`.
 """
 
 from __future__ import annotations
@@ -16,30 +26,25 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_ramco.trainers.results import episode_row
+
+__all__ = [
+    "EpisodeLog",
+    "ForwardFn",
+    "rollout_forward",
+    "rollout_returns",
+    "segment_ends",
+    "segment_forward",
+    "segment_lengths",
+]
+
+#: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` forward displacement in metres.
 ForwardFn = Callable[[TensorDictBase], torch.Tensor]
 
 
-def episode_row(
-    algorithm: str,
-    phase: str,
-    iteration: int,
-    episode: int,
-    steps: int,
-    ret: float,
-    forward_m: float,
-    **extra: float,
-) -> dict[str, Any]:
-    """One row of the log (``steps``: transitions in D when the episode ended)."""
-    return {
-        "algorithm": algorithm,
-        "phase": phase,
-        "iteration": iteration,
-        "episode": episode,
-        "steps": steps,
-        "return": ret,
-        "forward_m": forward_m,
-        **extra,
-    }
+def rollout_returns(rollouts: TensorDictBase) -> list[float]:
+    """Undiscounted return of every episode of ``(num_episodes, T)`` rollouts."""
+    return [float(r) for r in rollouts.get(("next", "reward")).sum(dim=(-2, -1))]
 
 
 def rollout_forward(fn: ForwardFn | None, rollouts: TensorDictBase) -> list[float]:
@@ -49,46 +54,214 @@ def rollout_forward(fn: ForwardFn | None, rollouts: TensorDictBase) -> list[floa
     return [float(d) for d in fn(rollouts)]
 
 
+def segment_ends(data: TensorDictBase, num_episodes: int, total: int) -> list[int]:
+    """Step (1-based index in the flat ``data``) at which each of its episodes ended.
+
+    Args:
+        data: an agent's transitions, any batch shape (flattened in its order).
+        num_episodes: episodes the agent reports for these data (``len`` of its new returns).
+        total: transitions in ``data``.
+
+    Returns:
+        The done flags' positions if there are ``num_episodes`` of them, otherwise (an agent
+        that reports its returns differently from the done flags) ``num_episodes`` ends
+        spread evenly over ``total``.
+    """
+    done = data.reshape(-1).get(("next", "done")).reshape(-1)
+    ends = (torch.nonzero(done).reshape(-1) + 1).tolist()
+    if len(ends) == num_episodes:
+        return ends
+    return [round(total * (k + 1) / max(num_episodes, 1)) for k in range(num_episodes)]
+
+
+def _in_time_order(data: TensorDictBase, ends: Sequence[int], batched: bool) -> bool:
+    # Only an unbatched env's data are one time-ordered stream, and only done-flag ends
+    # (not evenly spread ones) delimit its episodes.
+    done = int(data.reshape(-1).get(("next", "done")).sum())
+    return not batched and done == len(ends)
+
+
+def segment_lengths(data: TensorDictBase, ends: Sequence[int], batched: bool) -> list[int]:
+    """Steps of each episode of flat ``data`` ending at ``ends`` (-1 where unknown).
+
+    The first episode counts from the start of ``data`` (an episode begun before, e.g. in an
+    earlier ``collect`` call, counts only its steps here). Unknown (-1) for a batched env's
+    data or ends that are not done flags (see :func:`segment_ends`).
+    """
+    if not _in_time_order(data, ends, batched):
+        return [-1] * len(ends)
+    starts = [0, *ends[:-1]]
+    return [b - a for a, b in zip(starts, ends)]
+
+
 def segment_forward(
     fn: ForwardFn | None, data: TensorDictBase, ends: Sequence[int], batched: bool
 ) -> list[float]:
-    """Forward displacement of the episodes of an agent's flat data ending at ``ends``.
+    """Forward displacement of the episodes of flat ``data`` ending at ``ends``.
 
-    Only an unbatched env's data are in time order (a batch's are ordered by env, then time)
-    and only done-flag ends delimit episodes: otherwise NaN.
+    NaN without ``fn`` and where :func:`segment_lengths` is unknown.
     """
-    flat = data.reshape(-1)
-    done = int(flat.get(("next", "done")).sum())
-    if fn is None or batched or done != len(ends):
+    if fn is None or not _in_time_order(data, ends, batched):
         return [math.nan] * len(ends)
+    flat = data.reshape(-1)
     starts = [0, *ends[:-1]]
     return [float(fn(flat[a:b].unsqueeze(0))[0]) for a, b in zip(starts, ends)]
 
 
-def mean(values: Sequence[float]) -> float:
-    """Mean, NaN for no values."""
-    return sum(values) / len(values) if values else math.nan
+class EpisodeLog:
+    """A run's results rows, one per real episode, recorded from the data each phase produced.
 
+    The rows are :func:`~torchrl_ramco.trainers.results.episode_row` dicts.
 
-def baseline_summary(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Statistics of each baseline's episodes, by name in first-seen order.
+    Args:
+        algorithm: the run's algorithm: the name of its training rows.
+        env_name: the env's name in the rows, or ``None``.
+        seed: the run's seed in the rows, or ``None``.
+        batch_size: the real env's batch size, ``()`` or ``(B,)``: B episodes run side by side
+            in a rollout, and a batched agent's flat data interleave the envs.
+        forward_displacement: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` forward
+            displacement in metres, or ``None`` (no position: NaN).
 
-    Returns:
-        ``{name: {"return_mean", "return_std", "returns", "forward_m", "planner_ms_per_step"}}``
-        over the rows with ``phase == "baseline"``.
+    Attributes:
+        rows: the rows, in the order recorded (plain dicts: checkpoint them as they are).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> log = EpisodeLog(algorithm="pets", env_name="eidos", seed=0)
+        >>> done = torch.zeros(2, 3, 1, dtype=torch.bool)
+        >>> rollouts = TensorDict({("next", "reward"): torch.ones(2, 3, 1),
+        ...                        ("next", "done"): done}, batch_size=[2, 3])
+        >>> rows = log.record_rollouts("control", rollouts, real_steps=10, t0=0.0, t1=2.0)
+        >>> [(r["episode"], r["real_steps_end"], r["return"], r["length"], r["wall_s"])
+        ...  for r in rows]
+        [(0, 13, 3.0, 3, 1.0), (1, 16, 3.0, 3, 2.0)]
     """
-    by_name: dict[str, list[dict[str, Any]]] = {}
-    for e in rows:
-        if e["phase"] == "baseline":
-            by_name.setdefault(e.get("algorithm", "random"), []).append(e)
-    out = {}
-    for name, group in by_name.items():
-        returns = [e["return"] for e in group]
-        out[name] = {
-            "return_mean": mean(returns),
-            "return_std": float(torch.tensor(returns).std(unbiased=False)),
-            "returns": returns,
-            "forward_m": mean([e.get("forward_m", math.nan) for e in group]),
-            "planner_ms_per_step": mean([e.get("ms_per_step", math.nan) for e in group]),
-        }
-    return out
+
+    def __init__(
+        self,
+        *,
+        algorithm: str,
+        env_name: str | None = None,
+        seed: int | None = None,
+        batch_size: Sequence[int] = (),
+        forward_displacement: ForwardFn | None = None,
+    ) -> None:
+        self.algorithm, self.env_name, self.seed = algorithm, env_name, seed
+        self.batch = max(1, math.prod(batch_size))
+        self.forward_displacement = forward_displacement
+        self.rows: list[dict[str, Any]] = []
+
+    def record_rollouts(
+        self,
+        phase: str,
+        rollouts: TensorDictBase,
+        *,
+        real_steps: int,
+        t0: float,
+        t1: float,
+        iteration: int = -1,
+        algorithm: str | None = None,
+    ) -> list[dict[str, Any]]:
+        """Rows of ``(num_episodes, T)`` rollouts, run from wall second ``t0`` to ``t1``.
+
+        Args:
+            phase: the rows' phase.
+            rollouts: one episode per row, ``num_episodes`` a multiple of B (as
+                :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` returns them).
+            real_steps: real training steps before the rollouts. Episode ``k`` ended with
+                batched rollout ``k // B``: at ``real_steps + (k // B + 1) * B * T`` (an
+                ``eval`` phase takes no training step: at ``real_steps``), and at the same
+                share of ``t0 -> t1``.
+            t0: run wall seconds when the rollouts started.
+            t1: run wall seconds when they ended.
+            iteration: the rows' iteration (-1: none).
+            algorithm: the rows' algorithm (an ``eval`` controller's name); default the run's.
+
+        Returns:
+            The new rows.
+        """
+        n, length = rollouts.shape[0], rollouts.shape[-1]
+        num_rollouts = math.ceil(n / self.batch)
+        done = [(k // self.batch + 1) for k in range(n)]
+        ends = [real_steps + (0 if phase == "eval" else d * self.batch * length) for d in done]
+        return self._append(
+            phase,
+            rollout_returns(rollouts),
+            ends,
+            [length] * n,
+            [t0 + (t1 - t0) * d / num_rollouts for d in done],
+            rollout_forward(self.forward_displacement, rollouts),
+            iteration,
+            algorithm,
+        )
+
+    def record_segment(
+        self,
+        phase: str,
+        data: TensorDictBase,
+        returns: Sequence[float],
+        *,
+        start: int,
+        t0: float,
+        t1: float,
+        iteration: int = -1,
+    ) -> list[dict[str, Any]]:
+        """Rows of the episodes an agent completed in its flat ``data`` (one ``collect``).
+
+        Args:
+            phase: the rows' phase.
+            data: the agent's transitions, which joined D after its first ``start``.
+            returns: the agent's returns of the episodes completed in ``data``, in order.
+            start: real training steps before ``data``; an episode ends at ``start`` plus its
+                end in ``data`` (:func:`segment_ends`), and at the same share of ``t0 -> t1``
+                as of ``data``'s steps (the agent returns all its episodes at once).
+            t0: run wall seconds when the agent started collecting.
+            t1: run wall seconds when it returned.
+            iteration: the rows' iteration (-1: none).
+
+        Returns:
+            The new rows.
+        """
+        total = data.numel()
+        ends = segment_ends(data, len(returns), total)
+        batched = self.batch > 1
+        return self._append(
+            phase,
+            [float(r) for r in returns],
+            [start + end for end in ends],
+            segment_lengths(data, ends, batched),
+            [t0 + (t1 - t0) * end / total for end in ends],
+            segment_forward(self.forward_displacement, data, ends, batched),
+            iteration,
+            None,
+        )
+
+    def _append(
+        self,
+        phase: str,
+        returns: Sequence[float],
+        ends: Sequence[int],
+        lengths: Sequence[int],
+        walls: Sequence[float],
+        forward: Sequence[float],
+        iteration: int,
+        algorithm: str | None,
+    ) -> list[dict[str, Any]]:
+        first = len(self.rows)
+        for ret, end, length, wall, fwd in zip(returns, ends, lengths, walls, forward):
+            self.rows.append(
+                episode_row(
+                    algorithm=algorithm or self.algorithm,
+                    phase=phase,
+                    episode=len(self.rows),
+                    real_steps_end=end,
+                    episode_return=ret,
+                    wall_s=wall,
+                    length=length,
+                    env=self.env_name,
+                    seed=self.seed,
+                    iteration=iteration,
+                    forward_m=fwd,
+                )
+            )
+        return self.rows[first:]

@@ -7,12 +7,20 @@
    only (they are not added to D).
 2. *Warm-up* (sec. 4.2.1): the warm-up agent collects ``warmup_frames`` real transitions; all
    of them initialise the dataset D.
-3. *For each iteration* ``i < num_iterations``:
-   fit the dropout world model on D (Eq. 5) → C controlled rollouts of the real env with the
+3. *Each iteration*, until ``num_iterations`` or the real-step budget ``total_frames``
+   (:mod:`~torchrl_ramco.trainers.settings`):
+   fit the world model on D (Eq. 5) → C controlled rollouts of the real env with the
    planner choosing every action (Eq. 9-12, MPC) → multi-step validation of the model on those
    rollouts (Eq. 7-8; they were not in its training data) → merge them into D → update the
    warm-up policy from them (Alg. 1, last line; an on-policy agent such as PPO collects real
    frames of its own for this, and they join D too) → checkpoint.
+
+The same loop runs PETS (Chua et al. 2018: an ensemble, CEM, the mean return, one random
+warm-up episode, one rollout per iteration, a frozen warm-up policy) and the model-based part
+of MBMF (Nagabandi et al. 2018: a deterministic MLP and random shooting), named by
+``algorithm`` in the results. Every real episode becomes one row of the results format of
+:mod:`~torchrl_ramco.trainers.results` (``episodes.csv``); :meth:`RAMCOTrainer.summary` is its
+``results.json``.
 
 A checkpoint (see :mod:`~torchrl_ramco.trainers.checkpoint`) is written atomically after the
 warm-up and after every iteration; :meth:`RAMCOTrainer.load_state_dict` continues from it.
@@ -27,7 +35,6 @@ goes to the ``logging`` logger of this module (a recipe's log file, e.g. Hydra's
 from __future__ import annotations
 
 import logging
-import math
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -39,14 +46,11 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
-from torchrl_ramco._checks import check_int, check_optional_int
 from torchrl_ramco.trainers._helpers import (
-    _check_kwargs,
-    _episode_ends,
-    _mean_infos,
     _prefixed,
-    _returns,
     _rewrite_csv,
+    iteration_metrics,
+    iteration_row,
 )
 from torchrl_ramco.trainers.baselines import UniformPolicy
 from torchrl_ramco.trainers.checkpoint import (
@@ -56,15 +60,11 @@ from torchrl_ramco.trainers.checkpoint import (
     restore_rng_state,
     save_checkpoint,
 )
-from torchrl_ramco.trainers.episodes import (
-    baseline_summary,
-    episode_row,
-    mean,
-    rollout_forward,
-    segment_forward,
-)
+from torchrl_ramco.trainers.episodes import EpisodeLog
 from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtocol, check_protocol
+from torchrl_ramco.trainers.results import mean, results_summary
 from torchrl_ramco.trainers.rollout import controlled_rollouts
+from torchrl_ramco.trainers.settings import check_settings
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
 from torchrl_ramco.trainers.world_model_validation import multi_step_validation
 
@@ -80,8 +80,6 @@ TRANSITION_KEYS: tuple = (
     ("next", "terminated"),
     ("next", "truncated"),
 )
-_FIT_RESERVED = ("model", "data", "optimizer", "generator", "progress")
-_VALIDATION_RESERVED = ("model", "trajectories", "generator")
 _LOG = logging.getLogger(__name__)
 
 
@@ -91,36 +89,29 @@ class RAMCOTrainer:
     Args:
         env: the real env, batch size ``()`` or ``(B,)``; with ``B > 1`` every real step plans
             all ``B`` rows in one planner call.
-        world_model: the ``DropoutWorldModel`` (trained in place).
+        world_model: the world model fitted by :func:`~torchrl_ramco.trainers.world_model_fit.
+            fit_world_model` (trained in place).
         planner: an MPC planner on a model env of ``world_model`` (e.g. ``CVaRPlanner``)
             implementing :class:`~torchrl_ramco.trainers.protocols.PlannerProtocol`, called as
             ``planner(td)`` on ``td["observation"]`` of shape ``(*batch, obs_dim)``.
         warmup_agent: an agent implementing :class:`~torchrl_ramco.trainers.protocols.
             WarmupAgentProtocol`, e.g. one of :func:`torchrl_ramco.warmup.base.
             make_warmup_agent`.
-        warmup_frames: real transitions collected by the warm-up agent (paper: 2e4 on AntX, the
-            original code 6e4 on Eidos).
-        num_iterations: iterations I of Algorithm 1.
-        max_episode_steps: cap of a real episode (AntX and Eidos truncate themselves at their
-            ``max_steps``, 100 by default: pass ``env.max_steps``).
-        rollouts_per_iteration: C, real controlled episodes per iteration (original: 2).
+        warmup_frames, num_iterations, total_frames, max_episode_steps,
+            rollouts_per_iteration, baseline_episodes, policy_updates, fit_kwargs,
+            validation_kwargs, algorithm, env_name, seed: the loop's settings, documented and
+            checked by :func:`~torchrl_ramco.trainers.settings.check_settings` (also
+            :meth:`check_arguments`); they become attributes of the same names.
         baselines: the baseline controllers by name (see :mod:`~torchrl_ramco.trainers.
             baselines`), each a TensorDict policy or planner run through
             :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts`; default
-            ``{"random": UniformPolicy(env.action_spec, generator)}``. ``"ramco"`` is reserved.
-        baseline_episodes: real episodes of *each* baseline (0 to skip them all).
+            ``{"random": UniformPolicy(env.action_spec, generator)}``. Their names are their
+            rows' ``algorithm`` (phase ``eval``), so ``algorithm`` is reserved.
         forward_displacement: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` forward
             displacement in metres (e.g. :func:`~torchrl_ramco.trainers.baselines.
             forward_displacement` on AntX), recorded as ``"forward_m"`` of every episode;
             ``None`` (envs without a position): NaN. Warm-up and PPO-update episodes get it
             only from an unbatched env (the agents' data interleave the envs of a batch).
-        policy_updates: ``num_updates`` passed to ``warmup_agent.update`` after each iteration
-            (``None``: the agent's default; ``0``: the warm-up policy is frozen).
-        fit_kwargs: keyword arguments of :func:`~torchrl_ramco.trainers.world_model_fit.
-            fit_world_model` (``epochs``, an int >= 1, is required; unknown names raise at
-            once).
-        validation_kwargs: keyword arguments of :func:`~torchrl_ramco.trainers.
-            world_model_validation.multi_step_validation` (``horizons``, ``num_samples``).
         generator: the generator of model fitting, validation and the baseline's actions.
         generators: every other generator the run's components sample from (planner, model
             env, warm-up agent, ...), by name: their states are checkpointed.
@@ -149,8 +140,8 @@ class RAMCOTrainer:
         ...                        validation_kwargs={"horizons": [1]},
         ...                        generator=torch.Generator().manual_seed(0), progress=False)
         >>> summary = trainer.train()
-        >>> summary["real_steps"], len(summary["iterations"])
-        (25, 1)
+        >>> summary["real_steps"], summary["phases"], len(summary["details"]["iterations"])
+        (25, ['warmup', 'warmup', 'warmup', 'warmup', 'control'], 1)
 
         ``recipes/ramco.py`` builds the full run from ``conf/``.
     """
@@ -163,7 +154,8 @@ class RAMCOTrainer:
         warmup_agent: WarmupAgentProtocol,
         *,
         warmup_frames: int,
-        num_iterations: int,
+        num_iterations: int | None = None,
+        total_frames: int | None = None,
         max_episode_steps: int,
         rollouts_per_iteration: int = 2,
         baselines: Mapping[str, Callable[[TensorDictBase], TensorDictBase]] | None = None,
@@ -172,6 +164,9 @@ class RAMCOTrainer:
         policy_updates: int | None = None,
         fit_kwargs: Mapping[str, Any] | None = None,
         validation_kwargs: Mapping[str, Any] | None = None,
+        algorithm: str = "ramco",
+        env_name: str | None = None,
+        seed: int | None = None,
         generator: torch.Generator | None = None,
         generators: Mapping[str, torch.Generator] | None = None,
         logger: Logger | None = None,
@@ -184,6 +179,7 @@ class RAMCOTrainer:
             warmup_agent,
             warmup_frames=warmup_frames,
             num_iterations=num_iterations,
+            total_frames=total_frames,
             max_episode_steps=max_episode_steps,
             rollouts_per_iteration=rollouts_per_iteration,
             baseline_episodes=baseline_episodes,
@@ -191,23 +187,14 @@ class RAMCOTrainer:
             fit_kwargs=fit_kwargs,
             validation_kwargs=validation_kwargs,
             baselines=baselines,
+            algorithm=algorithm,
+            env_name=env_name,
+            seed=seed,
         )
-        self.warmup_frames = settings["warmup_frames"]
-        self.num_iterations = settings["num_iterations"]
-        self.max_episode_steps = settings["max_episode_steps"]
-        self.rollouts_per_iteration = settings["rollouts_per_iteration"]
-        self.baseline_episodes = settings["baseline_episodes"]
-        self.policy_updates = settings["policy_updates"]
-        self.fit_kwargs = settings["fit_kwargs"]
-        self.validation_kwargs = settings["validation_kwargs"]
-
-        self.env, self.world_model, self.planner, self.agent = (
-            env,
-            world_model,
-            planner,
-            warmup_agent,
-        )
-        self.generator = generator
+        # warmup_frames, num_iterations, ..., seed: the settings' names (see check_settings).
+        vars(self).update(settings)
+        self.env, self.world_model, self.planner = env, world_model, planner
+        self.agent, self.generator = warmup_agent, generator
         if baselines is None:
             baselines = {"random": UniformPolicy(env.action_spec, generator)}
         self.baselines = dict(baselines)
@@ -230,72 +217,26 @@ class RAMCOTrainer:
         self.num_fallbacks = 0
         self.wall_time = 0.0
         self.dataset: TensorDictBase | None = None
-        self.episodes: list[dict[str, Any]] = []
+        self.episode_log = EpisodeLog(
+            algorithm=self.algorithm,
+            env_name=self.env_name,
+            seed=self.seed,
+            batch_size=env.batch_size,
+            forward_displacement=forward_displacement,
+        )
+        self.baseline_ms: dict[str, float] = {}  # planner ms per real step of each baseline
         self.iterations: list[dict[str, float]] = []
         self.validation = None
         self._t0: float | None = None  # perf_counter() when the running train() started
         self._wall0 = 0.0  # wall_time then
 
-    @staticmethod
-    def check_arguments(
-        warmup_agent: WarmupAgentProtocol,
-        *,
-        warmup_frames: int,
-        num_iterations: int,
-        max_episode_steps: int,
-        rollouts_per_iteration: int,
-        baseline_episodes: int,
-        policy_updates: int | None,
-        fit_kwargs: Mapping[str, Any] | None,
-        validation_kwargs: Mapping[str, Any] | None,
-        baselines: Mapping[str, Any] | None,
-    ) -> dict[str, Any]:
-        """The constructor's checks of the loop's settings, on their own.
-
-        The constructor calls this; a caller that must refuse a bad value before it creates
-        anything the trainer needs (the recipe: its run folder and logger) calls it first.
-
-        Raises:
-            ValueError: naming the argument (``policy_updates`` also when ``warmup_agent``
-                refuses it, e.g. PPO's update takes no gradient-step count).
-            TypeError: if ``warmup_agent`` lacks a member of ``WarmupAgentProtocol``.
-
-        Returns:
-            The settings by argument name, converted (ints, dicts).
-        """
-        check_protocol("warmup_agent", warmup_agent, WarmupAgentProtocol)
-        out = {
-            "warmup_frames": check_int("warmup_frames", warmup_frames, minimum=1),
-            "num_iterations": check_int("num_iterations", num_iterations, minimum=1),
-            "max_episode_steps": check_int("max_episode_steps", max_episode_steps, minimum=1),
-            "rollouts_per_iteration": check_int(
-                "rollouts_per_iteration", rollouts_per_iteration, minimum=1
-            ),
-            "baseline_episodes": check_int("baseline_episodes", baseline_episodes, minimum=0),
-            "policy_updates": check_optional_int("policy_updates", policy_updates, minimum=0),
-        }
-        try:  # here, not after the warm-up and C rollouts (PPO takes only None or 0)
-            warmup_agent.check_num_updates(out["policy_updates"])
-        except ValueError as err:
-            raise ValueError(f"policy_updates: {err}") from None
-        fit = _check_kwargs("fit_kwargs", fit_kwargs, fit_world_model, _FIT_RESERVED)
-        if "epochs" not in fit:
-            raise ValueError("fit_kwargs must set 'epochs' (model epochs per iteration)")
-        fit["epochs"] = check_int("epochs", fit["epochs"], minimum=1)
-        out["fit_kwargs"] = fit
-        out["validation_kwargs"] = _check_kwargs(
-            "validation_kwargs", validation_kwargs, multi_step_validation, _VALIDATION_RESERVED
-        )
-        for name in baselines or {}:
-            if not isinstance(name, str) or not name or name == "ramco":
-                raise ValueError(
-                    f"baselines: names must be non-empty strings but 'ramco', got {name!r}"
-                )
-        return out
+    #: The constructor's checks of the loop's settings, on their own (nothing is built):
+    #: :func:`~torchrl_ramco.trainers.settings.check_settings`.
+    check_arguments = staticmethod(check_settings)
 
     # ----------------------------------------------------------------------------- the loop
     def train(self) -> dict[str, Any]:
-        """Run (or continue) Algorithm 1 to the end; returns :meth:`summary`."""
+        """Run (or continue) the loop to the end; returns :meth:`summary`."""
         self._t0, self._wall0 = time.perf_counter(), self.wall_time
         if self.phase == "start":
             if self.baseline_episodes:
@@ -303,14 +244,21 @@ class RAMCOTrainer:
             self._warmup()
             self.phase = "iterating"
             self.save()
-        while self.iteration < self.num_iterations:
+        while not self._finished():
             self._iterate(self.iteration)
             self.iteration += 1
             self.save()
         return self.summary()
 
+    def _finished(self) -> bool:
+        # Checked between iterations only: an iteration is never cut mid-episode.
+        if self.num_iterations is not None and self.iteration >= self.num_iterations:
+            return True
+        return self.total_frames is not None and self.real_steps >= self.total_frames
+
     def _baseline(self) -> None:
         for name, controller in self.baselines.items():
+            t0 = self._elapsed()
             rollouts, policy = controlled_rollouts(
                 self.env,
                 controller,
@@ -319,14 +267,17 @@ class RAMCOTrainer:
                 progress=self.progress,
                 description=f"baseline {name}",
             )
-            ms = sum(policy.planning_ms) / len(policy.planning_ms)
-            forward = rollout_forward(self.forward_displacement, rollouts)
-            returns = _returns(rollouts)
-            for k, ret in enumerate(returns):
-                self.episodes.append(
-                    episode_row(name, "baseline", -1, k, 0, ret, forward[k], ms_per_step=ms)
-                )
-                self._log({f"baseline/{name}/episode_return": ret}, step=0)
+            ms = self.baseline_ms[name] = mean(policy.planning_ms)
+            rows = self.episode_log.record_rollouts(
+                "eval",
+                rollouts,
+                real_steps=self.real_steps,
+                t0=t0,
+                t1=self._elapsed(),
+                algorithm=name,
+            )
+            returns = [row["return"] for row in rows]
+            self._log_returns(f"baseline/{name}/episode_return", rows)
             _LOG.info(
                 "baseline %s: return %.3f over %d episodes, %.1f ms per step",
                 name,
@@ -335,20 +286,16 @@ class RAMCOTrainer:
                 ms,
             )
 
-    def _segment_forward(self, data: TensorDictBase, ends: list[int]) -> list[float]:
-        batched = math.prod(self.env.batch_size) > 1
-        return segment_forward(self.forward_displacement, data, ends, batched)
-
     def _warmup(self) -> None:
+        t0 = self._elapsed()
         data = self.agent.collect(self.warmup_frames, progress=self.progress)
         self.dataset = data.select(*TRANSITION_KEYS).reshape(-1).clone()
         self.real_steps = self.dataset.shape[0]
         returns = [float(r) for r in self.agent.episode_returns]
-        ends = _episode_ends(data, len(returns), self.real_steps)
-        forward = self._segment_forward(data, ends)
-        for k, (ret, end) in enumerate(zip(returns, ends)):
-            self.episodes.append(episode_row("ramco", "warmup", -1, k, end, ret, forward[k]))
-            self._log({"warmup/episode_return": ret}, step=end)
+        rows = self.episode_log.record_segment(
+            "warmup", data, returns, start=0, t0=t0, t1=self._elapsed()
+        )
+        self._log_returns("warmup/episode_return", rows)
         self._log(_prefixed("warmup/", self.agent.last_losses))
         self._log({"steps/real": self.real_steps, "time/wall_seconds": self._elapsed()})
         _LOG.info(
@@ -371,6 +318,7 @@ class RAMCOTrainer:
 
         fallback = self.agent.policy if self.agent.has_policy else None
         before = int(self.planner.num_fallbacks)
+        t0 = self._elapsed()
         rollouts, policy = controlled_rollouts(
             self.env,
             self.planner,
@@ -378,18 +326,20 @@ class RAMCOTrainer:
             max_steps=self.max_episode_steps,
             fallback_policy=fallback,
             progress=self.progress,
-            description=f"RAMCO iteration {iteration}",
+            description=f"{self.algorithm} iteration {iteration}",
         )
         fallbacks = int(self.planner.num_fallbacks) - before + policy.num_fallbacks
         self.num_fallbacks += fallbacks
 
-        returns = _returns(rollouts)
-        forward = rollout_forward(self.forward_displacement, rollouts)
-        batch = max(1, math.prod(self.env.batch_size))
-        for k, ret in enumerate(returns):
-            end = self.real_steps + (k // batch + 1) * batch * rollouts.shape[-1]
-            self.episodes.append(episode_row("ramco", "ramco", iteration, k, end, ret, forward[k]))
-            self._log({"rollout/episode_return": ret}, step=end)
+        rows = self.episode_log.record_rollouts(
+            "control",
+            rollouts,
+            real_steps=self.real_steps,
+            t0=t0,
+            t1=self._elapsed(),
+            iteration=iteration,
+        )
+        self._log_returns("rollout/episode_return", rows)
 
         self.validation = multi_step_validation(
             self.world_model, rollouts, generator=self.generator, **self.validation_kwargs
@@ -398,50 +348,36 @@ class RAMCOTrainer:
         self.dataset = torch.cat([self.dataset, new], 0)
         self.real_steps = self.dataset.shape[0]
 
-        returns_before = len(self.agent.episode_returns)
+        returns_before, t0 = len(self.agent.episode_returns), self._elapsed()
         losses = self.agent.update(new, num_updates=self.policy_updates, progress=self.progress)
-        self._merge_update_transitions(returns_before)
-        info = _mean_infos(policy.infos)
-        row = {
-            "iteration": float(iteration),
-            "episodes": float(len(returns)),
-            "return_mean": sum(returns) / len(returns),
-            "return_std": float(torch.tensor(returns).std(unbiased=False)),
-            "forward_m": sum(forward) / len(forward),
-            "planner_ms_per_step": sum(policy.planning_ms) / len(policy.planning_ms),
-            "fallbacks": float(fallbacks),
-            "model_train_loss": fit.to_dict()["train_loss"],
-        }
+        self._merge_update_transitions(returns_before, t0)
+        row = iteration_row(iteration, rows, policy, fallbacks, fit.to_dict()["train_loss"])
         self.iterations.append(row)
-        metrics = {
-            "rollout/return_mean": row["return_mean"],
-            "rollout/return_std": row["return_std"],
-            "planner/ms_per_step": row["planner_ms_per_step"],
-            "planner/fallbacks": float(fallbacks),
-            "planner/fallbacks_total": float(self.num_fallbacks),
-            "steps/real": float(self.real_steps),
-            "steps/iteration": float(iteration),
-            "time/wall_seconds": self._elapsed(),
-        }
-        metrics.update(_prefixed("planner/", info))
-        metrics.update(_prefixed("validation/", self.validation.to_dict()))
-        metrics.update(_prefixed("policy/", losses or {}))
+        metrics = iteration_metrics(row, policy, self.validation, losses)
+        metrics.update(
+            {
+                "planner/fallbacks_total": float(self.num_fallbacks),
+                "steps/real": float(self.real_steps),
+                "time/wall_seconds": self._elapsed(),
+            }
+        )
         self._log(metrics)
+        of = "" if self.num_iterations is None else f"/{self.num_iterations}"
         _LOG.info(
-            "iteration %d/%d: return %.3f +- %.3f over %d episodes, model train loss %.4g, "
+            "iteration %d%s: return %.3f +- %.3f over %d episodes, model train loss %.4g, "
             "%.1f ms per planner step, %d fallbacks, %d real transitions",
             iteration + 1,
-            self.num_iterations,
+            of,
             row["return_mean"],
             row["return_std"],
-            len(returns),
+            len(rows),
             row["model_train_loss"],
             row["planner_ms_per_step"],
             fallbacks,
             self.real_steps,
         )
 
-    def _merge_update_transitions(self, returns_before: int) -> None:
+    def _merge_update_transitions(self, returns_before: int, t0: float) -> None:
         """Real frames an on-policy agent collected for its own update (PPO) also go into D."""
         extra = self.agent.last_update_transitions
         if extra is None or extra.numel() == 0:
@@ -450,38 +386,54 @@ class RAMCOTrainer:
         self.dataset = torch.cat([self.dataset, extra.select(*TRANSITION_KEYS).reshape(-1)], 0)
         self.real_steps = self.dataset.shape[0]
         returns = [float(r) for r in self.agent.episode_returns[returns_before:]]
-        ends = _episode_ends(extra, len(returns), self.real_steps - start)
-        forward = self._segment_forward(extra, ends)
-        for k, (ret, end) in enumerate(zip(returns, ends)):
-            row = episode_row("ramco", "update", self.iteration, k, start + end, ret, forward[k])
-            self.episodes.append(row)
-            self._log({"policy/episode_return": ret}, step=start + end)
+        rows = self.episode_log.record_segment(
+            "update",
+            extra,
+            returns,
+            start=start,
+            t0=t0,
+            t1=self._elapsed(),
+            iteration=self.iteration,
+        )
+        self._log_returns("policy/episode_return", rows)
 
     # ------------------------------------------------------------------------------ results
+    @property
+    def episodes(self) -> list[dict[str, Any]]:
+        """The results rows of every real episode so far, in order: ``episodes.csv``."""
+        return self.episode_log.rows
+
     def summary(self) -> dict[str, Any]:
-        """Returns of each phase: the baselines, warm-up, and RAMCO per iteration.
+        """The run's ``results.json``: :func:`~torchrl_ramco.trainers.results.results_summary`.
 
         Returns:
-            ``{"baselines", "warmup_return", "warmup_return_last", "iterations",
-            "real_steps", "fallbacks", "wall_seconds"}``; ``baselines`` maps each baseline's
-            name to ``{"return_mean", "return_std", "returns", "forward_m",
-            "planner_ms_per_step"}`` (``forward_m``: mean forward displacement, NaN without a
-            position); ``warmup_return_last`` is the mean of the last
-            ``rollouts_per_iteration`` warm-up episodes (the trained end of warm-up),
-            ``iterations`` one row per iteration (return mean / std, forward displacement,
-            planner ms per step, ...).
+            The keys common to every algorithm (``"returns"``, ``"eval"`` with one entry per
+            baseline controller, ...), and under ``"details"`` this loop's own:
+            ``"iterations"`` (one row per iteration: return mean / std, forward displacement,
+            planner ms per step, fallbacks, model train loss), ``"fallbacks"`` (total),
+            ``"warmup_return"`` / ``"warmup_return_last"`` (mean of all / the last
+            ``rollouts_per_iteration`` warm-up episodes: the trained end of warm-up),
+            ``"baseline_ms_per_step"`` (``{name: ms}``) and ``"validation"`` (the last
+            iteration's multi-step table, ``None`` before the first).
         """
         warmup = [e["return"] for e in self.episodes if e["phase"] == "warmup"]
-        baselines = baseline_summary(self.episodes)
-        return {
-            "baselines": baselines,
+        details = {
+            "iterations": [dict(row) for row in self.iterations],
+            "fallbacks": self.num_fallbacks,
             "warmup_return": mean(warmup),
             "warmup_return_last": mean(warmup[-self.rollouts_per_iteration :]),
-            "iterations": [dict(row) for row in self.iterations],
-            "real_steps": self.real_steps,
-            "fallbacks": self.num_fallbacks,
-            "wall_seconds": self._elapsed(),
+            "baseline_ms_per_step": dict(self.baseline_ms),
+            "validation": None if self.validation is None else self.validation.to_dict(),
         }
+        return results_summary(
+            self.episodes,
+            algorithm=self.algorithm,
+            env=self.env_name,
+            seed=self.seed,
+            real_steps=self.real_steps,
+            wall_s=self._elapsed(),
+            details=details,
+        )
 
     # --------------------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict[str, Any]:
@@ -497,6 +449,7 @@ class RAMCOTrainer:
             },
             "dataset": self.dataset,
             "episodes": [dict(e) for e in self.episodes],
+            "baseline_ms": dict(self.baseline_ms),
             "iterations": [dict(r) for r in self.iterations],
             "validation": self.validation,
             "world_model": self.world_model.state_dict(),
@@ -517,7 +470,8 @@ class RAMCOTrainer:
         self.real_steps, self.num_fallbacks = counters["real_steps"], counters["num_fallbacks"]
         self.wall_time = counters["wall_time"]
         self.dataset = state["dataset"]
-        self.episodes = [dict(e) for e in state["episodes"]]
+        self.episode_log.rows = [dict(e) for e in state["episodes"]]
+        self.baseline_ms = dict(state["baseline_ms"])
         self.iterations = [dict(r) for r in state["iterations"]]
         self.validation = state["validation"]
         self.world_model.load_state_dict(state["world_model"])
@@ -542,6 +496,10 @@ class RAMCOTrainer:
         if self._t0 is None:
             return self.wall_time
         return self._wall0 + time.perf_counter() - self._t0
+
+    def _log_returns(self, name: str, rows: list[dict[str, Any]]) -> None:
+        for row in rows:
+            self._log({name: row["return"]}, step=row["real_steps_end"])
 
     def _log(self, metrics: Mapping[str, float], step: int | None = None) -> None:
         if self.logger is None:

@@ -1,0 +1,377 @@
+"""One results format for every algorithm: ``episodes.csv`` rows and the ``results.json`` summary.
+
+Every loop of the package (RAMCO, PETS and MBMF through
+:class:`~torchrl_ramco.trainers.ramco.RAMCOTrainer`, MBPO, model-free baselines) records one
+row per real episode, built by :func:`episode_row`, and a run folder holds them as
+``episodes.csv`` (:func:`write_episodes_csv`, :func:`read_episodes_csv`) beside
+``results.json`` (:func:`results_summary`), whose top-level keys are the same for every
+algorithm, so that figure code can put any two runs side by side at equal real steps.
+``docs/architecture.md`` ("Results format") is the definition; in short:
+
+*Columns* (:data:`EPISODE_COLUMNS`, in this order):
+
+=================  ========================================================================
+``algorithm``      the run's algorithm (``ramco``, ``pets``, ...); for ``eval`` rows of a
+                   baseline controller the controller's name (``random``, ``zero``, ...)
+``env``            the env's name (empty when the loop was not told)
+``seed``           the run's seed (empty when the loop was not told)
+``episode``        0, 1, ... over the run's rows, in the order they were recorded
+``phase``          one of :data:`PHASES` (below)
+``real_steps_end`` real training steps when the episode ended (``eval`` rows: the count then)
+``return``         undiscounted real return
+``length``         steps of the episode (-1 where unknown: a batched agent's interleaved data)
+``wall_s``         the run's wall seconds when it ended (continues across resumes)
+``iteration``      the loop's iteration (-1 where none: eval, warm-up)
+``forward_m``      forward displacement in metres (empty / NaN where the env has no position)
+=================  ========================================================================
+
+*Phases* (:data:`PHASES`): ``warmup`` (the warm-up agent's episodes), ``control`` (MPC
+episodes: the planner of RAMCO / PETS / MBMF chooses every action), ``update`` (episodes an
+on-policy agent collects for its own update, e.g. PPO), ``train`` (model-free / MBPO training
+episodes), ``eval`` (episodes that are not real training steps: baseline controllers and
+deterministic evaluations). All but ``eval`` are *training* episodes
+(:data:`TRAINING_PHASES`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from torchrl_ramco._checks import check_choice, check_float, check_int, check_optional_int
+from torchrl_ramco._io import atomic_write
+
+__all__ = [
+    "EPISODE_COLUMNS",
+    "LAST_K",
+    "PHASES",
+    "RESULTS_KEYS",
+    "TRAINING_PHASES",
+    "episode_row",
+    "mean",
+    "phase_returns",
+    "read_episodes_csv",
+    "results_summary",
+    "std",
+    "write_episodes_csv",
+]
+
+#: Columns of ``episodes.csv``, in this order (the keys of an :func:`episode_row`).
+EPISODE_COLUMNS: tuple[str, ...] = (
+    "algorithm",
+    "env",
+    "seed",
+    "episode",
+    "phase",
+    "real_steps_end",
+    "return",
+    "length",
+    "wall_s",
+    "iteration",
+    "forward_m",
+)
+#: Values of the ``phase`` column.
+PHASES: tuple[str, ...] = ("warmup", "control", "update", "train", "eval")
+#: Phases whose episodes are real training steps (every phase but ``eval``).
+TRAINING_PHASES: tuple[str, ...] = ("warmup", "control", "update", "train")
+#: Training episodes that ``results.json``'s ``*_last`` keys average over, by default.
+LAST_K = 3
+#: Top-level keys of :func:`results_summary` (``results.json``), in this order.
+RESULTS_KEYS: tuple[str, ...] = (
+    "algorithm",
+    "env",
+    "seed",
+    "real_steps",
+    "wall_s",
+    "episodes",
+    "returns",
+    "real_steps_end",
+    "phases",
+    "last_k",
+    "return_mean_last",
+    "return_std_last",
+    "forward_m_last",
+    "final_return",
+    "eval",
+    "details",
+)
+
+
+def _check_label(name: str, value: Any) -> str | None:
+    if value is not None and (not isinstance(value, str) or not value):
+        raise ValueError(f"{name} must be None or a non-empty string, got {value!r}")
+    return value
+
+
+def _check_real(name: str, value: Any) -> float:
+    # Any real number, NaN and inf included (a diverging run still gets its row).
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    return float(value)
+
+
+def episode_row(
+    *,
+    algorithm: str,
+    phase: str,
+    episode: int,
+    real_steps_end: int,
+    episode_return: float,
+    wall_s: float,
+    length: int = -1,
+    env: str | None = None,
+    seed: int | None = None,
+    iteration: int = -1,
+    forward_m: float | None = None,
+) -> dict[str, Any]:
+    """One row of ``episodes.csv``: a plain dict with the keys :data:`EPISODE_COLUMNS`.
+
+    Args:
+        algorithm: the run's algorithm, or a baseline controller's name (``eval`` rows).
+        phase: one of :data:`PHASES`.
+        episode: index of the row in the run, ``>= 0``.
+        real_steps_end: real training steps when the episode ended, ``>= 0``.
+        episode_return: undiscounted real return (the ``return`` column).
+        wall_s: run wall seconds when it ended, ``>= 0``.
+        length: steps of the episode, ``>= 1``, or -1 where unknown.
+        env: the env's name, or ``None``.
+        seed: the run's seed, or ``None``.
+        iteration: the loop's iteration, ``>= -1`` (-1: none).
+        forward_m: forward displacement in metres; ``None`` or NaN: none.
+
+    Raises:
+        ValueError: naming the argument (``phase`` not in :data:`PHASES`, ...).
+
+    Examples:
+        >>> row = episode_row(algorithm="ramco", phase="control", episode=4,
+        ...                   real_steps_end=2100, episode_return=61.5, wall_s=12.0,
+        ...                   length=100, env="eidos", seed=0, iteration=0)
+        >>> list(row) == list(EPISODE_COLUMNS), row["return"], math.isnan(row["forward_m"])
+        (True, 61.5, True)
+    """
+    if not isinstance(algorithm, str) or not algorithm:
+        raise ValueError(f"algorithm must be a non-empty string, got {algorithm!r}")
+    if length != -1:
+        length = check_int("length", length, minimum=1)
+    return {
+        "algorithm": algorithm,
+        "env": _check_label("env", env),
+        "seed": check_optional_int("seed", seed),
+        "episode": check_int("episode", episode, minimum=0),
+        "phase": check_choice("phase", phase, PHASES),
+        "real_steps_end": check_int("real_steps_end", real_steps_end, minimum=0),
+        "return": _check_real("episode_return", episode_return),
+        "length": length,
+        "wall_s": check_float("wall_s", wall_s, low=0.0),
+        "iteration": check_int("iteration", iteration, minimum=-1),
+        "forward_m": math.nan if forward_m is None else _check_real("forward_m", forward_m),
+    }
+
+
+def _check_rows(rows: Iterable[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    rows = list(rows)
+    for k, row in enumerate(rows):
+        if tuple(row) != EPISODE_COLUMNS:
+            raise ValueError(
+                f"rows[{k}] must have the keys {list(EPISODE_COLUMNS)} in this order "
+                f"(build it with episode_row), got {list(row)}"
+            )
+        if row["phase"] not in PHASES:
+            raise ValueError(f"rows[{k}]: phase must be one of {PHASES}, got {row['phase']!r}")
+    return rows
+
+
+def _cell(column: str, value: Any) -> str:
+    if value is None or (column == "forward_m" and math.isnan(value)):
+        return ""
+    if isinstance(value, float):
+        return repr(value)  # shortest exact form: a float reads back bit for bit
+    return str(value)
+
+
+def write_episodes_csv(rows: Iterable[Mapping[str, Any]], path: str | os.PathLike) -> Path:
+    """Write :func:`episode_row` rows to ``path`` atomically (header :data:`EPISODE_COLUMNS`).
+
+    Floats are written exactly (``repr``); ``None`` (env, seed) and a NaN ``forward_m`` as
+    empty cells.
+
+    Raises:
+        ValueError: if a row lacks a column, has another, or has an unknown phase (nothing is
+            written then).
+
+    Returns:
+        The written path.
+    """
+    rows = _check_rows(rows)
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(EPISODE_COLUMNS)
+    for row in rows:
+        writer.writerow([_cell(c, row[c]) for c in EPISODE_COLUMNS])
+    path = Path(path)
+    with atomic_write(path, "w") as handle:
+        handle.write(buffer.getvalue())
+    return path
+
+
+_READERS = {
+    "algorithm": str,
+    "env": lambda s: s or None,
+    "seed": lambda s: int(s) if s else None,
+    "episode": int,
+    "phase": str,
+    "real_steps_end": int,
+    "return": float,
+    "length": int,
+    "wall_s": float,
+    "iteration": int,
+    "forward_m": lambda s: float(s) if s else math.nan,
+}
+
+
+def read_episodes_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """The rows of an ``episodes.csv``, typed as :func:`episode_row` builds them.
+
+    Raises:
+        ValueError: if the header is not :data:`EPISODE_COLUMNS` or a phase is unknown.
+
+    Examples:
+        >>> import tempfile
+        >>> row = episode_row(algorithm="pets", phase="control", episode=0, real_steps_end=200,
+        ...                   episode_return=-150.25, wall_s=3.5, length=200, seed=1)
+        >>> path = write_episodes_csv([row], f"{tempfile.mkdtemp()}/episodes.csv")
+        >>> back = read_episodes_csv(path)[0]
+        >>> back["return"], back["seed"], back["env"], math.isnan(back["forward_m"])
+        (-150.25, 1, None, True)
+    """
+    with open(path, newline="", encoding="utf-8") as handle:
+        reader = csv.reader(handle)
+        header = tuple(next(reader, ()))
+        if header != EPISODE_COLUMNS:
+            raise ValueError(f"{path}: header must be {list(EPISODE_COLUMNS)}, got {list(header)}")
+        rows = [
+            {c: _READERS[c](cell) for c, cell in zip(EPISODE_COLUMNS, cells, strict=True)}
+            for cells in reader
+        ]
+    return [dict(r) for r in _check_rows(rows)]
+
+
+def mean(values: Sequence[float]) -> float:
+    """Mean, NaN for no values."""
+    return math.fsum(values) / len(values) if values else math.nan
+
+
+def std(values: Sequence[float]) -> float:
+    """Population standard deviation (the spread of the episodes measured), NaN for none."""
+    if not values:
+        return math.nan
+    m = mean(values)
+    return math.sqrt(math.fsum((v - m) ** 2 for v in values) / len(values))
+
+
+def results_summary(
+    rows: Iterable[Mapping[str, Any]],
+    *,
+    algorithm: str,
+    env: str | None,
+    seed: int | None,
+    real_steps: int,
+    wall_s: float,
+    details: Mapping[str, Any] | None = None,
+    last_k: int = LAST_K,
+) -> dict[str, Any]:
+    """``results.json`` of a run: the same keys (:data:`RESULTS_KEYS`) for every algorithm.
+
+    Args:
+        rows: the run's :func:`episode_row` rows (or :func:`read_episodes_csv`'s).
+        algorithm: the run's algorithm: the name of every training row.
+        env: the env's name (every row's ``env``), or ``None``.
+        seed: the run's seed (every row's ``seed``), or ``None``.
+        real_steps: real training transitions of the run (can exceed the last row's
+            ``real_steps_end``: a warm-up's unfinished last episode has no row).
+        wall_s: the run's wall seconds.
+        details: algorithm-specific results (RAMCO: per-iteration rows, validation, ...),
+            stored as they are under ``"details"``.
+        last_k: training episodes the ``*_last`` keys average over.
+
+    Returns:
+        ``{"algorithm", "env", "seed", "real_steps", "wall_s"}`` as given;
+        ``"episodes"``: number of training episodes (phases :data:`TRAINING_PHASES`), and of
+        each, in order, ``"returns"``, ``"real_steps_end"`` and ``"phases"``;
+        ``"last_k"``; ``"return_mean_last"`` / ``"return_std_last"`` / ``"forward_m_last"``:
+        mean, population std and mean forward displacement of the last ``last_k`` training
+        episodes; ``"final_return"``: the last training episode's (NaN where there is none);
+        ``"eval"``: ``{name: {"episodes", "return_mean", "return_std", "returns",
+        "real_steps_end", "forward_m"}}`` of the ``eval`` rows by ``algorithm`` in first-seen
+        order (``forward_m``: their mean); ``"details"``.
+
+    Raises:
+        ValueError: if a row is malformed, a training row's algorithm is not ``algorithm``,
+            or a row's env / seed is not ``env`` / ``seed``.
+    """
+    rows = _check_rows(rows)
+    last_k = check_int("last_k", last_k, minimum=1)
+    for k, row in enumerate(rows):
+        if row["phase"] != "eval" and row["algorithm"] != algorithm:
+            raise ValueError(
+                f"rows[{k}]: a {row['phase']} row must have algorithm {algorithm!r}, "
+                f"got {row['algorithm']!r}"
+            )
+        if (row["env"], row["seed"]) != (env, seed):
+            raise ValueError(
+                f"rows[{k}]: env and seed must be {env!r} and {seed!r} (the run's), "
+                f"got {row['env']!r} and {row['seed']!r}"
+            )
+    train = [r for r in rows if r["phase"] != "eval"]
+    last = train[-last_k:]
+    by_name: dict[str, list[Mapping[str, Any]]] = {}
+    for row in rows:
+        if row["phase"] == "eval":
+            by_name.setdefault(row["algorithm"], []).append(row)
+    evaluations = {}
+    for name, group in by_name.items():
+        returns = [r["return"] for r in group]
+        evaluations[name] = {
+            "episodes": len(group),
+            "return_mean": mean(returns),
+            "return_std": std(returns),
+            "returns": returns,
+            "real_steps_end": [r["real_steps_end"] for r in group],
+            "forward_m": mean([r["forward_m"] for r in group]),
+        }
+    out = {
+        "algorithm": algorithm,
+        "env": env,
+        "seed": seed,
+        "real_steps": check_int("real_steps", real_steps, minimum=0),
+        "wall_s": check_float("wall_s", wall_s, low=0.0),
+        "episodes": len(train),
+        "returns": [r["return"] for r in train],
+        "real_steps_end": [r["real_steps_end"] for r in train],
+        "phases": [r["phase"] for r in train],
+        "last_k": last_k,
+        "return_mean_last": mean([r["return"] for r in last]),
+        "return_std_last": std([r["return"] for r in last]),
+        "forward_m_last": mean([r["forward_m"] for r in last]),
+        "final_return": train[-1]["return"] if train else math.nan,
+        "eval": evaluations,
+        "details": dict(details or {}),
+    }
+    return out
+
+
+def phase_returns(results: Mapping[str, Any], phase: str) -> list[float]:
+    """Returns of a :func:`results_summary`'s training episodes of one phase, in order.
+
+    Examples:
+        >>> r = {"returns": [1.0, 2.0, 3.0], "phases": ["warmup", "control", "control"]}
+        >>> phase_returns(r, "control")
+        [2.0, 3.0]
+    """
+    check_choice("phase", phase, TRAINING_PHASES)
+    return [ret for ret, p in zip(results["returns"], results["phases"]) if p == phase]
