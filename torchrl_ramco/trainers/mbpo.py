@@ -1,0 +1,750 @@
+"""MBPO (Janner et al. 2019, "When to Trust Your Model", Alg. 2) as one resumable loop.
+
+Soft Actor-Critic trained mostly on short *branched* rollouts of a probabilistic ensemble,
+started from real states, built from TorchRL pieces and this package's one SAC
+(:class:`~torchrl_ramco.warmup.sac.SACWarmup`):
+
+* the real buffer ``D_env`` is the SAC agent's ``TensorDictReplayBuffer``; the agent acts
+  through a persistent TorchRL ``Collector``
+  (:meth:`~torchrl_ramco.warmup.base.WarmupAgent.stream`), one real step at a time, its first
+  ``init_random_frames`` uniformly at random (MBPO's initial exploration, 5000 in the paper);
+* the model is a :class:`~torchrl_ramco.modules.ensemble.GaussianEnsembleWorldModel` (7
+  members, 5 elites in the paper), fitted by :func:`~torchrl_ramco.trainers.world_model_fit.
+  fit_world_model` on all of ``D_env``;
+* ``D_model`` is a second ``TensorDictReplayBuffer`` on a ``LazyTensorStorage`` whose capacity
+  keeps the rollouts of the last ``retain_epochs`` epochs;
+* SAC learns from minibatches of ``real_ratio`` real rows and the rest model rows
+  (:meth:`~torchrl_ramco.warmup.sac.SACWarmup.gradient_steps`).
+
+Once the initial exploration is over, at ``k = real_steps - init_random_frames`` real steps into
+the loop (the order of MBPO's code):
+
+1. if ``k % model_train_freq == 0`` (250): refit the ensemble on ``D_env`` (elites chosen by
+   holdout loss);
+2. if ``k % rollout_freq == 0``: ``rollout_freq * model_rollouts_per_step`` branched rollouts
+   (paper: every 250 steps, 1e5 = 250 x 400, as MBPO's and mbrl-lib's code batch them;
+   ``rollout_freq=1`` rolls out 400 every step, as Alg. 2 reads), each from a real state drawn
+   from ``D_env``, of ``rollout_length`` model steps: actions from the stochastic SAC actor, a
+   random elite per row and step, the next state drawn from its Gaussian, the reward from the
+   env's known ``reward_fn`` (or the model's reward head), an optional ``termination_fn``
+   stopping terminated rows; rows whose prediction is not finite are dropped;
+3. one real step with the SAC actor into ``D_env``;
+4. ``updates_per_step`` SAC gradient steps (paper: 20) on mixed minibatches.
+
+An *epoch* is ``epoch_length`` (1000) real steps of the loop, counted from the end of the initial
+exploration (as MBPO's and mbrl-lib's epochs); the optional ``rollout_schedule``
+``(min_epoch, max_epoch, min_length, max_length)`` grows the rollout length linearly from
+``min_length`` at ``min_epoch`` to ``max_length`` at ``max_epoch`` (MBPO's configs, e.g.
+``(20, 100, 1, 15)`` on Hopper), and ``D_model`` is resized with it, keeping its newest rows.
+
+**Checkpoints** are written atomically (:func:`~torchrl_ramco.trainers.checkpoint.
+save_checkpoint`) after each model refit and at the end. The envs keep their physical state
+out of reach (no get/set state), so a checkpoint is taken only *between* episodes: the one due
+at a refit waits for the running episode to end, then the agent's collector is closed and the
+state saved. Whether a checkpoint is written or not, the loop closes the collector at these
+points (the next step reopens it: the env is reseeded from the agent's generator and reset),
+so a run's data never depend on its ``checkpoint_path``, and a run rebuilt from a checkpoint
+continues exactly as the uninterrupted one. ``total_frames`` ends the run even mid-episode:
+that last unfinished episode has no row.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import EnvBase
+from torchrl.record.loggers import Logger
+from tqdm.auto import tqdm
+
+from torchrl_ramco._checks import check_float, check_int, check_optional_int
+from torchrl_ramco.trainers._helpers import _prefixed, _rewrite_csv
+from torchrl_ramco.trainers.checkpoint import (
+    capture_object_rngs,
+    capture_rng_state,
+    restore_object_rngs,
+    restore_rng_state,
+    save_checkpoint,
+)
+from torchrl_ramco.trainers.episodes import ForwardFn
+from torchrl_ramco.trainers.results import episode_row, results_summary
+from torchrl_ramco.trainers.settings import _check_kwargs
+from torchrl_ramco.trainers.world_model_fit import fit_world_model
+from torchrl_ramco.warmup.sac import SACWarmup, load_replay_state_dict, replay_state_dict
+
+__all__ = ["MBPOTrainer", "rollout_length_at"]
+
+#: Keys of a transition that SAC reads; real and model rows are mixed on these.
+TRANSITION_KEYS: tuple = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
+_FIT_RESERVED = ("model", "data", "optimizer", "generator", "progress")
+_LOG = logging.getLogger(__name__)
+
+#: ``(observation, action, next_observation) -> (..., 1)`` reward or bool termination.
+TransitionFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def rollout_length_at(
+    epoch: int, rollout_length: int, schedule: Sequence[int] | None = None
+) -> int:
+    """Branched-rollout length at an epoch: fixed, or MBPO's linear schedule.
+
+    Args:
+        epoch: epochs of the loop completed (``>= 0``).
+        rollout_length: the length without a schedule.
+        schedule: ``(min_epoch, max_epoch, min_length, max_length)``: ``min_length`` up to
+            ``min_epoch``, ``max_length`` from ``max_epoch`` on, linear in between (rounded
+            down, as MBPO's ``set_rollout_length``).
+
+    Examples:
+        >>> [rollout_length_at(e, 1, (20, 100, 1, 15)) for e in (0, 20, 60, 100, 300)]
+        [1, 1, 8, 15, 15]
+        >>> rollout_length_at(7, 3)
+        3
+    """
+    if schedule is None:
+        return rollout_length
+    min_epoch, max_epoch, min_length, max_length = schedule
+    frac = (epoch - min_epoch) / (max_epoch - min_epoch)
+    value = min_length + frac * (max_length - min_length)
+    return int(min(max(value, min_length), max_length))
+
+
+def _check_schedule(value: Any) -> tuple[int, int, int, int] | None:
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 4:
+        raise ValueError(
+            "rollout_schedule must be None or (min_epoch, max_epoch, min_length, max_length), "
+            f"got {value!r}"
+        )
+    min_epoch = check_int("rollout_schedule[0] (min_epoch)", value[0], minimum=0)
+    max_epoch = check_int("rollout_schedule[1] (max_epoch)", value[1], minimum=min_epoch + 1)
+    min_length = check_int("rollout_schedule[2] (min_length)", value[2], minimum=1)
+    max_length = check_int("rollout_schedule[3] (max_length)", value[3], minimum=1)
+    return (min_epoch, max_epoch, min_length, max_length)
+
+
+class MBPOTrainer:
+    """The MBPO loop (Janner et al. 2019, Alg. 2) on an ensemble and this package's SAC.
+
+    See the module docstring for the loop, the rollouts and the checkpoint rule. One row per
+    real episode (phase ``"train"``, the initial exploration's included) goes to
+    :attr:`episodes` in the results format of :mod:`~torchrl_ramco.trainers.results`, its
+    ``iteration`` the epoch of the episode's last step (:meth:`epoch_of`; -1 for the initial
+    exploration); :meth:`summary` is the run's ``results.json``. Scalars go to ``logger`` at
+    every episode end (``train/episode_return``, ``train/episode_length``) and every model
+    refit (``model/...`` fit results, buffer rows and rollout length, ``sac/...`` the latest
+    SAC losses).
+
+    Args:
+        env: the real env, unbatched (batch size ``()``), with ``"observation"`` and a
+            ``Bounded`` ``"action"``; the same object the agent was built on.
+        model: the ``GaussianEnsembleWorldModel`` (trained in place; paper: ``ensemble_size=7,
+            num_elites=5``).
+        agent: a fresh :class:`~torchrl_ramco.warmup.sac.SACWarmup` on ``env``: its replay
+            buffer is ``D_env``, its ``batch_size`` the SAC minibatch, its
+            ``init_random_frames`` (``>= 1``) MBPO's initial exploration.
+        total_frames: real steps of the run.
+        reward_fn: ``(obs, act, next_obs) -> (..., 1)`` reward of model transitions (e.g. the
+            env's ``reward_fn``); ``None``: the model's reward head (``model.reward_head``
+            must be True).
+        termination_fn: ``(obs, act, next_obs) -> bool (..., 1)``; a terminated model row is
+            stored with ``terminated=True`` and its rollout stops. ``None``: never.
+        model_train_freq: real steps between model refits (paper 250).
+        rollout_freq: real steps between two batches of branched rollouts; ``None``:
+            ``model_train_freq`` (MBPO's code).
+        model_rollouts_per_step: rollouts per real step (paper 400: 1e5 per 250 steps).
+        rollout_length: model steps per rollout without a schedule (paper default 1).
+        rollout_schedule: ``None`` or ``(min_epoch, max_epoch, min_length, max_length)``.
+        epoch_length: real steps per epoch (paper 1000).
+        retain_epochs: epochs of rollouts ``D_model`` keeps (MBPO's ``model_retain_epochs``,
+            1 in its configs): capacity ``retain_epochs * epoch_length *
+            model_rollouts_per_step * rollout length``.
+        updates_per_step: SAC gradient steps per real step (paper 20).
+        real_ratio: fraction of real rows in each SAC minibatch, ``int(batch_size *
+            real_ratio)`` of them (paper 0.05); all real while ``D_model`` is empty.
+        fit_kwargs: keyword arguments of :func:`~torchrl_ramco.trainers.world_model_fit.
+            fit_world_model`; ``epochs`` (``>= 1``) is required; ``update_normalizer``
+            defaults to True here (the normaliser follows the growing ``D_env``).
+        generator: the generator of model fitting and of the rollouts' members and Gaussian
+            draws (the agent's own generator drives actions and buffer sampling).
+        generators: every other generator in play, by name, checkpointed.
+        logger: a TorchRL logger, or ``None``.
+        extra_state: ``() -> picklable`` stored as ``state["extra"]`` in every checkpoint (the
+            recipe's global RNG states); never restored here.
+        checkpoint_path: where to write checkpoints, or ``None``.
+        progress: show a tqdm bar over real steps.
+        forward_displacement: ``(1, T)`` episode ``-> (1,)`` forward displacement, the
+            ``forward_m`` of each row; ``None``: NaN.
+        algorithm: the rows' algorithm name.
+        env_name: the rows' env name, or ``None``.
+        seed: the rows' seed, or ``None``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_ramco.envs.eidos import EidosEnv
+        >>> from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
+        >>> env = EidosEnv(state_dim=3, action_dim=2, hidden_dim=8, max_steps=10)
+        >>> agent = SACWarmup(env, hidden_sizes=[16], batch_size=16, init_random_frames=20,
+        ...                   seed=0)
+        >>> model = GaussianEnsembleWorldModel(3, 2, ensemble_size=3, num_elites=2,
+        ...                                    hidden_sizes=(16,))
+        >>> trainer = MBPOTrainer(env, model, agent, total_frames=40, reward_fn=env.reward_fn,
+        ...                       model_train_freq=10, model_rollouts_per_step=4,
+        ...                       updates_per_step=1, epoch_length=20,
+        ...                       fit_kwargs={"epochs": 2}, progress=False,
+        ...                       generator=torch.Generator().manual_seed(0))
+        >>> summary = trainer.train()
+        >>> summary["real_steps"], summary["episodes"], len(trainer.model_buffer)
+        (40, 4, 80)
+    """
+
+    def __init__(
+        self,
+        env: EnvBase,
+        model: torch.nn.Module,
+        agent: SACWarmup,
+        *,
+        total_frames: int,
+        reward_fn: TransitionFn | None = None,
+        termination_fn: TransitionFn | None = None,
+        model_train_freq: int = 250,
+        rollout_freq: int | None = None,
+        model_rollouts_per_step: int = 400,
+        rollout_length: int = 1,
+        rollout_schedule: Sequence[int] | None = None,
+        epoch_length: int = 1000,
+        retain_epochs: int = 1,
+        updates_per_step: int = 20,
+        real_ratio: float = 0.05,
+        fit_kwargs: Mapping[str, Any] | None = None,
+        generator: torch.Generator | None = None,
+        generators: Mapping[str, torch.Generator] | None = None,
+        logger: Logger | None = None,
+        extra_state: Callable[[], Any] | None = None,
+        checkpoint_path: str | os.PathLike | None = None,
+        progress: bool = True,
+        forward_displacement: ForwardFn | None = None,
+        algorithm: str = "mbpo",
+        env_name: str | None = None,
+        seed: int | None = None,
+    ) -> None:
+        settings = self.check_arguments(
+            agent,
+            total_frames=total_frames,
+            model_train_freq=model_train_freq,
+            rollout_freq=rollout_freq,
+            model_rollouts_per_step=model_rollouts_per_step,
+            rollout_length=rollout_length,
+            rollout_schedule=rollout_schedule,
+            epoch_length=epoch_length,
+            retain_epochs=retain_epochs,
+            updates_per_step=updates_per_step,
+            real_ratio=real_ratio,
+            fit_kwargs=fit_kwargs,
+            algorithm=algorithm,
+            env_name=env_name,
+            seed=seed,
+        )
+        for name, value in settings.items():
+            setattr(self, name, value)
+        if not isinstance(env, EnvBase):
+            raise ValueError(f"env must be a torchrl EnvBase, got {type(env).__name__}")
+        if tuple(env.batch_size) != ():
+            raise ValueError(f"env must be unbatched (batch_size ()), got {tuple(env.batch_size)}")
+        if agent.env is not env:
+            raise ValueError("agent must act on env (build the SACWarmup on the same env object)")
+        if agent.frames or len(agent.replay_buffer):
+            raise ValueError(
+                f"agent must be fresh (no frames collected yet), got {agent.frames} frames"
+            )
+        for attr in ("observation_dim", "action_dim", "sample_elite_members", "reward_head"):
+            if not hasattr(model, attr):
+                raise ValueError(
+                    f"model must be a GaussianEnsembleWorldModel (it lacks {attr!r}), "
+                    f"got {type(model).__name__}"
+                )
+        obs_dim = env.observation_spec_unbatched["observation"].shape[-1]
+        act_dim = env.action_spec_unbatched.shape[-1]
+        if (model.observation_dim, model.action_dim) != (obs_dim, act_dim):
+            raise ValueError(
+                f"model has observation_dim={model.observation_dim}, action_dim="
+                f"{model.action_dim}; env has {obs_dim} and {act_dim}"
+            )
+        if reward_fn is None and not model.reward_head:
+            raise ValueError("reward_fn is None and the model has no reward head: give one")
+        for name, fn in (("reward_fn", reward_fn), ("termination_fn", termination_fn)):
+            if fn is not None and not callable(fn):
+                raise ValueError(f"{name} must be None or a callable, got {type(fn).__name__}")
+        if generator is not None and not isinstance(generator, torch.Generator):
+            raise ValueError(f"generator must be a torch.Generator, got {type(generator)}")
+
+        self.env, self.model, self.agent = env, model, agent
+        self.reward_fn, self.termination_fn = reward_fn, termination_fn
+        self.generator = generator if generator is not None else torch.Generator()
+        if generator is None:
+            self.generator.seed()
+        self.generators = dict(generators or {})
+        self.generators.setdefault("mbpo", self.generator)
+        self.logger, self.progress = logger, progress
+        self.extra_state = extra_state
+        self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
+        self.forward_displacement = forward_displacement
+        self.batch_size = agent.batch_size
+        self.model_optimizer = torch.optim.Adam(
+            model.parameters(), lr=float(self.fit_kwargs.get("lr", 1e-3))
+        )
+        self.device = agent.device
+        self.current_rollout_length = rollout_length_at(
+            0, self.rollout_length, self.rollout_schedule
+        )
+        self.model_buffer = self._make_model_buffer(self.current_rollout_length)
+
+        self.real_steps = 0
+        self.model_fits = 0
+        self.rollout_batches = 0
+        self.model_rows_added = 0
+        self.wall_time = 0.0
+        self.episodes: list[dict[str, Any]] = []
+        self.last_fit: dict[str, float] = {}
+        self._episode_return = 0.0
+        self._episode_steps = 0
+        self._episode_data: list[TensorDictBase] = []
+        self._checkpoint_due = False
+        self._t0: float | None = None
+        self._wall0 = 0.0
+        self._bar: Any = None
+
+    @staticmethod
+    def check_arguments(
+        agent: Any,
+        *,
+        total_frames: int,
+        model_train_freq: int = 250,
+        rollout_freq: int | None = None,
+        model_rollouts_per_step: int = 400,
+        rollout_length: int = 1,
+        rollout_schedule: Sequence[int] | None = None,
+        epoch_length: int = 1000,
+        retain_epochs: int = 1,
+        updates_per_step: int = 20,
+        real_ratio: float = 0.05,
+        fit_kwargs: Mapping[str, Any] | None = None,
+        algorithm: str = "mbpo",
+        env_name: str | None = None,
+        seed: int | None = None,
+    ) -> dict[str, Any]:
+        """The constructor's checks of the loop's settings, on their own (nothing is built).
+
+        A caller that must refuse a bad value before it creates anything the trainer needs
+        (the recipe: its run folder and logger) calls it first.
+
+        Raises:
+            ValueError: naming the argument.
+
+        Returns:
+            The settings by argument name, converted (ints, floats, dicts, tuples).
+        """
+        if not isinstance(agent, SACWarmup):
+            raise ValueError(f"agent must be a SACWarmup, got {type(agent).__name__}")
+        check_int("agent.init_random_frames", agent.init_random_frames, minimum=1)
+        model_train_freq = check_int("model_train_freq", model_train_freq, minimum=1)
+        rollout_freq = check_optional_int("rollout_freq", rollout_freq, minimum=1)
+        fit = _check_kwargs("fit_kwargs", fit_kwargs, fit_world_model, _FIT_RESERVED)
+        if "epochs" not in fit:
+            raise ValueError("fit_kwargs must set 'epochs' (model epochs per refit)")
+        fit["epochs"] = check_int("epochs", fit["epochs"], minimum=1)
+        fit.setdefault("update_normalizer", True)
+        if not isinstance(algorithm, str) or not algorithm:
+            raise ValueError(f"algorithm must be a non-empty string, got {algorithm!r}")
+        if env_name is not None and (not isinstance(env_name, str) or not env_name):
+            raise ValueError(f"env_name must be None or a non-empty string, got {env_name!r}")
+        return {
+            "total_frames": check_int("total_frames", total_frames, minimum=1),
+            "model_train_freq": model_train_freq,
+            "rollout_freq": model_train_freq if rollout_freq is None else rollout_freq,
+            "model_rollouts_per_step": check_int(
+                "model_rollouts_per_step", model_rollouts_per_step, minimum=1
+            ),
+            "rollout_length": check_int("rollout_length", rollout_length, minimum=1),
+            "rollout_schedule": _check_schedule(rollout_schedule),
+            "epoch_length": check_int("epoch_length", epoch_length, minimum=1),
+            "retain_epochs": check_int("retain_epochs", retain_epochs, minimum=1),
+            "updates_per_step": check_int("updates_per_step", updates_per_step, minimum=0),
+            "real_ratio": check_float("real_ratio", real_ratio, 0.0, 1.0),
+            "fit_kwargs": fit,
+            "algorithm": algorithm,
+            "env_name": env_name,
+            "seed": check_optional_int("seed", seed),
+        }
+
+    # ------------------------------------------------------------------------- properties
+    @property
+    def init_random_frames(self) -> int:
+        """Real steps of uniform-random actions before the loop (the agent's setting)."""
+        return self.agent.init_random_frames
+
+    def epoch_of(self, step: int) -> int:
+        """Epoch of the loop in which the real step of 0-based index ``step`` is taken.
+
+        ``(step - init_random_frames) // epoch_length``; -1 for the initial exploration.
+        """
+        k = step - self.init_random_frames
+        return -1 if k < 0 else k // self.epoch_length
+
+    def model_buffer_capacity(self, length: int) -> int:
+        """Rows of ``D_model``: ``retain_epochs`` epochs of rollouts of ``length`` steps."""
+        return self.retain_epochs * self.epoch_length * self.model_rollouts_per_step * length
+
+    # ----------------------------------------------------------------------------- the loop
+    def train(self) -> dict[str, Any]:
+        """Run (or continue) the loop to ``total_frames`` real steps; returns :meth:`summary`."""
+        self._t0, self._wall0 = time.perf_counter(), self.wall_time
+        self._bar = tqdm(
+            total=self.total_frames, initial=self.real_steps, desc="MBPO",
+            disable=not self.progress,
+        )  # fmt: skip
+        try:
+            while True:
+                with self.agent.rng_scope():
+                    self._run_to_checkpoint()
+                self.save()
+                if self.real_steps >= self.total_frames:
+                    break
+        finally:
+            self._bar.close()
+            self._bar = None
+        return self.summary()
+
+    def _run_to_checkpoint(self) -> None:
+        """Steps until a due checkpoint meets an episode boundary, or the end."""
+        while self.real_steps < self.total_frames:
+            if self._checkpoint_due and self._episode_steps == 0:
+                return
+            self._step()
+
+    def _step(self) -> None:
+        k = self.real_steps - self.init_random_frames
+        if k >= 0:
+            if k % self.model_train_freq == 0:
+                self._fit_model()
+                self._checkpoint_due = True
+            if k % self.rollout_freq == 0:
+                self._set_rollout_length(rollout_length_at(
+                    k // self.epoch_length, self.rollout_length, self.rollout_schedule
+                ))  # fmt: skip
+                self.branched_rollouts(self.rollout_freq * self.model_rollouts_per_step)
+        data = self.agent.stream(1, learn=False)
+        self.real_steps += 1
+        self._record(data)
+        if self.real_steps > self.init_random_frames and self.updates_per_step:
+            self.agent.gradient_steps(self.updates_per_step, sample=self.sample_batch)
+        if self._bar is not None:
+            self._bar.update(1)
+
+    def _record(self, data: TensorDictBase) -> None:
+        self._episode_return += float(data["next", "reward"].sum())
+        self._episode_steps += 1
+        if self.forward_displacement is not None:
+            self._episode_data.append(data.select(*TRANSITION_KEYS))
+        if not bool(data["next", "done"].any()):
+            return
+        forward = None
+        if self.forward_displacement is not None:
+            episode = torch.cat(self._episode_data, 0).unsqueeze(0)
+            forward = float(self.forward_displacement(episode)[0])
+        row = episode_row(
+            algorithm=self.algorithm,
+            phase="train",
+            episode=len(self.episodes),
+            real_steps_end=self.real_steps,
+            episode_return=self._episode_return,
+            wall_s=self._elapsed(),
+            length=self._episode_steps,
+            env=self.env_name,
+            seed=self.seed,
+            iteration=self.epoch_of(self.real_steps - 1),  # of the episode's last step
+            forward_m=forward,
+        )
+        self.episodes.append(row)
+        self._log({"train/episode_return": row["return"], "train/episode_length": row["length"]})
+        if self._bar is not None:
+            self._bar.set_postfix(ret=f"{row['return']:.3g}", refresh=False)
+        self._episode_return, self._episode_steps, self._episode_data = 0.0, 0, []
+
+    def _fit_model(self) -> None:
+        rb = self.agent.replay_buffer
+        data = rb.storage.get(slice(0, len(rb))).select(*TRANSITION_KEYS)
+        fit = fit_world_model(
+            self.model,
+            data,
+            optimizer=self.model_optimizer,
+            generator=self.generator,
+            progress=False,
+            **self.fit_kwargs,
+        )
+        self.model_fits += 1
+        self.last_fit = fit.to_dict()
+        metrics = _prefixed("model/", self.last_fit)
+        metrics.update(_prefixed("sac/", self.agent.last_losses))
+        metrics.update({"model/buffer_rows": float(len(self.model_buffer)),
+                        "model/rollout_length": float(self.current_rollout_length),
+                        "time/wall_seconds": self._elapsed()})  # fmt: skip
+        self._log(metrics)
+        _LOG.info(
+            "MBPO real step %d: model fit %d (train loss %.4g, %d epochs), %d model rows",
+            self.real_steps,
+            self.model_fits,
+            self.last_fit.get("train_loss", math.nan),
+            int(self.last_fit.get("epochs_run", 0)),
+            len(self.model_buffer),
+        )
+
+    # ------------------------------------------------------------------ branched rollouts
+    @torch.no_grad()
+    def branched_rollouts(self, num_rollouts: int) -> int:
+        """``num_rollouts`` model rollouts from real states of ``D_env`` into ``D_model``.
+
+        Each starts at the observation of a real transition drawn uniformly from ``D_env`` and
+        runs :attr:`current_rollout_length` model steps (fewer when a row terminates or its
+        prediction is not finite): the SAC actor samples the action, each row's member is a
+        uniformly drawn elite at every step (``model.sample_elite_members``), its Gaussian is
+        sampled (``sample=True``, :attr:`generator`).
+
+        Args:
+            num_rollouts: rollouts (rows started), ``>= 1``.
+
+        Returns:
+            The model transitions added to ``D_model``.
+        """
+        num_rollouts = check_int("num_rollouts", num_rollouts, minimum=1)
+        with self.agent.rng_scope():
+            start = _sample(self.agent.replay_buffer, num_rollouts)
+            obs = start["observation"].to(self.model.device, self.model.dtype)
+            added = 0
+            for _ in range(self.current_rollout_length):
+                n = obs.shape[0]
+                td = TensorDict({"observation": obs.to(self.device)}, batch_size=[n])
+                act = self.agent.actor(td)["action"].to(obs)
+                members = self.model.sample_elite_members((n,), generator=self.generator)
+                next_obs, head = self.model(
+                    obs, act, members=members, sample=True, generator=self.generator
+                )
+                reward = head if self.reward_fn is None else self.reward_fn(obs, act, next_obs)
+                reward = reward.reshape(n, 1).to(obs)
+                if self.termination_fn is None:
+                    term = torch.zeros(n, 1, dtype=torch.bool, device=obs.device)
+                else:
+                    term = self.termination_fn(obs, act, next_obs).reshape(n, 1).to(torch.bool)
+                finite = torch.isfinite(next_obs).all(-1) & torch.isfinite(reward).all(-1)
+                rows = TensorDict(
+                    {
+                        "observation": obs,
+                        "action": act,
+                        "next": {
+                            "observation": next_obs,
+                            "reward": reward,
+                            "done": term,
+                            "terminated": term,
+                            "truncated": torch.zeros_like(term),
+                        },
+                    },
+                    batch_size=[n],
+                )[finite]
+                if rows.numel():
+                    self.model_buffer.extend(rows.to(self.device))
+                    added += rows.numel()
+                keep = finite & ~term.squeeze(-1)
+                obs = next_obs[keep]
+                if not obs.shape[0]:
+                    break
+        self.rollout_batches += 1
+        self.model_rows_added += added
+        return added
+
+    def sample_batch(self) -> TensorDictBase:
+        """One SAC minibatch: ``int(batch_size * real_ratio)`` real rows, then model rows.
+
+        Real rows come from ``D_env`` (the agent's replay buffer), model rows from
+        :attr:`model_buffer`, both uniformly with replacement (TorchRL's ``RandomSampler``);
+        all real while ``D_model`` is empty. Keys: :data:`TRANSITION_KEYS`.
+        """
+        n_real = int(self.batch_size * self.real_ratio)
+        if not len(self.model_buffer):
+            n_real = self.batch_size
+        parts = []
+        with self.agent.rng_scope():
+            if n_real:
+                real = _sample(self.agent.replay_buffer, n_real).select(*TRANSITION_KEYS)
+                parts.append(real)
+            if n_real < self.batch_size:
+                model = _sample(self.model_buffer, self.batch_size - n_real)
+                parts.append(model.select(*TRANSITION_KEYS))
+        return torch.cat(parts, 0)
+
+    def _make_model_buffer(self, length: int) -> TensorDictReplayBuffer:
+        return TensorDictReplayBuffer(
+            storage=LazyTensorStorage(self.model_buffer_capacity(length), device=self.device)
+        )
+
+    def _set_rollout_length(self, length: int) -> None:
+        """Resize ``D_model`` for a new rollout length, keeping its newest rows (MBPO)."""
+        if length == self.current_rollout_length:
+            return
+        old = self.model_buffer
+        rows = _chronological_rows(old)
+        self.model_buffer = self._make_model_buffer(length)
+        cap = self.model_buffer_capacity(length)
+        if rows is not None:
+            self.model_buffer.extend(rows[-cap:])
+        self.current_rollout_length = length
+
+    # ------------------------------------------------------------------------------ results
+    def summary(self) -> dict[str, Any]:
+        """The run's ``results.json`` (:func:`~torchrl_ramco.trainers.results.results_summary`).
+
+        ``details``: ``model_fits``, ``rollout_batches``, ``model_rows_added``,
+        ``model_buffer_rows``, ``rollout_length``, ``sac_updates``, ``last_fit`` (the latest
+        :class:`~torchrl_ramco.trainers.world_model_fit.FitResult` scalars) and
+        ``last_losses`` (the latest SAC losses).
+        """
+        details = {
+            "model_fits": self.model_fits,
+            "rollout_batches": self.rollout_batches,
+            "model_rows_added": self.model_rows_added,
+            "model_buffer_rows": len(self.model_buffer),
+            "rollout_length": self.current_rollout_length,
+            "sac_updates": self.agent.num_updates,
+            "last_fit": dict(self.last_fit),
+            "last_losses": dict(self.agent.last_losses),
+        }
+        return results_summary(
+            self.episodes,
+            algorithm=self.algorithm,
+            env=self.env_name,
+            seed=self.seed,
+            real_steps=self.real_steps,
+            wall_s=self._elapsed(),
+            details=details,
+        )
+
+    # --------------------------------------------------------------------------- checkpoint
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue the run exactly (see the module docstring).
+
+        Closes the agent's collector first (the running episode, if any, is abandoned: call it
+        between episodes, as :meth:`train` does).
+        """
+        self._end_episode_stream()
+        self.wall_time = self._elapsed()
+        return {
+            "counters": {
+                "real_steps": self.real_steps,
+                "model_fits": self.model_fits,
+                "rollout_batches": self.rollout_batches,
+                "model_rows_added": self.model_rows_added,
+                "rollout_length": self.current_rollout_length,
+                "wall_time": self.wall_time,
+            },
+            "episodes": [dict(e) for e in self.episodes],
+            "last_fit": dict(self.last_fit),
+            "model": self.model.state_dict(),
+            "model_optimizer": self.model_optimizer.state_dict(),
+            "model_buffer": replay_state_dict(self.model_buffer),
+            "agent": self.agent.state_dict(),
+            "rng": capture_rng_state(self.generators, include_global=False),
+            "env_rng": capture_object_rngs(self.env),
+            "logger": self.logger.state_dict() if self.logger is not None else None,
+            "extra": None if self.extra_state is None else self.extra_state(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a :meth:`state_dict` into a trainer built the same way."""
+        counters = state["counters"]
+        self.real_steps = int(counters["real_steps"])
+        self.model_fits = int(counters["model_fits"])
+        self.rollout_batches = int(counters["rollout_batches"])
+        self.model_rows_added = int(counters["model_rows_added"])
+        self.wall_time = float(counters["wall_time"])
+        self.episodes = [dict(e) for e in state["episodes"]]
+        self.last_fit = dict(state["last_fit"])
+        self.model.load_state_dict(state["model"])
+        self.model_optimizer.load_state_dict(state["model_optimizer"])
+        self.current_rollout_length = int(counters["rollout_length"])
+        self.model_buffer = self._make_model_buffer(self.current_rollout_length)
+        load_replay_state_dict(self.model_buffer, state["model_buffer"], self.device)
+        self.agent.load_state_dict(state["agent"])
+        restore_rng_state(state["rng"], self.generators)
+        restore_object_rngs(self.env, state["env_rng"])
+        self._checkpoint_due = False
+        self._episode_return, self._episode_steps, self._episode_data = 0.0, 0, []
+        if self.logger is not None and state.get("logger") is not None:
+            self.logger.load_state_dict(state["logger"])
+            _rewrite_csv(self.logger)
+
+    def save(self) -> Path | None:
+        """Close the agent's collector and write the checkpoint atomically.
+
+        Without ``checkpoint_path`` only the collector is closed (so that a run's data do not
+        depend on whether it writes checkpoints).
+        """
+        if self.checkpoint_path is None:
+            self._end_episode_stream()
+            return None
+        return save_checkpoint(self.checkpoint_path, self.state_dict())
+
+    def _end_episode_stream(self) -> None:
+        """Close the agent's collector; a running episode is abandoned (no row)."""
+        self.agent.close_stream()
+        self._checkpoint_due = False
+        self._episode_return, self._episode_steps, self._episode_data = 0.0, 0, []
+
+    # ------------------------------------------------------------------------------ helpers
+    def _elapsed(self) -> float:
+        if self._t0 is None:
+            return self.wall_time
+        return self._wall0 + time.perf_counter() - self._t0
+
+    def _log(self, metrics: Mapping[str, float]) -> None:
+        if self.logger is None:
+            return
+        for name, value in metrics.items():
+            self.logger.log_scalar(name, float(value), step=int(self.real_steps))
+
+
+def _chronological_rows(buffer: TensorDictReplayBuffer) -> TensorDictBase | None:
+    """The rows of a round-robin ``LazyTensorStorage`` buffer, oldest first (None if empty)."""
+    storage = buffer.storage
+    n = len(storage)
+    if not n:
+        return None
+    rows = storage.get(slice(0, n))
+    if n < storage.max_size:
+        return rows.clone()
+    cursor = int(buffer._writer._cursor) % n  # the next write goes over the oldest row
+    return torch.cat([rows[cursor:], rows[:cursor]], 0)
+
+
+def _sample(buffer: TensorDictReplayBuffer, n: int) -> TensorDictBase:
+    """``n`` rows of ``buffer`` (its sampler), whatever its own ``batch_size``."""
+    with warnings.catch_warnings():
+        # TorchRL warns when sample(n) overrides the constructor's batch_size: intended here.
+        warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
+        return buffer.sample(n)
