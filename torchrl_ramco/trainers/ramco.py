@@ -407,14 +407,11 @@ class RAMCOTrainer:
         """The run's ``results.json``: :func:`~torchrl_ramco.trainers.results.results_summary`.
 
         Returns:
-            The keys common to every algorithm (``"returns"``, ``"eval"`` with one entry per
-            baseline controller, ...), and under ``"details"`` this loop's own:
-            ``"iterations"`` (one row per iteration: return mean / std, forward displacement,
-            planner ms per step, fallbacks, model train loss), ``"fallbacks"`` (total),
-            ``"warmup_return"`` / ``"warmup_return_last"`` (mean of all / the last
-            ``rollouts_per_iteration`` warm-up episodes: the trained end of warm-up),
-            ``"baseline_ms_per_step"`` (``{name: ms}``) and ``"validation"`` (the last
-            iteration's multi-step table, ``None`` before the first).
+            The keys common to every algorithm (one ``"eval"`` entry per baseline), and under
+            ``"details"`` this loop's own: ``"iterations"`` (a row per iteration),
+            ``"fallbacks"``, ``"warmup_return"`` / ``"warmup_return_last"`` (all / the last C
+            warm-up episodes), ``"baseline_ms_per_step"``, ``"validation"`` (the last
+            iteration's table or ``None``); ``docs/architecture.md``, "Results format".
         """
         warmup = [e["return"] for e in self.episodes if e["phase"] == "warmup"]
         details = {
