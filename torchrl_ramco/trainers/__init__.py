@@ -1,6 +1,7 @@
 from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy, forward_displacement
 from torchrl_ramco.trainers.checkpoint import find_checkpoint, load_checkpoint, save_checkpoint
 from torchrl_ramco.trainers.episodes import EpisodeLog
+from torchrl_ramco.trainers.mbpo import MBPOTrainer
 from torchrl_ramco.trainers.ramco import TRANSITION_KEYS, RAMCOTrainer
 from torchrl_ramco.trainers.results import (
     EPISODE_COLUMNS,
@@ -26,6 +27,7 @@ __all__ = [
     "PHASES",
     "RESULTS_KEYS",
     "FitResult",
+    "MBPOTrainer",
     "PlannerPolicy",
     "RAMCOTrainer",
     "TRANSITION_KEYS",
