@@ -399,11 +399,18 @@ def trainer_arguments(
     """``RAMCOTrainer``'s arguments: the ``trainer`` section, the model's fit/validation sections
     and the components, checked by ``RAMCOTrainer.check_arguments`` (nothing is built).
 
-    ``trainer.max_episode_steps: null`` is the env's own episode length (``env.max_steps``).
+    ``trainer.max_episode_steps: null`` is the env's own episode length (``env.max_steps``);
+    ``trainer.warmup_frames: null`` one episode of every env of the batch (PETS' single random
+    trial). The top-level ``total_frames`` (the real-step budget; absent: none) and
+    ``algorithm`` (absent: ``ramco``) go to the trainer too.
     """
     settings = _container(cfg.trainer)
     if settings.get("max_episode_steps") is None:
         settings["max_episode_steps"] = env.max_steps
+    if settings.get("warmup_frames") is None:
+        settings["warmup_frames"] = settings["max_episode_steps"] * max(1, env.batch_size.numel())
+    settings.setdefault("total_frames", cfg.get("total_frames"))
+    settings.setdefault("algorithm", cfg.get("algorithm", "ramco"))
     settings["fit_kwargs"] = _container(cfg.world_model.fit)
     settings["validation_kwargs"] = _container(cfg.world_model.validation)
     keys = {k: f"trainer.{k}" for k in cfg.trainer}
@@ -411,6 +418,7 @@ def trainer_arguments(
     keys.update({k: f"world_model.validation.{k}" for k in cfg.world_model.validation})
     keys.update(fit_kwargs="world_model.fit", validation_kwargs="world_model.validation")
     keys.update(baselines="baselines", env_name="env.name", seed="seed")
+    keys.update(total_frames="total_frames", algorithm="algorithm")
     settings.setdefault("env_name", cfg.env.name)  # the labels of the results rows
     settings.setdefault("seed", cfg.seed)
     settings = build(

@@ -1,0 +1,283 @@
+"""The baselines recipe as users run it: ``python recipes/baselines.py algo=... ...``.
+
+Subprocesses for what a user sees (runs, sweeps, exit statuses, resume after SIGKILL); the
+composed configs and built components in-process, where they are checked against the papers'
+values (PETS: Chua et al. 2018; MBMF: Nagabandi et al. 2018).
+"""
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
+from torchrl_ramco.envs.model_based import DropoutModelEnv
+from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
+from torchrl_ramco.modules.world_model import DropoutWorldModel
+from torchrl_ramco.objectives import GaussianCVaR, Mean
+from torchrl_ramco.optimizers import CEM, RandomShooting
+from torchrl_ramco.trainers.results import EPISODE_COLUMNS, RESULTS_KEYS
+from torchrl_ramco_recipes import utils
+from torchrl_ramco_recipes.baselines import ALGORITHMS
+
+ROOT = Path(__file__).resolve().parents[1]
+RECIPE = ROOT / "recipes" / "baselines.py"
+ALGOS = ("pets", "mbmf")
+SMOKE = ["experiment=smoke", "logger=none"]
+
+
+def _env():
+    return {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+def run(args, cwd, recipe=RECIPE, timeout=300, check=True):
+    proc = subprocess.run(
+        [sys.executable, str(recipe), *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=_env(),
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"recipe failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def results(folder):
+    return json.loads((Path(folder) / "results.json").read_text())
+
+
+def episodes(folder):
+    with open(Path(folder) / "episodes.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def header(folder):
+    with open(Path(folder) / "episodes.csv", newline="") as handle:
+        return next(csv.reader(handle))
+
+
+def _compose(overrides):
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        return compose("baselines", overrides=overrides)
+
+
+def _build(overrides):
+    cfg = _compose(overrides)
+    utils.check_config(cfg)
+    return cfg, utils.build_components(cfg)
+
+
+# ----------------------------------------------------------------------------- runs
+def test_every_algorithm_on_antx_and_the_results_format_of_ramco(tmp_path):
+    # One process for the AntX sweep (Hydra's basic launcher), one RAMCO smoke run: the files
+    # of every algorithm have the same columns and summary keys as RAMCO's.
+    sweep = tmp_path / "sweep"
+    run(
+        ["-m", "hydra/launcher=basic", f"hydra.sweep.dir={sweep}", "algo=pets,mbmf", "env=antx"]
+        + SMOKE,
+        tmp_path,
+    )
+    run([*SMOKE, "hydra.run.dir=ramco"], tmp_path, recipe=ROOT / "recipes" / "ramco.py")
+    ramco = tmp_path / "ramco"
+    assert header(ramco) == list(EPISODE_COLUMNS)
+    assert list(results(ramco)) == list(RESULTS_KEYS)
+    for algo in ALGOS:
+        folder = sweep / f"algo={algo},env=antx,experiment=smoke,logger=none"
+        assert header(folder) == list(EPISODE_COLUMNS)
+        res = results(folder)
+        assert list(res) == list(RESULTS_KEYS)
+        assert (res["algorithm"], res["env"], res["seed"]) == (algo, "antx", 0)
+        rows = episodes(folder)
+        # AntX's default baselines, then the smoke warm-up (200 random steps) and one MPC
+        # episode of 20 steps (experiment=smoke: one iteration).
+        assert [r["algorithm"] for r in rows if r["phase"] == "eval"] == ["random", "zero"]
+        training = [r for r in rows if r["phase"] != "eval"]
+        assert {r["algorithm"] for r in training} == {algo}
+        assert [r["phase"] for r in training].count("control") == 1
+        assert training[-1]["real_steps_end"] == "220" and res["real_steps"] == 220
+        assert all(math.isfinite(float(r["forward_m"])) for r in rows if r["phase"] != "warmup")
+        assert math.isfinite(res["final_return"])
+        assert (folder / "baselines_config.yaml").is_file() and (folder / "baselines.log").is_file()
+
+
+def test_sweep_over_algorithms_and_seeds(tmp_path):
+    # The issue's sweep (-m algo=... seed=...) with the default launcher (joblib, 2 jobs).
+    sweep = tmp_path / "sweep"
+    run(["-m", f"hydra.sweep.dir={sweep}", "algo=pets,mbmf", "seed=0,1", *SMOKE], tmp_path)
+    found = sorted(p.parent.name for p in sweep.glob("*/results.json"))
+    assert found == sorted(
+        f"algo={a},experiment=smoke,logger=none,seed={s}" for a in ALGOS for s in (0, 1)
+    )
+    for algo in ALGOS:
+        by_seed = [
+            results(sweep / f"algo={algo},experiment=smoke,logger=none,seed={s}") for s in (0, 1)
+        ]
+        assert [r["seed"] for r in by_seed] == [0, 1] and {r["env"] for r in by_seed} == {"eidos"}
+        assert by_seed[0]["returns"] != by_seed[1]["returns"]  # the seed reaches every component
+
+
+def test_summary_table_and_log_name_the_algorithm(tmp_path):
+    proc = run(["algo=mbmf", *SMOKE], tmp_path)
+    folder = tmp_path / "outputs" / "algo=mbmf,experiment=smoke,logger=none"
+    assert "| MBMF iteration 0 |" in proc.stdout and "| oracle (baseline) |" in proc.stdout
+    log = (folder / "baselines.log").read_text()
+    assert f"[baselines][INFO] - mbmf on eidos, 80000 real steps: run folder {folder}" in log
+    assert log.rstrip().endswith(f"run folder: {folder}")
+
+
+# ------------------------------------------------------------------------- bad values
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["algo=nope"], "algo: unknown option 'nope': valid choices are 'mbmf', 'pets'"),
+        (["-m", "algo=pets,nope"], "algo: unknown option 'nope'"),
+        (["total_frames=0"], "total_frames must be None or an int >= 1, got 0"),
+        (["planner.num_candidates=0"], "planner.num_candidates must be an int >= 1, got 0"),
+    ],
+)
+def test_bad_value_exits_2_before_any_work(tmp_path, args, message):
+    start = time.monotonic()
+    proc = run(args, tmp_path, check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert f"error: invalid configuration: {message}" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert sorted(tmp_path.iterdir()) == []  # no run folder left behind
+    assert time.monotonic() - start < 60  # seconds: nothing but imports and the checks
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("algorithm=foo", "algorithm: unknown algorithm 'foo': valid choices are 'pets', 'mbmf'"),
+        ("world_model.name=gp", "world_model.name: unknown world model 'gp'"),
+        ("world_model.ensemble_size=0", "world_model.ensemble_size must be an int >= 1"),
+        ("world_model.model_env.propagation=ts2", "world_model.model_env.propagation must be"),
+        ("planner.num_particles=0", "planner.num_particles must be an int >= 1"),
+        ("trainer.rollouts_per_iteration=0", "trainer.rollouts_per_iteration must be"),
+    ],
+)
+def test_invalid_config_names_the_key(override, key):
+    cfg = _compose(["algo=pets", override])
+    with pytest.raises(utils.ConfigError, match=f"^invalid configuration: .*{key}"):
+        utils.check_config(cfg)
+        utils.build("algorithm", ALGORITHMS.get, cfg.get("algorithm"))
+        utils.build_components(cfg)
+
+
+# ---------------------------------------------------------------- paper values, built
+def test_pets_is_built_with_its_paper_values():
+    cfg, args = _build(["algo=pets"])
+    model, planner = args["world_model"], args["planner"]
+    assert isinstance(model, GaussianEnsembleWorldModel)
+    assert (model.ensemble_size, model.num_elites) == (5, 5)
+    assert isinstance(planner.env, EnsembleModelEnv) and planner.env.propagation == "tsinf"
+    assert (planner.num_candidates, planner.num_particles, planner.optim_steps) == (500, 20, 5)
+    assert planner.planning_horizon == 10 and planner.discount == 1.0 and planner.shift_warm_start
+    assert isinstance(planner.optimizer, CEM) and planner.optimizer.elite_fraction == 0.1
+    assert planner.optimizer.box_handling == "project"
+    assert isinstance(planner.risk_measure, Mean)
+    # One random episode first, then one episode per iteration until 8e4 real steps.
+    assert (args["warmup_frames"], args["rollouts_per_iteration"]) == (100, 1)
+    assert (args["num_iterations"], args["total_frames"]) == (None, 80000)
+    assert args["policy_updates"] == 0 and args["algorithm"] == "pets"
+    # AntX: horizon 30 (conf/algo_env/pets_antx.yaml), the rest unchanged.
+    _, antx = _build(["algo=pets", "env=antx"])
+    assert antx["planner"].planning_horizon == 30 and antx["planner"].num_candidates == 500
+
+
+def test_mbmf_is_built_with_its_paper_values():
+    _, args = _build(["algo=mbmf"])
+    model, planner = args["world_model"], args["planner"]
+    assert isinstance(model, DropoutWorldModel) and set(model.dropout) == {0.0}
+    assert model.hidden_sizes == (500, 500)
+    assert isinstance(planner.env, DropoutModelEnv) and planner.env.mode == "mean"
+    assert isinstance(planner.optimizer, RandomShooting)
+    assert (planner.num_candidates, planner.planning_horizon) == (1000, 10)
+    assert (planner.optim_steps, planner.num_particles, planner.discount) == (1, 1, 1.0)
+    assert isinstance(planner.risk_measure, Mean)
+    fit = args["fit_kwargs"]
+    assert (fit["epochs"], fit["batch_size"], fit["weight_decay_l2"]) == (60, 512, 0.0)
+
+
+def test_ramco_on_the_ensemble_is_one_override():
+    _, pets = _build(["algo=pets"])
+    cfg, cvar = _build(["algo=pets", "planner/risk_measure=gaussian_cvar"])
+    risk = cvar["planner"].risk_measure
+    assert isinstance(risk, GaussianCVaR) and risk.alpha == 0.05 == cfg.planner.alpha
+    # Everything else is PETS': the same ensemble, model env, optimiser and sizes.
+    for name in ("world_model", "planner"):
+        assert type(cvar[name]) is type(pets[name])
+    assert isinstance(cvar["planner"].env, EnsembleModelEnv)
+    assert cvar["planner"].num_particles == 20 and isinstance(cvar["planner"].optimizer, CEM)
+    _, level = _build(["algo=pets", "planner/risk_measure=gaussian_cvar", "planner.alpha=0.2"])
+    assert level["planner"].risk_measure.alpha == 0.2
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("env", ["eidos", "antx"])
+@pytest.mark.parametrize("experiment", ["smoke", "quick"])
+def test_presets_compose_and_build(algo, env, experiment):
+    cfg, args = _build([f"algo={algo}", f"env={env}", f"experiment={experiment}"])
+    assert args["algorithm"] == algo and args["env_name"] == env
+    if experiment == "quick":  # each algorithm's CPU-sized deviations (algo_experiment/)
+        assert args["total_frames"] == 1000 and list(cfg.baselines) == ["random", "zero"]
+        assert args["planner"].num_candidates == {"pets": 100, "mbmf": 1000}[algo]
+
+
+# ------------------------------------------------------------------------------ resume
+def test_pets_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
+    # As RAMCO's test: the same command twice, the second killed after its first checkpoint
+    # and continued with resume=true; 200 warm-up steps, then 3 episodes of 20 (total_frames).
+    common = ["algo=pets", "experiment=smoke", "total_frames=260", "trainer.num_iterations=null"]
+    common += ["logger=csv", "world_model.fit.epochs=2"]
+    name = ",".join(sorted(common))
+    run(common, tmp_path)
+    full_dir, killed_dir = tmp_path / "outputs" / name, tmp_path / "outputs" / f"{name},run=2"
+    full = results(full_dir)
+    assert full["real_steps"] == 260
+
+    proc = subprocess.Popen(
+        [sys.executable, str(RECIPE), *common],
+        cwd=tmp_path,
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    checkpoint = killed_dir / "checkpoint.pt"
+    deadline = time.monotonic() + 240
+    while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (killed_dir / "results.json").exists(), "run finished before the kill"
+    killed_at = torch.load(checkpoint, weights_only=False)["counters"]["iteration"]
+    assert killed_at < 3
+
+    run([*common, "resume=true"], tmp_path)
+    resumed = results(killed_dir)
+    assert resumed["returns"] == full["returns"] and resumed["phases"] == full["phases"]
+    without_wall = [{k: v for k, v in r.items() if k != "wall_s"} for r in episodes(killed_dir)]
+    assert without_wall == [
+        {k: v for k, v in r.items() if k != "wall_s"} for r in episodes(full_dir)
+    ]
+    d_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)["dataset"]
+    d_resumed = torch.load(checkpoint, weights_only=False)["dataset"]
+    assert d_resumed.shape == (260,) and (d_resumed == d_full).all()
+    # The ensemble (weights, elites, normaliser) ends where the uninterrupted one ends.
+    m_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)["world_model"]
+    m_resumed = torch.load(checkpoint, weights_only=False)["world_model"]
+    assert m_full.keys() == m_resumed.keys()
+    assert all(torch.equal(m_full[k], m_resumed[k]) for k in m_full)
+    log = (killed_dir / "baselines.log").read_text()
+    assert f"resuming {killed_dir} after " in log
