@@ -2,16 +2,19 @@
 
     python recipes/baselines.py algo=pets env=antx         # PETS (Chua et al. 2018)
     python recipes/baselines.py algo=mbmf                   # MBMF's model-based part
+    python recipes/baselines.py algo=mbpo env=antx         # MBPO (Janner et al. 2019)
     python recipes/baselines.py algo=pets planner/risk_measure=gaussian_cvar  # RAMCO's CVaR
     python recipes/baselines.py algo=pets experiment=quick  # CPU-sized (algo_experiment/)
-    python recipes/baselines.py -m algo=pets,mbmf seed=0,1,2
+    python recipes/baselines.py -m algo=pets,mbmf,mbpo seed=0,1,2
     python recipes/baselines.py algo=pets resume=true       # continue this command's run
 
 ``conf/baselines.yaml`` is ``conf/config.yaml``'s shared part (``common.yaml``: env, warm-up,
 world model, planner, logger, trainer, run flags, Hydra's folders) plus the ``algo`` group,
 which selects and overrides those groups with each algorithm's paper defaults, and
 ``total_frames``, the real-step budget. PETS and MBMF are ``RAMCOTrainer`` runs: the
-components are built by the same ``utils.build_components`` as RAMCO's. Reads as
+components are built by the same ``utils.build_components`` as RAMCO's. MBPO is its own loop,
+``MBPOTrainer``, on the same env, warm-up agent (its SAC) and world model (its ensemble), built
+by the same ``utils.build_base``, with its settings in the ``mbpo`` section. Reads as
 recipes/ramco.py: config check and every component built (nothing written), then the run folder
 and logger, the trainer, the loop, the outputs.
 """
@@ -31,7 +34,10 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import Logger
 from tqdm.contrib.logging import logging_redirect_tqdm
 
+from torchrl_ramco._checks import check_int
 from torchrl_ramco._registry import Registry
+from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME
+from torchrl_ramco.trainers.mbpo import MBPOTrainer
 from torchrl_ramco_recipes import folders, outputs, utils
 
 log = logging.getLogger("baselines")
@@ -53,11 +59,108 @@ class Loop:
     make_trainer: Callable[[dict[str, Any], Logger | None, Path], Any]
 
 
+def termination_fn(env: Any) -> Any:
+    """The env's known ``termination_fn(obs, act, next_obs)``, or None when it has none.
+
+    The rule of ``EnsembleModelEnv.from_env``: a callable ``env.termination_fn`` that does not
+    raise ``NotImplementedError`` (``GymTaskEnv`` sets it from ``envs/rewards.py``); Eidos and
+    AntX never terminate.
+    """
+    fn = getattr(env, "termination_fn", None)
+    if not callable(fn):
+        return None
+    obs = env.observation_spec["observation"].zero()
+    try:
+        fn(obs, env.action_spec.zero(), obs)
+    except NotImplementedError:
+        return None
+    return fn
+
+
+def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
+    """``MBPOTrainer``'s arguments (Janner et al. 2019), every value checked, nothing written.
+
+    The env, the SAC agent (the ``warmup`` section: ``SACWarmup``) and the ensemble (the
+    ``world_model`` section) come from :func:`utils.build_base`, as every run's; the loop's
+    settings are the ``mbpo`` section (its keys are ``MBPOTrainer`` argument names), the model
+    fit ``world_model.fit``, the budget ``total_frames``. The reward of model rollouts is the
+    env's known ``reward_fn``, or the model's reward head when the env has none
+    (``world_model.reward_head: null`` picks); ``termination_fn`` the env's, if any.
+
+    The trainer is built once here with everything but its logger and checkpoint (cheap: no real
+    step, no buffer allocated), so that its checks, ``MBPOTrainer.check_arguments`` and those of
+    the components (an unbatched env, a ``GaussianEnsembleWorldModel``, a SAC agent), refuse a
+    bad value before the run folder exists; a ``ValueError`` names the config key
+    (``mbpo.real_ratio must be a float in [0, 1], got 2``).
+    """
+    total_frames = cfg.get("total_frames")  # first: D_env's capacity interpolates it
+    utils.build(
+        "total_frames",
+        check_int,
+        "total_frames",
+        total_frames,
+        minimum=1,
+        keys={"total_frames": "total_frames"},
+    )
+    generators, env, agent, model = utils.build_base(cfg)
+    settings = OmegaConf.to_container(cfg.mbpo, resolve=True)
+    settings.update(
+        total_frames=cfg.total_frames,
+        fit_kwargs=OmegaConf.to_container(cfg.world_model.fit, resolve=True),
+        algorithm=cfg.get("algorithm", "mbpo"),
+        env_name=cfg.env.name,
+        seed=cfg.seed,
+    )
+    arguments = dict(
+        env=env,
+        model=model,
+        agent=agent,
+        reward_fn=None if model.reward_head else env.reward_fn,
+        termination_fn=termination_fn(env),
+        forward_displacement=utils.forward_displacement_fn(cfg.env.name),
+        generator=generators["fit"],
+        generators={name: generators[name] for name in ("fit", "warmup")},
+        progress=bool(cfg.progress),
+        **settings,
+    )
+    keys = {k: f"mbpo.{k}" for k in cfg.mbpo}
+    keys.update({k: f"world_model.fit.{k}" for k in cfg.world_model.fit})
+    keys.update(
+        fit_kwargs="world_model.fit",
+        total_frames="total_frames",
+        algorithm="algorithm",
+        env_name="env.name",
+        seed="seed",
+        agent="warmup",
+        env="env.batch_size",
+        model="world_model.name",
+    )
+    utils.build("mbpo", MBPOTrainer, keys=keys, **arguments)
+    return arguments
+
+
+def make_mbpo_trainer(
+    arguments: dict[str, Any], logger: Logger | None, run_dir: Path
+) -> MBPOTrainer:
+    """``MBPOTrainer`` of checked :func:`build_mbpo` arguments, logging to ``logger``.
+
+    Cheap (no real step, no file); every checkpoint in ``run_dir`` also holds the global RNG
+    states (``utils.capture_global_rng``), as RAMCO's.
+    """
+    return MBPOTrainer(
+        **arguments,
+        logger=logger,
+        extra_state=utils.capture_global_rng,
+        checkpoint_path=Path(run_dir) / CHECKPOINT_NAME,
+    )
+
+
 #: ``algorithm`` (set by ``conf/algo/<name>.yaml``) -> its loop. PETS and MBMF are RAMCO's loop
-#: with other components (``RAMCOTrainer``).
+#: with other components (``RAMCOTrainer``); MBPO has its own (``MBPOTrainer``).
 ALGORITHMS: Registry[Loop] = Registry("algorithm")
 ALGORITHMS.register("pets", Loop(utils.build_components, utils.make_trainer))
 ALGORITHMS.register("mbmf", Loop(utils.build_components, utils.make_trainer))
+ALGORITHMS.register("mbpo", Loop(build_mbpo, make_mbpo_trainer))
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="baselines")
@@ -103,7 +206,7 @@ def main(cfg: DictConfig) -> float:
         trainer.train()
 
     results = outputs.write_outputs(trainer, cfg, run_dir)
-    log.info("%s\nrun folder: %s", outputs.format_summary(results), run_dir)
+    log.info("%s\nrun folder: %s", outputs.format_summary(results, trainer.episodes), run_dir)
     if logger is not None:
         logger.close()
     return results["final_return"]

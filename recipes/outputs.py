@@ -1,12 +1,17 @@
-"""Outputs of a RAMCO run: ``results.json``, ``episodes.csv``, plots and the summary table.
+"""Outputs of a run: ``results.json``, ``episodes.csv``, plots and the summary table.
 
-Everything a run writes for people and for the figure code to read, from a finished
-``RAMCOTrainer``; :mod:`utils` builds the run, this module reports it.
+Everything a run writes for people and for the figure code to read, from a finished trainer of
+any algorithm: what is read is the one results format (``torchrl_ramco/trainers/results.py``),
+the trainer's ``summary()`` (``results_summary`` keys) and ``episodes`` (its rows), so RAMCO,
+PETS and MBMF (``RAMCOTrainer``) and MBPO (``MBPOTrainer``) share every output; the RAMCO
+loop's own details (iterations, planner timings, validation) add to them where present.
+:mod:`utils` builds the run, this module reports it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,124 +20,245 @@ from omegaconf import DictConfig
 from torchrl_ramco._io import write_json
 from torchrl_ramco.plots import plot_learning_curve, plot_multi_step_error, plot_return_histogram
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
-from torchrl_ramco.trainers.results import phase_returns, write_episodes_csv
+from torchrl_ramco.trainers.results import mean, phase_returns, std, write_episodes_csv
 
-#: Controllers of no skill: the verdict compares RAMCO with the best of them.
+#: Controllers of no skill: the verdict compares the algorithm with the best of them.
 TRIVIAL_BASELINES = ("random", "zero", "greedy_h1")
 
 
-def write_outputs(trainer: RAMCOTrainer, cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+def warmup_steps(rows: Sequence[Mapping[str, Any]]) -> int | None:
+    """Real steps at the end of the last training episode outside the loop's iterations.
+
+    Those rows (``iteration`` -1) are the warm-up (RAMCO, PETS, MBMF) or MBPO's initial random
+    exploration; ``None`` when there is none.
+
+    Examples:
+        >>> rows = [{"phase": "eval", "iteration": -1, "real_steps_end": 0},
+        ...         {"phase": "train", "iteration": -1, "real_steps_end": 100},
+        ...         {"phase": "train", "iteration": 0, "real_steps_end": 200}]
+        >>> warmup_steps(rows), warmup_steps(rows[2:])
+        (100, None)
+    """
+    ends = [r["real_steps_end"] for r in rows if r["phase"] != "eval" and r["iteration"] == -1]
+    return max(ends) if ends else None
+
+
+def main_phase(phases: Sequence[str]) -> str | None:
+    """The phase of the loop's own episodes: ``control`` (MPC) if any, else the last one's."""
+    if "control" in phases:
+        return "control"
+    return phases[-1] if phases else None
+
+
+def write_outputs(trainer: Any, cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """Plots, ``episodes.csv`` and ``results.json`` in the run folder; returns the results.
 
-    ``results.json`` is :meth:`RAMCOTrainer.summary` (the keys every algorithm shares, see
-    ``docs/architecture.md``, "Results format"), with the run's config under ``details``:
-    ``warmup`` (the warm-up agent's name), ``alpha`` and ``planning_horizon`` (the planner's).
+    Args:
+        trainer: a finished loop with ``summary()`` (the keys every algorithm shares, see
+            ``docs/architecture.md``, "Results format") and ``episodes`` (its rows):
+            ``RAMCOTrainer``, ``MBPOTrainer``.
+        cfg: the run's config.
+        run_dir: the run folder.
+
+    ``results.json`` is ``trainer.summary()``; a ``RAMCOTrainer`` run's ``details`` gain the
+    config of its controller: ``warmup`` (the warm-up agent's name), ``alpha`` and
+    ``planning_horizon`` (the planner's). Plots: ``learning_curve.png`` (every training
+    episode, the warm-up shaded, the baseline controllers' means), ``return_histogram.png``
+    (the episodes of :func:`main_phase`) and, where the loop validated its model,
+    ``multi_step_error.png``.
     """
     results = trainer.summary()
-    results["details"].update(
-        warmup=str(cfg.warmup.name),
-        alpha=float(cfg.planner.alpha),
-        planning_horizon=int(cfg.planner.planning_horizon),
-    )
-    training = [e for e in trainer.episodes if e["phase"] != "eval"]
+    if isinstance(trainer, RAMCOTrainer):
+        results["details"].update(
+            warmup=str(cfg.warmup.name),
+            alpha=float(cfg.planner.alpha),
+            planning_horizon=int(cfg.planner.planning_horizon),
+        )
+    rows = list(trainer.episodes)
+    training = [e for e in rows if e["phase"] != "eval"]
+    title = f"{results['algorithm'].upper()} on {cfg.env.name}"
+    if "warmup" in results["details"]:
+        title += f", {results['details']['warmup']} warm-up"
     plot_learning_curve(
         [e["real_steps_end"] for e in training],
         [e["return"] for e in training],
         run_dir / "learning_curve.png",
-        warmup_steps=trainer.warmup_frames,
+        warmup_steps=warmup_steps(rows),
         baselines={name: b["return_mean"] for name, b in results["eval"].items()},
-        title=f"{trainer.algorithm.upper()} on {cfg.env.name}, {cfg.warmup.name} warm-up",
+        title=title,
         phases=[e["phase"] for e in training],
     )
-    plot_return_histogram(phase_returns(results, "control"), run_dir / "return_histogram.png")
-    if trainer.validation is not None:
+    phase = main_phase(results["phases"])
+    returns = phase_returns(results, phase) if phase is not None else []
+    plot_return_histogram(returns, run_dir / "return_histogram.png")
+    if getattr(trainer, "validation", None) is not None:
         plot_multi_step_error(trainer.validation, run_dir / "multi_step_error.png")
-    write_episodes_csv(trainer.episodes, run_dir / "episodes.csv")
+    write_episodes_csv(rows, run_dir / "episodes.csv")
     write_json(run_dir / "results.json", results)
     return results
 
 
-def format_summary(results: dict[str, Any]) -> str:
+def training_groups(
+    rows: Sequence[Mapping[str, Any]],
+) -> list[tuple[str, int, list[Mapping[str, Any]]]]:
+    """The training rows in runs of equal ``(phase, iteration)``, in order.
+
+    MBPO: its initial exploration (iteration -1), then one group per epoch; RAMCO: the warm-up,
+    then each iteration's controlled (and update) episodes.
+
+    Examples:
+        >>> rows = [{"phase": p, "iteration": i} for p, i in
+        ...         [("eval", -1), ("train", -1), ("train", 0), ("train", 0), ("train", 1)]]
+        >>> [(p, i, len(g)) for p, i, g in training_groups(rows)]
+        [('train', -1, 1), ('train', 0, 2), ('train', 1, 1)]
+    """
+    groups: list[tuple[str, int, list[Mapping[str, Any]]]] = []
+    for row in rows:
+        if row["phase"] == "eval":
+            continue
+        key = (row["phase"], int(row["iteration"]))
+        if groups and groups[-1][:2] == key:
+            groups[-1][2].append(row)
+        else:
+            groups.append((*key, [row]))
+    return groups
+
+
+def format_summary(
+    results: Mapping[str, Any], rows: Sequence[Mapping[str, Any]] | None = None
+) -> str:
     """The summary table printed at the end of a run (Markdown), and a one-line verdict.
 
-    ``results``: :func:`write_outputs`'. The verdict compares the last iteration with the best
-    measured controller of no skill (:data:`TRIVIAL_BASELINES`), and quotes the planner on the
-    true dynamics when it was run.
+    Args:
+        results: :func:`write_outputs`' (any algorithm's ``results.json``).
+        rows: the run's episode rows (``trainer.episodes``, ``read_episodes_csv``), for the
+            per-iteration rows of a loop whose summary has none (MBPO: one per epoch,
+            :func:`training_groups`); ``None``: one row per phase from ``results``.
+
+    Rows: each baseline controller (``eval``); then the RAMCO loop's warm-up and iterations
+    where ``details`` holds them (RAMCO, PETS, MBMF: with the planner's ms per action), else
+    the training episodes by ``(phase, iteration)``; then the last ``last_k`` training
+    episodes. The verdict compares the last iteration (or the last ``last_k`` episodes) with
+    the best measured controller of no skill (:data:`TRIVIAL_BASELINES`), and quotes the
+    planner on the true dynamics when it was run.
     """
     baselines, details = results["eval"], results["details"]
-    iterations, ms = details["iterations"], details["baseline_ms_per_step"]
+    iterations = details.get("iterations")
+    ms = details.get("baseline_ms_per_step", {})
     name = results["algorithm"].upper()
-    forward = any(
-        not math.isnan(v)
-        for v in [b["forward_m"] for b in baselines.values()]
-        + [r.get("forward_m", math.nan) for r in iterations]
-    )
-    head = "| controller | return mean | return std | episodes |"
-    rule = "|---|--:|--:|--:|"
-    if forward:
-        head, rule = head + " forward m |", rule + "--:|"
-    head, rule = head + " ms per action |", rule + "--:|"
-
-    def row(label: str, mean: float, std: str, n: Any, fwd: float, ms: float) -> str:
-        cells = [label, f"{mean:.3f}", std, str(n)]
-        if forward:
-            cells.append("" if math.isnan(fwd) else f"{fwd:.3f}")
-        cells.append("" if math.isnan(ms) else f"{ms:.1f}")
-        return "| " + " | ".join(cells) + " |"
-
-    lines = [
-        f"{name} on {results['env']} with {details['warmup']} warm-up: "
-        f"{results['real_steps']} real steps, {results['wall_s']:.0f} s, "
-        f"{details['fallbacks']} planner fallbacks",
-        head,
-        rule,
-    ]
+    nan = math.nan
+    # (label, mean, std or None, episodes or None, forward m, ms per action)
+    table: list[tuple[str, float, float | None, int | None, float, float]] = []
     for baseline, b in baselines.items():
         n = b["episodes"]
-        std = f"{b['return_std']:.3f}" if n > 1 else ""
-        lines.append(
-            row(
+        table.append(
+            (
                 f"{baseline} (baseline)",
                 b["return_mean"],
-                std,
+                b["return_std"] if n > 1 else None,
                 n,
                 b["forward_m"],
-                ms.get(baseline, math.nan),
+                ms.get(baseline, nan),
             )
         )
-    lines.append(row("warm-up, all episodes", details["warmup_return"], "", "", math.nan, math.nan))
-    lines.append(
-        row("warm-up, last episodes", details["warmup_return_last"], "", "", math.nan, math.nan)
-    )
-    for r in iterations:
-        std = f"{r['return_std']:.3f}" if r["episodes"] > 1 else ""
-        lines.append(
-            row(
-                f"{name} iteration {int(r['iteration'])}",
-                r["return_mean"],
-                std,
-                int(r["episodes"]),
-                r.get("forward_m", math.nan),
-                r["planner_ms_per_step"],
-            )
+    if iterations is not None:  # the RAMCO loop's own rows
+        table.append(("warm-up, all episodes", details["warmup_return"], None, None, nan, nan))
+        table.append(
+            ("warm-up, last episodes", details["warmup_return_last"], None, None, nan, nan)
         )
-    lines.append(verdict(results))
+        for r in iterations:
+            n = int(r["episodes"])
+            table.append(
+                (
+                    f"{name} iteration {int(r['iteration'])}",
+                    r["return_mean"],
+                    r["return_std"] if n > 1 else None,
+                    n,
+                    r.get("forward_m", nan),
+                    r["planner_ms_per_step"],
+                )
+            )
+    else:
+        if rows is not None:
+            groups = [
+                (f"{name} {phase}" + (f", iteration {i}" if i >= 0 else ", before iteration 0"),
+                 [r["return"] for r in g], [r["forward_m"] for r in g])
+                for phase, i, g in training_groups(rows)
+            ]  # fmt: skip
+        else:
+            phases = list(dict.fromkeys(results["phases"]))
+            groups = [
+                (f"{name} {phase}",
+                 [r for r, p in zip(results["returns"], results["phases"]) if p == phase], [])
+                for phase in phases
+            ]  # fmt: skip
+        for label, returns, forward in groups:
+            n = len(returns)
+            table.append((label, mean(returns), std(returns) if n > 1 else None, n,
+                          mean([f for f in forward if not math.isnan(f)]), nan))  # fmt: skip
+        k = min(int(results["last_k"]), int(results["episodes"]))
+        if k:
+            table.append(
+                (
+                    f"{name} last {k} episodes",
+                    results["return_mean_last"],
+                    results["return_std_last"] if k > 1 else None,
+                    k,
+                    results["forward_m_last"],
+                    nan,
+                )
+            )
+    forward = any(not math.isnan(r[4]) for r in table)
+    timed = any(not math.isnan(r[5]) for r in table)
+    head, rule = "| controller | return mean | return std | episodes |", "|---|--:|--:|--:|"
+    if forward:
+        head, rule = head + " forward m |", rule + "--:|"
+    if timed:
+        head, rule = head + " ms per action |", rule + "--:|"
+
+    def row(label: str, mean_: float, std_: float | None, n: int | None, fwd: float,
+            ms_: float) -> str:  # fmt: skip
+        cells = [label, f"{mean_:.3f}", "" if std_ is None else f"{std_:.3f}"]
+        cells.append("" if n is None else str(n))
+        if forward:
+            cells.append("" if math.isnan(fwd) else f"{fwd:.3f}")
+        if timed:
+            cells.append("" if math.isnan(ms_) else f"{ms_:.1f}")
+        return "| " + " | ".join(cells) + " |"
+
+    first = f"{name} on {results['env']}"
+    if "warmup" in details:
+        first += f" with {details['warmup']} warm-up"
+    first += f": {results['real_steps']} real steps, {results['wall_s']:.0f} s"
+    if "fallbacks" in details:
+        first += f", {details['fallbacks']} planner fallbacks"
+    lines = [first, head, rule, *(row(*r) for r in table), verdict(results)]
     return "\n".join(lines)
 
 
-def verdict(results: dict[str, Any]) -> str:
-    """One line: the last iteration against the best trivial baseline (measured values)."""
-    baselines, iterations = results["eval"], results["details"]["iterations"]
+def verdict(results: Mapping[str, Any]) -> str:
+    """One line: the last iteration against the best trivial baseline (measured values).
+
+    The last iteration's mean where ``details`` has the RAMCO loop's ``iterations``, else the
+    mean of the last ``last_k`` training episodes (``return_mean_last``).
+    """
+    baselines, details = results["eval"], results["details"]
     name = results["algorithm"].upper()
+    iterations = details.get("iterations")
+    if iterations is not None:
+        what = "last iteration"
+        last = iterations[-1]["return_mean"] if iterations else math.nan
+    else:
+        what = f"last {min(int(results['last_k']), int(results['episodes']))} episodes"
+        last = results["return_mean_last"]
     trivial = {n: b["return_mean"] for n, b in baselines.items() if n in TRIVIAL_BASELINES}
-    last = iterations[-1]["return_mean"] if iterations else math.nan
     if not trivial:
-        line = f"verdict: {name} (last iteration) {last:.1f}; no trivial baseline was measured"
+        line = f"verdict: {name} ({what}) {last:.1f}; no trivial baseline was measured"
     else:
         best = max(trivial, key=trivial.get)
         beats = "beats it" if last > trivial[best] else "does NOT beat it"
         line = (
-            f"verdict: {name} (last iteration) vs best trivial controller ({best}): "
+            f"verdict: {name} ({what}) vs best trivial controller ({best}): "
             f"{last:.1f} vs {trivial[best]:.1f} — {beats}"
         )
     if "oracle" in baselines:

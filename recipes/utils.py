@@ -5,8 +5,8 @@ class in its registry (``ENVS``, ``WARMUP_AGENTS``, ``WORLD_MODELS``, ``PLANNERS
 every other key to the constructor unchanged: YAML keys are constructor argument names, so a
 typo or a bad value fails at construction, before any real step, and :func:`build` names the
 key. Shapes come from the env specs. :func:`check_config` checks only what no constructor can
-(logger, run flags). :func:`build_components` builds every component of a ``RAMCOTrainer`` run
-(RAMCO, PETS, MBMF).
+(logger, run flags). :func:`build_base` builds what every run shares (env, warm-up agent, world
+model), :func:`build_components` every component of a ``RAMCOTrainer`` run (RAMCO, PETS, MBMF).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 import torch
@@ -438,12 +438,28 @@ def trainer_arguments(
     )
 
 
-def build_components(cfg: DictConfig) -> dict[str, Any]:
-    """Seed, then env, warm-up agent, world model, planner, baselines: the trainer's arguments.
+class BaseComponents(NamedTuple):
+    """What every recipe's run is built on (:func:`build_base`).
 
-    The components of every run of ``RAMCOTrainer``: RAMCO (``recipes/ramco.py``), PETS and
-    MBMF (``recipes/baselines.py``), which differ only in their config sections. Every
-    constructor checks its arguments here; no real step is taken and no file written.
+    Attributes:
+        generators: one generator per sampling component (:func:`make_generators`).
+        env: the real env (``env`` section).
+        agent: the warm-up agent (``warmup`` section); MBPO's SAC.
+        world_model: the world model (``world_model`` section).
+    """
+
+    generators: dict[str, torch.Generator]
+    env: EnvBase
+    agent: Any
+    world_model: torch.nn.Module
+
+
+def build_base(cfg: DictConfig) -> BaseComponents:
+    """Seed, then the env, the warm-up agent and the world model, each checked (no real step).
+
+    The part every run shares: RAMCO, PETS and MBMF (:func:`build_components` adds the model
+    env, planner and baselines) and MBPO (``recipes/baselines.py``: its SAC is the ``warmup``
+    agent, its ensemble the ``world_model``).
     """
     # Seed once, here; every component samples from its own generator (all checkpointed).
     if cfg.num_threads is not None:
@@ -467,8 +483,21 @@ def build_components(cfg: DictConfig) -> dict[str, Any]:
         cfg.seed,
     )
 
-    # World model (WORLD_MODELS[world_model.name]) and the imagined env built on it.
+    # World model (WORLD_MODELS[world_model.name]).
     world_model = build("world_model", make_world_model, cfg.world_model, env, cfg.device)
+    return BaseComponents(generators, env, agent, world_model)
+
+
+def build_components(cfg: DictConfig) -> dict[str, Any]:
+    """Seed, then env, warm-up agent, world model, planner, baselines: the trainer's arguments.
+
+    The components of every run of ``RAMCOTrainer``: RAMCO (``recipes/ramco.py``), PETS and
+    MBMF (``recipes/baselines.py``), which differ only in their config sections. Every
+    constructor checks its arguments here; no real step is taken and no file written.
+    """
+    generators, env, agent, world_model = build_base(cfg)
+
+    # The imagined env built on the world model.
     model_env = build(
         "world_model.model_env",
         make_model_env,

@@ -2,7 +2,7 @@
 
 Subprocesses for what a user sees (runs, sweeps, exit statuses, resume after SIGKILL); the
 composed configs and built components in-process, where they are checked against the papers'
-values (PETS: Chua et al. 2018; MBMF: Nagabandi et al. 2018).
+values (PETS: Chua et al. 2018; MBMF: Nagabandi et al. 2018; MBPO: Janner et al. 2019).
 """
 
 import csv
@@ -25,14 +25,22 @@ from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.objectives import GaussianCVaR, Mean
 from torchrl_ramco.optimizers import CEM, RandomShooting
+from torchrl_ramco.trainers.mbpo import MBPOTrainer
 from torchrl_ramco.trainers.results import EPISODE_COLUMNS, RESULTS_KEYS
+from torchrl_ramco.warmup.sac import SACWarmup
 from torchrl_ramco_recipes import utils
-from torchrl_ramco_recipes.baselines import ALGORITHMS
+from torchrl_ramco_recipes.baselines import ALGORITHMS, build_mbpo
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "baselines.py"
+#: Algorithms run through RAMCOTrainer (planner episodes, warm-up, iterations).
 ALGOS = ("pets", "mbmf")
+#: Every algorithm of the recipe.
+ALL_ALGOS = (*ALGOS, "mbpo")
 SMOKE = ["experiment=smoke", "logger=none"]
+#: ``results.json`` details of an MBPO run (MBPOTrainer.summary).
+MBPO_DETAILS = ("model_fits", "rollout_batches", "model_rows_added", "model_buffer_rows",
+                "rollout_length", "sac_updates", "last_fit", "last_losses")  # fmt: skip
 
 
 def _env():
@@ -84,8 +92,8 @@ def test_every_algorithm_on_antx_and_the_results_format_of_ramco(tmp_path):
     # of every algorithm have the same columns and summary keys as RAMCO's.
     sweep = tmp_path / "sweep"
     run(
-        ["-m", "hydra/launcher=basic", f"hydra.sweep.dir={sweep}", "algo=pets,mbmf", "env=antx"]
-        + SMOKE,
+        ["-m", "hydra/launcher=basic", f"hydra.sweep.dir={sweep}", "algo=pets,mbmf,mbpo"]
+        + ["env=antx", *SMOKE],
         tmp_path,
     )
     run([*SMOKE, "hydra.run.dir=ramco"], tmp_path, recipe=ROOT / "recipes" / "ramco.py")
@@ -109,17 +117,38 @@ def test_every_algorithm_on_antx_and_the_results_format_of_ramco(tmp_path):
         assert all(math.isfinite(float(r["forward_m"])) for r in rows if r["phase"] != "warmup")
         assert math.isfinite(res["final_return"])
         assert (folder / "baselines_config.yaml").is_file() and (folder / "baselines.log").is_file()
+    # MBPO (its own loop): the same files; 100 real steps of 20-step training episodes
+    # (algo_experiment/mbpo_smoke.yaml), the first 40 random (iteration -1), epochs of 40.
+    folder = sweep / "algo=mbpo,env=antx,experiment=smoke,logger=none"
+    assert header(folder) == list(EPISODE_COLUMNS)
+    res = results(folder)
+    assert list(res) == list(RESULTS_KEYS) and list(res["details"]) == list(MBPO_DETAILS)
+    assert (res["algorithm"], res["env"], res["seed"], res["real_steps"]) == (
+        "mbpo",
+        "antx",
+        0,
+        100,
+    )
+    rows = episodes(folder)
+    assert [r["phase"] for r in rows] == ["train"] * 5 and {r["algorithm"] for r in rows} == {
+        "mbpo"
+    }
+    assert [int(r["real_steps_end"]) for r in rows] == [20, 40, 60, 80, 100]
+    assert [int(r["iteration"]) for r in rows] == [-1, -1, 0, 0, 1]
+    assert all(math.isfinite(float(r["forward_m"])) for r in rows)
+    assert res["details"]["model_fits"] == 3 and res["details"]["sac_updates"] == 2 * 60
+    assert res["eval"] == {} and math.isfinite(res["final_return"])
 
 
 def test_sweep_over_algorithms_and_seeds(tmp_path):
     # The issue's sweep (-m algo=... seed=...) with the default launcher (joblib, 2 jobs).
     sweep = tmp_path / "sweep"
-    run(["-m", f"hydra.sweep.dir={sweep}", "algo=pets,mbmf", "seed=0,1", *SMOKE], tmp_path)
+    run(["-m", f"hydra.sweep.dir={sweep}", "algo=pets,mbmf,mbpo", "seed=0,1", *SMOKE], tmp_path)
     found = sorted(p.parent.name for p in sweep.glob("*/results.json"))
     assert found == sorted(
-        f"algo={a},experiment=smoke,logger=none,seed={s}" for a in ALGOS for s in (0, 1)
+        f"algo={a},experiment=smoke,logger=none,seed={s}" for a in ALL_ALGOS for s in (0, 1)
     )
-    for algo in ALGOS:
+    for algo in ALL_ALGOS:
         by_seed = [
             results(sweep / f"algo={algo},experiment=smoke,logger=none,seed={s}") for s in (0, 1)
         ]
@@ -136,11 +165,35 @@ def test_summary_table_and_log_name_the_algorithm(tmp_path):
     assert log.rstrip().endswith(f"run folder: {folder}")
 
 
+def test_mbpo_summary_table_plots_and_log(tmp_path):
+    # MBPO on Eidos: no planner, no baseline controllers; a row per (phase, epoch) and the
+    # last 3 episodes, the verdict on those; the learning curve and histogram of its episodes.
+    proc = run(["algo=mbpo", *SMOKE], tmp_path)
+    folder = tmp_path / "outputs" / "algo=mbpo,experiment=smoke,logger=none"
+    assert "MBPO on eidos: 100 real steps, " in proc.stdout
+    assert "| controller | return mean | return std | episodes |\n" in proc.stdout
+    for label in ("train, before iteration 0", "train, iteration 0", "train, iteration 1"):
+        assert f"| MBPO {label} |" in proc.stdout
+    res = results(folder)
+    last = f"| MBPO last 3 episodes | {res['return_mean_last']:.3f} | "
+    assert last in proc.stdout
+    assert (
+        f"verdict: MBPO (last 3 episodes) {res['return_mean_last']:.1f}; no trivial" in proc.stdout
+    )
+    assert (folder / "learning_curve.png").is_file() and (folder / "return_histogram.png").is_file()
+    assert not (folder / "multi_step_error.png").exists()  # MBPO validates no model
+    log = (folder / "baselines.log").read_text()
+    assert f"[baselines][INFO] - mbpo on eidos, 100 real steps: run folder {folder}" in log
+    assert "MBPO real step 40: model fit 1" in log
+
+
 # ------------------------------------------------------------------------- bad values
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["algo=nope"], "algo: unknown option 'nope': valid choices are 'mbmf', 'pets'"),
+        (["algo=nope"], "algo: unknown option 'nope': valid choices are 'mbmf', 'mbpo', 'pets'"),
+        (["algo=mbpo", "mbpo.real_ratio=2"], "mbpo.real_ratio must be a float in [0, 1], got 2"),
+        (["algo=mbpo", "total_frames=0"], "total_frames must be an int >= 1, got 0"),
         (["-m", "algo=pets,nope"], "algo: unknown option 'nope'"),
         (["total_frames=0"], "total_frames must be None or an int >= 1, got 0"),
         (["planner.num_candidates=0"], "planner.num_candidates must be an int >= 1, got 0"),
@@ -159,7 +212,10 @@ def test_bad_value_exits_2_before_any_work(tmp_path, args, message):
 @pytest.mark.parametrize(
     "override, key",
     [
-        ("algorithm=foo", "algorithm: unknown algorithm 'foo': valid choices are 'pets', 'mbmf'"),
+        (
+            "algorithm=foo",
+            "algorithm: unknown algorithm 'foo': valid choices are 'pets', 'mbmf', 'mbpo'",
+        ),
         ("world_model.name=gp", "world_model.name: unknown world model 'gp'"),
         ("world_model.ensemble_size=0", "world_model.ensemble_size must be an int >= 1"),
         ("world_model.model_env.propagation=ts2", "world_model.model_env.propagation must be"),
@@ -173,6 +229,26 @@ def test_invalid_config_names_the_key(override, key):
         utils.check_config(cfg)
         utils.build("algorithm", ALGORITHMS.get, cfg.get("algorithm"))
         utils.build_components(cfg)
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("mbpo.updates_per_step=-1", "mbpo.updates_per_step must be an int >= 0, got -1"),
+        ("mbpo.rollout_schedule=[5,5,1,2]", r"mbpo.rollout_schedule\[1\] \(max_epoch\) must be"),
+        ("mbpo.model_train_freq=0", "mbpo.model_train_freq must be an int >= 1, got 0"),
+        ("+mbpo.foo=1", "mbpo: .*unexpected keyword argument 'foo'"),
+        ("world_model.fit.epochs=0", "world_model.fit.epochs must be an int >= 1, got 0"),
+        ("warmup.init_random_frames=0", "warmup.init_random_frames must be an int >= 1, got 0"),
+        ("env.batch_size=[2]", r"env.batch_size must be unbatched \(batch_size \(\)\)"),
+        ("warmup=ppo", "warmup: unknown hyperparameter"),
+    ],
+)
+def test_invalid_mbpo_config_names_the_key(override, key):
+    cfg = _compose(["algo=mbpo", override])
+    with pytest.raises(utils.ConfigError, match=f"^invalid configuration: {key}"):
+        utils.check_config(cfg)
+        build_mbpo(cfg)
 
 
 # ---------------------------------------------------------------- paper values, built
@@ -210,6 +286,36 @@ def test_mbmf_is_built_with_its_paper_values():
     assert (fit["epochs"], fit["batch_size"], fit["weight_decay_l2"]) == (60, 512, 0.0)
 
 
+def test_mbpo_is_built_with_its_paper_values():
+    # Janner et al. 2019 (appendix C) and their configs: 7 members / 5 elites of 4 x 200 SiLU,
+    # SAC 2 x 256 (lr 3e-4, batch 256) after 5000 random steps, refit every 250 steps, 400
+    # rollouts of length 1 per step, 20 updates per step, 5 % real data, epochs of 1000 steps.
+    cfg = _compose(["algo=mbpo"])
+    args = build_mbpo(cfg)
+    model, agent = args["model"], args["agent"]
+    assert isinstance(model, GaussianEnsembleWorldModel)
+    assert (model.ensemble_size, model.num_elites, model.hidden_sizes) == (7, 5, (200,) * 4)
+    assert model.activation == "silu" and not model.reward_head
+    assert isinstance(agent, SACWarmup) and agent.env is args["env"]
+    assert (agent.batch_size, agent.init_random_frames) == (256, 5000)
+    assert agent.optimizer.param_groups[0]["lr"] == 3e-4
+    assert agent.replay_buffer.storage.max_size == 80000 == args["total_frames"]
+    expected = dict(model_train_freq=250, rollout_freq=None, model_rollouts_per_step=400,
+                    rollout_length=1, rollout_schedule=None, epoch_length=1000,
+                    retain_epochs=1, updates_per_step=20, real_ratio=0.05)  # fmt: skip
+    assert {k: args[k] for k in expected} == expected
+    fit = args["fit_kwargs"]
+    assert (fit["batch_size"], fit["lr"], fit["holdout_fraction"]) == (256, 1e-3, 0.2)
+    assert fit["early_stopping_patience"] == 5 and fit["weight_decay_l2"] is None
+    assert args["reward_fn"] == args["env"].reward_fn and args["termination_fn"] is None
+    assert (args["algorithm"], args["env_name"], args["seed"]) == ("mbpo", "eidos", 0)
+    trainer = MBPOTrainer(**args)  # what make_mbpo_trainer builds, minus logger/checkpoint
+    assert trainer.rollout_freq == 250 and trainer.model_buffer_capacity(1) == 400_000
+    # The optional schedule: MBPO's Hopper values, one override.
+    sched = build_mbpo(_compose(["algo=mbpo", "mbpo.rollout_schedule=[20,100,1,15]"]))
+    assert MBPOTrainer(**sched).rollout_schedule == (20, 100, 1, 15)
+
+
 def test_ramco_on_the_ensemble_is_one_override():
     _, pets = _build(["algo=pets"])
     cfg, cvar = _build(["algo=pets", "planner/risk_measure=gaussian_cvar"])
@@ -233,6 +339,23 @@ def test_presets_compose_and_build(algo, env, experiment):
     if experiment == "quick":  # each algorithm's CPU-sized deviations (algo_experiment/)
         assert args["total_frames"] == 1000 and list(cfg.baselines) == ["random", "zero"]
         assert args["planner"].num_candidates == {"pets": 100, "mbmf": 1000}[algo]
+
+
+@pytest.mark.parametrize("env", ["eidos", "antx"])
+@pytest.mark.parametrize("experiment", ["smoke", "quick"])
+def test_mbpo_presets_compose_and_build(env, experiment):
+    args = build_mbpo(_compose(["algo=mbpo", f"env={env}", f"experiment={experiment}"]))
+    assert args["algorithm"] == "mbpo" and args["env_name"] == env
+    model, agent = args["model"], args["agent"]
+    if experiment == "quick":  # the CPU deviations of algo_experiment/mbpo_quick.yaml
+        assert args["total_frames"] == 1000 and agent.init_random_frames == 200
+        assert (args["model_rollouts_per_step"], args["updates_per_step"]) == (100, 10)
+        assert (model.ensemble_size, model.num_elites, model.hidden_sizes) == (7, 5, (128,) * 3)
+        assert args["fit_kwargs"]["epochs"] == 50
+        assert args["real_ratio"] == 0.05 and args["model_train_freq"] == 250
+    else:
+        assert args["total_frames"] == 100 and args["model_train_freq"] == 20
+    assert (args["forward_displacement"] is None) == (env == "eidos")
 
 
 # ------------------------------------------------------------------------------ resume
@@ -281,3 +404,64 @@ def test_pets_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
     assert all(torch.equal(m_full[k], m_resumed[k]) for k in m_full)
     log = (killed_dir / "baselines.log").read_text()
     assert f"resuming {killed_dir} after " in log
+
+
+def test_mbpo_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
+    # MBPO's smoke run (100 real steps, checkpoints at 60, 80 and 100) twice, the second killed
+    # after its first checkpoint and continued with resume=true.
+    common = ["algo=mbpo", "experiment=smoke", "logger=csv"]
+    name = ",".join(sorted(common))
+    run(common, tmp_path)
+    full_dir, killed_dir = tmp_path / "outputs" / name, tmp_path / "outputs" / f"{name},run=2"
+    full = results(full_dir)
+    assert full["real_steps"] == 100
+
+    proc = subprocess.Popen(
+        [sys.executable, str(RECIPE), *common],
+        cwd=tmp_path,
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    checkpoint = killed_dir / "checkpoint.pt"
+    deadline = time.monotonic() + 240
+    while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (killed_dir / "results.json").exists(), "run finished before the kill"
+    killed_at = torch.load(checkpoint, weights_only=False)["counters"]["real_steps"]
+    assert killed_at < 100
+
+    run([*common, "resume=true"], tmp_path)
+    resumed = results(killed_dir)
+    assert resumed["returns"] == full["returns"]
+    for res in (full, resumed):  # a timing, not a result
+        res["details"]["last_fit"].pop("samples_per_second")
+    assert resumed["details"] == full["details"]
+    without_wall = [{k: v for k, v in r.items() if k != "wall_s"} for r in episodes(killed_dir)]
+    assert without_wall == [
+        {k: v for k, v in r.items() if k != "wall_s"} for r in episodes(full_dir)
+    ]
+    s_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)
+    s_resumed = torch.load(checkpoint, weights_only=False)
+    # D_env, D_model, the ensemble and SAC's networks end where the uninterrupted run's end.
+    for part in ("model", "model_optimizer"):
+        assert _equal(s_full[part], s_resumed[part]), part
+    assert _equal(s_full["model_buffer"]["_storage"], s_resumed["model_buffer"]["_storage"])
+    assert _equal(s_full["agent"], s_resumed["agent"])
+    log = (killed_dir / "baselines.log").read_text()
+    assert f"resuming {killed_dir} after {killed_at} real steps" in log
+
+
+def _equal(a, b) -> bool:
+    """Nested dicts / lists / tensors / tensordicts / scalars equal, tensors bit for bit."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
+    if isinstance(a, torch.Tensor):
+        return isinstance(b, torch.Tensor) and a.shape == b.shape and torch.equal(a, b)
+    if hasattr(a, "batch_size") and hasattr(a, "keys"):  # a tensordict
+        return a.batch_size == b.batch_size and _equal(a.to_dict(), b.to_dict())
+    return a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b))
