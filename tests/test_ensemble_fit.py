@@ -198,3 +198,44 @@ def test_multi_step_validation_runs_on_the_ensemble(fitted):
     )  # fmt: skip
     # measured at horizon 5: 0.038 (fitted) against 2.95 (untrained, identity normaliser)
     assert table.mse_normalized[1] < 0.1 * untrained.mse_normalized[1]
+
+
+def test_a_refit_that_only_hurts_keeps_the_weights_it_started_with():
+    # MBPO's refits (Eidos-10 quick run): the first epochs of a refit on new rows can only raise
+    # the holdout error. The weights the call starts with are the first candidate (mbrl-lib's
+    # ModelTrainer.train scores them before the first epoch); before, epoch 0 always counted as
+    # a best and the fit ended on that damaged snapshot.
+    g = torch.Generator().manual_seed(0)
+    data = random_rollouts(_linear(), 20, 30, g).reshape(-1)
+    model = _ensemble()
+    kw = {"batch_size": 32, "progress": False, "update_normalizer": False}
+    fit_world_model(
+        model, data, epochs=15, lr=3e-3, generator=torch.Generator().manual_seed(1), **kw
+    )
+    start = {k: v.clone() for k, v in model.state_dict().items()}
+    _, holdout = _split(data, 0.1, torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        before = GaussianEnsembleLoss(model).member_mse(holdout).double()
+    # lr 0.3: every epoch wrecks the members (measured: holdout 0.004 -> 1e3 after one epoch)
+    result = fit_world_model(
+        model, data, epochs=20, lr=0.3, generator=torch.Generator().manual_seed(2), **kw
+    )
+    assert result.best_epoch == -1 and result.stopped_early and result.epochs_run == 5
+    for key, value in model.state_dict().items():
+        torch.testing.assert_close(value, start[key], rtol=0, atol=0, msg=key)
+    assert result.holdout_loss_initial == pytest.approx(float(before.mean()))
+    assert min(result.holdout_loss) > result.holdout_loss_initial
+    torch.testing.assert_close(torch.tensor(result.holdout_loss_per_member).double(), before)
+    assert result.elites == torch.argsort(before)[:2].sort().values.tolist()
+    logged = result.to_dict()
+    assert logged["best_holdout_loss"] == result.holdout_loss_initial
+    assert logged["holdout_loss"] == result.holdout_loss[-1]
+    # without restore_best the last epoch's weights stay (as mbrl-lib) and score the elites
+    last = fit_world_model(
+        model, data, epochs=20, lr=0.3, restore_best=False,
+        generator=torch.Generator().manual_seed(2), **kw,
+    )  # fmt: skip
+    assert last.best_epoch == -1
+    assert last.holdout_loss_per_member == pytest.approx(
+        [float(x) for x in GaussianEnsembleLoss(model).member_mse(holdout).detach()], rel=1e-5
+    )

@@ -59,7 +59,9 @@ class FitResult:
             when ``holdout_fraction == 0``.
         best_epoch: index (0-based) of the epoch with the lowest holdout loss (the last epoch
             when there is no holdout split). Ensemble: the last epoch at which some member
-            improved its own best holdout error by more than 1 % (the snapshot restored).
+            improved its own best holdout error by more than 1 % (the snapshot restored), the
+            weights the call started with counting as the first candidate: ``-1`` when no
+            epoch beat them (then those weights are the ones kept with ``restore_best``).
         stopped_early: whether early stopping ended the fit before ``epochs``.
         num_train: rows used for the gradient steps.
         num_holdout: rows held out.
@@ -71,6 +73,9 @@ class FitResult:
             ``None`` for the dropout model or without a holdout split.
         elites: ensemble only: the member indices kept by ``model.set_elites`` (sorted);
             ``None`` for the dropout model.
+        holdout_loss_initial: ensemble only: the holdout loss (mean over members) of the
+            weights the call started with, scored after the normaliser update and before the
+            first epoch; ``None`` for the dropout model or without a holdout split.
     """
 
     train_loss: list[float]
@@ -83,6 +88,7 @@ class FitResult:
     optimizer: torch.optim.Optimizer = field(repr=False)
     holdout_loss_per_member: list[float] | None = None
     elites: list[int] | None = None
+    holdout_loss_initial: float | None = None
 
     @property
     def epochs_run(self) -> int:
@@ -97,9 +103,15 @@ class FitResult:
             "epochs_run": float(self.epochs_run),
             "samples_per_second": self.samples_per_second,
         }
+        if self.holdout_loss_initial is not None:
+            out["holdout_loss_initial"] = self.holdout_loss_initial
         if self.holdout_loss:
             out["holdout_loss"] = self.holdout_loss[-1]
-            out["best_holdout_loss"] = self.holdout_loss[self.best_epoch]
+            out["best_holdout_loss"] = (
+                self.holdout_loss_initial
+                if self.best_epoch < 0
+                else self.holdout_loss[self.best_epoch]
+            )
         if self.holdout_loss_per_member is not None:
             for e, value in enumerate(self.holdout_loss_per_member):
                 out[f"holdout_loss_member{e}"] = value
@@ -143,10 +155,16 @@ def fit_world_model(
       training rows (Chua et al. 2018, sec. 4.1; as PETS' and mbrl-lib's code); an epoch walks
       one shuffled order of the ``N`` positions, so minibatches are ``(E, batch_size)``,
       member ``e`` on rows of its own bootstrap. The holdout split scores every member on every
-      held-out row (squared error of its mean, normalised, ``(E,)``). Best weights: a snapshot
-      of the whole model is kept whenever *some* member improves its own best holdout error
-      by more than 1 % (mbrl-lib's ``improvement_threshold=0.01``, MBPO's rule); patience
-      counts epochs without such an improvement; ``restore_best`` reloads the last snapshot.
+      held-out row (squared error of its mean, normalised, ``(E,)``). Best weights: the
+      weights the call starts with (after the normaliser update) are scored first and are the
+      first candidate, as mbrl-lib's ``ModelTrainer.train`` starts ``best_val_score`` from
+      ``evaluate()`` before the first epoch; a snapshot of the whole model is then kept
+      whenever *some* member improves its own best holdout error by more than 1 % (mbrl-lib's
+      ``improvement_threshold=0.01``, MBPO's rule); patience counts epochs without such an
+      improvement; ``restore_best`` reloads the last snapshot, the starting weights when no
+      epoch beat them (``best_epoch == -1``; mbrl-lib keeps the last epoch's weights then).
+      So a refit whose first epochs are destructive (new rows, a reused Adam state) cannot
+      end on a snapshot worse than the model it was given.
       At the end ``model.set_elites`` keeps the ``num_elites`` members with the lowest holdout
       error *of the weights kept* (without a holdout split: of the training rows, as mbrl-lib).
 
@@ -275,6 +293,11 @@ def fit_world_model(
     train_losses: list[float] = []
     holdout_losses: list[float] = []
     best_epoch, best_state, since_best = 0, None, 0
+    initial = strategy.initial_holdout_loss(holdout, batch_size) if num_holdout else None
+    if initial is not None:  # the weights the call starts with are the first candidate
+        best_epoch = -1
+        if restore_best:
+            best_state = copy.deepcopy(model.state_dict())
     stopped_early = False
     rows_done, step_time = 0, 0.0
     bar = tqdm(range(epochs), desc="world model", disable=not progress, leave=False)
@@ -328,6 +351,7 @@ def fit_world_model(
         optimizer=optimizer,
         holdout_loss_per_member=per_member,
         elites=elites,
+        holdout_loss_initial=initial,
     )
 
 
@@ -399,6 +423,14 @@ class _FitStrategy:
     def holdout_loss(self, holdout: TensorDict, batch_size: int) -> float:
         """The epoch's holdout score (lower is better)."""
         raise NotImplementedError
+
+    def initial_holdout_loss(self, holdout: TensorDict, batch_size: int) -> float | None:
+        """Before the first epoch: the starting weights' score, or ``None``.
+
+        A score makes the starting weights the first candidate for the best weights (the bar
+        the epochs must beat); ``None`` (the dropout model): the first epoch is the first.
+        """
+        return None
 
     def improved(self, holdout_loss: float) -> bool:
         """Whether the epoch just scored is a new best (snapshot, patience reset)."""
@@ -504,6 +536,14 @@ class _EnsembleFit(_FitStrategy):
     def holdout_loss(self, holdout, batch_size):
         self.last = self.member_loss(holdout, batch_size)
         return float(self.last.mean())
+
+    def initial_holdout_loss(self, holdout, batch_size):
+        # mbrl-lib's ModelTrainer.train: best_val_score = evaluate() before the first epoch
+        # (mbrl/models/model_trainer.py). Without it, each refit's first epoch always counted as
+        # a best, and patience then ran from that (possibly damaged) snapshot.
+        self.best = self.member_loss(holdout, batch_size)
+        self.kept = self.best.clone()
+        return float(self.best.mean())
 
     def improved(self, holdout_loss):
         better = self.last < (1.0 - self.improvement_threshold) * self.best
