@@ -10,8 +10,9 @@ import torch
 from torchrl_ramco.envs.antx import AntXEnv
 from torchrl_ramco.envs.eidos import EidosEnv
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
+from torchrl_ramco.trainers.branched_rollouts import _chronological_rows
 from torchrl_ramco.trainers.checkpoint import load_checkpoint
-from torchrl_ramco.trainers.mbpo import MBPOTrainer, _chronological_rows, rollout_length_at
+from torchrl_ramco.trainers.mbpo import MBPOTrainer, rollout_length_at
 from torchrl_ramco.trainers.results import EPISODE_COLUMNS, RESULTS_KEYS
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 from torchrl_ramco.warmup.sac import SACWarmup
@@ -105,8 +106,7 @@ def test_branched_rollouts_start_at_real_states_and_use_elites():
         seen.append(kwargs["members"].clone())
 
     handle = trainer.model.register_forward_hook(hook, with_kwargs=True)
-    trainer.current_rollout_length = 3
-    trainer.model_buffer = trainer._make_model_buffer(3)
+    trainer.rollouts.set_length(3)  # D_model is empty: a new one of the capacity for 3
     added = trainer.branched_rollouts(40)  # 120 rows: the buffer's capacity 20 * 2 * 3
     handle.remove()
     assert added == 120 and len(seen) == 3
@@ -132,9 +132,8 @@ def test_termination_fn_stops_rows():
     trainer = _build(total_frames=20)
     trainer.train()
     trainer._fit_model()
-    trainer.termination_fn = lambda obs, act, nxt: nxt[..., :1] > 0  # about half terminate
-    trainer.current_rollout_length = 2
-    trainer.model_buffer = trainer._make_model_buffer(2)
+    trainer.rollouts.termination_fn = lambda obs, act, nxt: nxt[..., :1] > 0  # about half
+    trainer.rollouts.set_length(2)
     added = trainer.branched_rollouts(40)
     rows = _chronological_rows(trainer.model_buffer)
     first = rows[:40]

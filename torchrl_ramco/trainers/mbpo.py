@@ -16,6 +16,10 @@ started from real states, built from TorchRL pieces and this package's one SAC
 * SAC learns from minibatches of ``real_ratio`` real rows and the rest model rows
   (:meth:`~torchrl_ramco.warmup.sac.SACWarmup.gradient_steps`).
 
+The model-data side (the rollouts, ``D_model``, its resizing and the minibatch mix) is a
+:class:`~torchrl_ramco.trainers.branched_rollouts.BranchedRollouts` that the trainer composes
+(:attr:`MBPOTrainer.rollouts`); this module is the loop, the model refits and the checkpoints.
+
 Once the initial exploration is over, at ``k = real_steps - init_random_frames`` real steps into
 the loop (the order of MBPO's code):
 
@@ -54,20 +58,25 @@ import logging
 import math
 import os
 import time
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
 from torchrl_ramco._checks import check_float, check_int, check_optional_int
 from torchrl_ramco.trainers._helpers import _prefixed, _rewrite_csv
+from torchrl_ramco.trainers.branched_rollouts import (
+    TRANSITION_KEYS,
+    BranchedRollouts,
+    TransitionFn,
+    check_schedule,
+    rollout_length_at,
+)
 from torchrl_ramco.trainers.checkpoint import (
     capture_object_rngs,
     capture_rng_state,
@@ -79,72 +88,22 @@ from torchrl_ramco.trainers.episodes import ForwardFn
 from torchrl_ramco.trainers.results import episode_row, results_summary
 from torchrl_ramco.trainers.settings import _check_kwargs
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
-from torchrl_ramco.warmup.sac import SACWarmup, load_replay_state_dict, replay_state_dict
+from torchrl_ramco.warmup.sac import SACWarmup
 
-__all__ = ["MBPOTrainer", "rollout_length_at"]
+# TRANSITION_KEYS, TransitionFn and rollout_length_at live in branched_rollouts; re-exported.
+__all__ = ["MBPOTrainer", "TRANSITION_KEYS", "TransitionFn", "rollout_length_at"]
 
-#: Keys of a transition that SAC reads; real and model rows are mixed on these.
-TRANSITION_KEYS: tuple = (
-    "observation",
-    "action",
-    ("next", "observation"),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
-    ("next", "truncated"),
-)
 _FIT_RESERVED = ("model", "data", "optimizer", "generator", "progress")
 _LOG = logging.getLogger(__name__)
-
-#: ``(observation, action, next_observation) -> (..., 1)`` reward or bool termination.
-TransitionFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
-
-
-def rollout_length_at(
-    epoch: int, rollout_length: int, schedule: Sequence[int] | None = None
-) -> int:
-    """Branched-rollout length at an epoch: fixed, or MBPO's linear schedule.
-
-    Args:
-        epoch: epochs of the loop completed (``>= 0``).
-        rollout_length: the length without a schedule.
-        schedule: ``(min_epoch, max_epoch, min_length, max_length)``: ``min_length`` up to
-            ``min_epoch``, ``max_length`` from ``max_epoch`` on, linear in between (rounded
-            down, as MBPO's ``set_rollout_length``).
-
-    Examples:
-        >>> [rollout_length_at(e, 1, (20, 100, 1, 15)) for e in (0, 20, 60, 100, 300)]
-        [1, 1, 8, 15, 15]
-        >>> rollout_length_at(7, 3)
-        3
-    """
-    if schedule is None:
-        return rollout_length
-    min_epoch, max_epoch, min_length, max_length = schedule
-    frac = (epoch - min_epoch) / (max_epoch - min_epoch)
-    value = min_length + frac * (max_length - min_length)
-    return int(min(max(value, min_length), max_length))
-
-
-def _check_schedule(value: Any) -> tuple[int, int, int, int] | None:
-    if value is None:
-        return None
-    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 4:
-        raise ValueError(
-            "rollout_schedule must be None or (min_epoch, max_epoch, min_length, max_length), "
-            f"got {value!r}"
-        )
-    min_epoch = check_int("rollout_schedule[0] (min_epoch)", value[0], minimum=0)
-    max_epoch = check_int("rollout_schedule[1] (max_epoch)", value[1], minimum=min_epoch + 1)
-    min_length = check_int("rollout_schedule[2] (min_length)", value[2], minimum=1)
-    max_length = check_int("rollout_schedule[3] (max_length)", value[3], minimum=1)
-    return (min_epoch, max_epoch, min_length, max_length)
 
 
 class MBPOTrainer:
     """The MBPO loop (Janner et al. 2019, Alg. 2) on an ensemble and this package's SAC.
 
-    See the module docstring for the loop, the rollouts and the checkpoint rule. One row per
+    See the module docstring for the loop, the rollouts and the checkpoint rule. The model data
+    are :attr:`rollouts`, a :class:`~torchrl_ramco.trainers.branched_rollouts.BranchedRollouts`
+    built from the rollout arguments below (:attr:`model_buffer`, :meth:`branched_rollouts` and
+    :meth:`sample_batch` are its buffer and methods). One row per
     real episode (phase ``"train"``, the initial exploration's included) goes to
     :attr:`episodes` in the results format of :mod:`~torchrl_ramco.trainers.results`, its
     ``iteration`` the epoch of the episode's last step (:meth:`epoch_of`; -1 for the initial
@@ -288,19 +247,22 @@ class MBPOTrainer:
                 f"model has observation_dim={model.observation_dim}, action_dim="
                 f"{model.action_dim}; env has {obs_dim} and {act_dim}"
             )
-        if reward_fn is None and not model.reward_head:
-            raise ValueError("reward_fn is None and the model has no reward head: give one")
-        for name, fn in (("reward_fn", reward_fn), ("termination_fn", termination_fn)):
-            if fn is not None and not callable(fn):
-                raise ValueError(f"{name} must be None or a callable, got {type(fn).__name__}")
-        if generator is not None and not isinstance(generator, torch.Generator):
-            raise ValueError(f"generator must be a torch.Generator, got {type(generator)}")
-
+        # checks reward_fn, termination_fn and generator; owns D_model and its generation
+        self.rollouts = BranchedRollouts(
+            model,
+            agent,
+            reward_fn=reward_fn,
+            termination_fn=termination_fn,
+            model_rollouts_per_step=self.model_rollouts_per_step,
+            rollout_length=self.rollout_length,
+            rollout_schedule=self.rollout_schedule,
+            epoch_length=self.epoch_length,
+            retain_epochs=self.retain_epochs,
+            real_ratio=self.real_ratio,
+            generator=generator,
+        )
         self.env, self.model, self.agent = env, model, agent
-        self.reward_fn, self.termination_fn = reward_fn, termination_fn
-        self.generator = generator if generator is not None else torch.Generator()
-        if generator is None:
-            self.generator.seed()
+        self.generator = self.rollouts.generator
         self.generators = dict(generators or {})
         self.generators.setdefault("mbpo", self.generator)
         self.logger, self.progress = logger, progress
@@ -312,15 +274,9 @@ class MBPOTrainer:
             model.parameters(), lr=float(self.fit_kwargs.get("lr", 1e-3))
         )
         self.device = agent.device
-        self.current_rollout_length = rollout_length_at(
-            0, self.rollout_length, self.rollout_schedule
-        )
-        self.model_buffer = self._make_model_buffer(self.current_rollout_length)
 
         self.real_steps = 0
         self.model_fits = 0
-        self.rollout_batches = 0
-        self.model_rows_added = 0
         self.wall_time = 0.0
         self.episodes: list[dict[str, Any]] = []
         self.last_fit: dict[str, float] = {}
@@ -384,7 +340,7 @@ class MBPOTrainer:
                 "model_rollouts_per_step", model_rollouts_per_step, minimum=1
             ),
             "rollout_length": check_int("rollout_length", rollout_length, minimum=1),
-            "rollout_schedule": _check_schedule(rollout_schedule),
+            "rollout_schedule": check_schedule(rollout_schedule),
             "epoch_length": check_int("epoch_length", epoch_length, minimum=1),
             "retain_epochs": check_int("retain_epochs", retain_epochs, minimum=1),
             "updates_per_step": check_int("updates_per_step", updates_per_step, minimum=0),
@@ -411,7 +367,37 @@ class MBPOTrainer:
 
     def model_buffer_capacity(self, length: int) -> int:
         """Rows of ``D_model``: ``retain_epochs`` epochs of rollouts of ``length`` steps."""
-        return self.retain_epochs * self.epoch_length * self.model_rollouts_per_step * length
+        return self.rollouts.capacity(length)
+
+    @property
+    def model_buffer(self) -> Any:
+        """``D_model`` (:attr:`rollouts`' ``buffer``; replaced when the schedule resizes it)."""
+        return self.rollouts.buffer
+
+    @property
+    def current_rollout_length(self) -> int:
+        """The rollout length in use (:attr:`rollouts`' ``length``)."""
+        return self.rollouts.length
+
+    @property
+    def rollout_batches(self) -> int:
+        """Calls of :meth:`branched_rollouts` so far."""
+        return self.rollouts.batches
+
+    @property
+    def model_rows_added(self) -> int:
+        """Model transitions added to ``D_model`` so far."""
+        return self.rollouts.rows_added
+
+    @property
+    def reward_fn(self) -> TransitionFn | None:
+        """The reward of model transitions (``None``: the model's reward head)."""
+        return self.rollouts.reward_fn
+
+    @property
+    def termination_fn(self) -> TransitionFn | None:
+        """The termination of model transitions (``None``: never)."""
+        return self.rollouts.termination_fn
 
     # ----------------------------------------------------------------------------- the loop
     def train(self) -> dict[str, Any]:
@@ -447,9 +433,7 @@ class MBPOTrainer:
                 self._fit_model()
                 self._checkpoint_due = True
             if k % self.rollout_freq == 0:
-                self._set_rollout_length(rollout_length_at(
-                    k // self.epoch_length, self.rollout_length, self.rollout_schedule
-                ))  # fmt: skip
+                self.rollouts.set_epoch(k // self.epoch_length)
                 self.branched_rollouts(self.rollout_freq * self.model_rollouts_per_step)
         data = self.agent.stream(1, learn=False)
         self.real_steps += 1
@@ -518,103 +502,24 @@ class MBPOTrainer:
         )
 
     # ------------------------------------------------------------------ branched rollouts
-    @torch.no_grad()
     def branched_rollouts(self, num_rollouts: int) -> int:
         """``num_rollouts`` model rollouts from real states of ``D_env`` into ``D_model``.
 
-        Each starts at the observation of a real transition drawn uniformly from ``D_env`` and
-        runs :attr:`current_rollout_length` model steps (fewer when a row terminates or its
-        prediction is not finite): the SAC actor samples the action, each row's member is a
-        uniformly drawn elite at every step (``model.sample_elite_members``), its Gaussian is
-        sampled (``sample=True``, :attr:`generator`).
-
-        Args:
-            num_rollouts: rollouts (rows started), ``>= 1``.
+        :meth:`BranchedRollouts.generate <torchrl_ramco.trainers.branched_rollouts.
+        BranchedRollouts.generate>` of :attr:`rollouts`, at :attr:`current_rollout_length`.
 
         Returns:
             The model transitions added to ``D_model``.
         """
-        num_rollouts = check_int("num_rollouts", num_rollouts, minimum=1)
-        with self.agent.rng_scope():
-            start = _sample(self.agent.replay_buffer, num_rollouts)
-            obs = start["observation"].to(self.model.device, self.model.dtype)
-            added = 0
-            for _ in range(self.current_rollout_length):
-                n = obs.shape[0]
-                td = TensorDict({"observation": obs.to(self.device)}, batch_size=[n])
-                act = self.agent.actor(td)["action"].to(obs)
-                members = self.model.sample_elite_members((n,), generator=self.generator)
-                next_obs, head = self.model(
-                    obs, act, members=members, sample=True, generator=self.generator
-                )
-                reward = head if self.reward_fn is None else self.reward_fn(obs, act, next_obs)
-                reward = reward.reshape(n, 1).to(obs)
-                if self.termination_fn is None:
-                    term = torch.zeros(n, 1, dtype=torch.bool, device=obs.device)
-                else:
-                    term = self.termination_fn(obs, act, next_obs).reshape(n, 1).to(torch.bool)
-                finite = torch.isfinite(next_obs).all(-1) & torch.isfinite(reward).all(-1)
-                rows = TensorDict(
-                    {
-                        "observation": obs,
-                        "action": act,
-                        "next": {
-                            "observation": next_obs,
-                            "reward": reward,
-                            "done": term,
-                            "terminated": term,
-                            "truncated": torch.zeros_like(term),
-                        },
-                    },
-                    batch_size=[n],
-                )[finite]
-                if rows.numel():
-                    self.model_buffer.extend(rows.to(self.device))
-                    added += rows.numel()
-                keep = finite & ~term.squeeze(-1)
-                obs = next_obs[keep]
-                if not obs.shape[0]:
-                    break
-        self.rollout_batches += 1
-        self.model_rows_added += added
-        return added
+        return self.rollouts.generate(num_rollouts)
 
     def sample_batch(self) -> TensorDictBase:
         """One SAC minibatch: ``int(batch_size * real_ratio)`` real rows, then model rows.
 
-        Real rows come from ``D_env`` (the agent's replay buffer), model rows from
-        :attr:`model_buffer`, both uniformly with replacement (TorchRL's ``RandomSampler``);
-        all real while ``D_model`` is empty. Keys: :data:`TRANSITION_KEYS`.
+        :meth:`BranchedRollouts.sample_batch <torchrl_ramco.trainers.branched_rollouts.
+        BranchedRollouts.sample_batch>` of :attr:`rollouts`; keys :data:`TRANSITION_KEYS`.
         """
-        n_real = int(self.batch_size * self.real_ratio)
-        if not len(self.model_buffer):
-            n_real = self.batch_size
-        parts = []
-        with self.agent.rng_scope():
-            if n_real:
-                real = _sample(self.agent.replay_buffer, n_real).select(*TRANSITION_KEYS)
-                parts.append(real)
-            if n_real < self.batch_size:
-                model = _sample(self.model_buffer, self.batch_size - n_real)
-                parts.append(model.select(*TRANSITION_KEYS))
-        return torch.cat(parts, 0)
-
-    def _make_model_buffer(self, length: int) -> TensorDictReplayBuffer:
-        return TensorDictReplayBuffer(
-            storage=LazyTensorStorage(self.model_buffer_capacity(length), device=self.device)
-        )
-
-    def _set_rollout_length(self, length: int) -> None:
-        """Resize ``D_model`` for a new rollout length, keeping its newest rows (MBPO)."""
-        if length == self.current_rollout_length:
-            return
-        old = self.model_buffer
-        rows = _chronological_rows(old)
-        self.model_buffer = self._make_model_buffer(length)
-        cap = self.model_buffer_capacity(length)
-        if rows is not None:
-            self.model_buffer.extend(rows[-cap:])
-        self.current_rollout_length = length
+        return self.rollouts.sample_batch()
 
     # ------------------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:
@@ -658,16 +563,16 @@ class MBPOTrainer:
             "counters": {
                 "real_steps": self.real_steps,
                 "model_fits": self.model_fits,
-                "rollout_batches": self.rollout_batches,
-                "model_rows_added": self.model_rows_added,
-                "rollout_length": self.current_rollout_length,
+                "rollout_batches": self.rollouts.batches,
+                "model_rows_added": self.rollouts.rows_added,
+                "rollout_length": self.rollouts.length,
                 "wall_time": self.wall_time,
             },
             "episodes": [dict(e) for e in self.episodes],
             "last_fit": dict(self.last_fit),
             "model": self.model.state_dict(),
             "model_optimizer": self.model_optimizer.state_dict(),
-            "model_buffer": replay_state_dict(self.model_buffer),
+            "model_buffer": self.rollouts.buffer_state_dict(),
             "agent": self.agent.state_dict(),
             "rng": capture_rng_state(self.generators, include_global=False),
             "env_rng": capture_object_rngs(self.env),
@@ -680,16 +585,17 @@ class MBPOTrainer:
         counters = state["counters"]
         self.real_steps = int(counters["real_steps"])
         self.model_fits = int(counters["model_fits"])
-        self.rollout_batches = int(counters["rollout_batches"])
-        self.model_rows_added = int(counters["model_rows_added"])
         self.wall_time = float(counters["wall_time"])
         self.episodes = [dict(e) for e in state["episodes"]]
         self.last_fit = dict(state["last_fit"])
         self.model.load_state_dict(state["model"])
         self.model_optimizer.load_state_dict(state["model_optimizer"])
-        self.current_rollout_length = int(counters["rollout_length"])
-        self.model_buffer = self._make_model_buffer(self.current_rollout_length)
-        load_replay_state_dict(self.model_buffer, state["model_buffer"], self.device)
+        self.rollouts.restore(
+            length=counters["rollout_length"],
+            buffer_state=state["model_buffer"],
+            batches=counters["rollout_batches"],
+            rows_added=counters["model_rows_added"],
+        )
         self.agent.load_state_dict(state["agent"])
         restore_rng_state(state["rng"], self.generators)
         restore_object_rngs(self.env, state["env_rng"])
@@ -727,24 +633,3 @@ class MBPOTrainer:
             return
         for name, value in metrics.items():
             self.logger.log_scalar(name, float(value), step=int(self.real_steps))
-
-
-def _chronological_rows(buffer: TensorDictReplayBuffer) -> TensorDictBase | None:
-    """The rows of a round-robin ``LazyTensorStorage`` buffer, oldest first (None if empty)."""
-    storage = buffer.storage
-    n = len(storage)
-    if not n:
-        return None
-    rows = storage.get(slice(0, n))
-    if n < storage.max_size:
-        return rows.clone()
-    cursor = int(buffer._writer._cursor) % n  # the next write goes over the oldest row
-    return torch.cat([rows[cursor:], rows[:cursor]], 0)
-
-
-def _sample(buffer: TensorDictReplayBuffer, n: int) -> TensorDictBase:
-    """``n`` rows of ``buffer`` (its sampler), whatever its own ``batch_size``."""
-    with warnings.catch_warnings():
-        # TorchRL warns when sample(n) overrides the constructor's batch_size: intended here.
-        warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
-        return buffer.sample(n)
