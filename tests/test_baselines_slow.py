@@ -10,9 +10,17 @@ import time
 import pytest
 import torch
 
+from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.gym import GymTaskEnv
+from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
+from torchrl_ramco.modules.planners.cvar import CVaRPlanner
+from torchrl_ramco.modules.world_model import DropoutWorldModel
+from torchrl_ramco.objectives import Mean
+from torchrl_ramco.optimizers import CEM, RandomShooting
 from torchrl_ramco.trainers.mbpo import MBPOTrainer
+from torchrl_ramco.trainers.ramco import RAMCOTrainer
+from torchrl_ramco.warmup.random_agent import RandomWarmup
 from torchrl_ramco.warmup.sac import SACWarmup
 
 #: Real steps both MBPO and SAC get on Pendulum-v1 (10 episodes of 200 steps).
@@ -78,3 +86,124 @@ def test_mbpo_beats_sac_on_pendulum():
     assert len(summary["returns"]) == len(sac_returns) == total // 200
     assert mbpo_last >= MBPO_MIN_RETURN, (mbpo_last, sac_last)
     assert mbpo_last >= sac_last + MBPO_MARGIN, (mbpo_last, sac_last)
+
+
+#: PETS: the mean return of episodes 13-15 of its first 15 (one random, then 14 planned).
+PETS_EPISODES = 15
+PETS_MIN_RETURN = -400.0
+#: MBMF: episodes after its one random episode; it must beat the random policy by this much.
+MBMF_EPISODES = 8
+MBMF_MARGIN = 200.0
+#: Pendulum-v1's episodes are 200 steps (gymnasium's TimeLimit).
+PENDULUM_STEPS = 200
+
+
+def _mpc_run(algorithm, env, model, planner, fit_kwargs, episodes, seed, baseline_episodes=0):
+    """``episodes`` real episodes of RAMCO's loop: one random, then one planned per iteration.
+
+    ``baseline_episodes`` episodes of uniformly random actions are measured first (not in D).
+    """
+    trainer = RAMCOTrainer(
+        env,
+        model,
+        planner,
+        RandomWarmup(env, frames_per_batch=PENDULUM_STEPS, seed=seed),
+        warmup_frames=PENDULUM_STEPS,
+        num_iterations=episodes - 1,
+        max_episode_steps=PENDULUM_STEPS,
+        rollouts_per_iteration=1,
+        baseline_episodes=baseline_episodes,
+        policy_updates=0,
+        fit_kwargs=fit_kwargs,
+        validation_kwargs={"horizons": [1, 10], "num_samples": 2},
+        algorithm=algorithm,
+        generator=torch.Generator().manual_seed(seed),
+        progress=False,
+    )
+    return trainer.train()
+
+
+@pytest.mark.slow
+def test_pets_swings_up_pendulum():
+    """PETS (Chua et al. 2018) on Pendulum-v1: mean return >= -400 over episodes 13-15 of 15.
+
+    The loop of the paper's PETS, CPU-sized: one random episode, then the ensemble (5 members
+    of 3 x 64 SiLU, Gaussian NLL, refit on all data after every episode, normaliser refit)
+    and TS-inf with 10 particles, CEM (population 100, 10 % elites, 5 iterations, shifted
+    warm start) on the undiscounted mean return over 25 steps (1.25 s). The paper's PETS
+    uses 4 x 200 members, population 500 and 20 particles: 10x the compute per action. A
+    swung-up, balanced pendulum scores about -120 per episode, random actions about -1200.
+    Measured (seed 0, 2 shared cores): -1047 (random), -255, -257, -2, then -120 to -129
+    except -373 in episode 14; mean of the last 3 -205, 348 s. With a 15-step horizon one
+    run failed (-583: one episode spun at -1495).
+    """
+    torch.set_num_threads(1)
+    seed = 0
+    torch.manual_seed(seed)
+    env = GymTaskEnv("Pendulum-v1")
+    model = GaussianEnsembleWorldModel(3, 1, ensemble_size=5, hidden_sizes=(64, 64, 64))
+    model_env = EnsembleModelEnv.from_env(
+        env, model, propagation="tsinf", generator=torch.Generator().manual_seed(seed + 1)
+    )
+    planner = CVaRPlanner(
+        model_env,
+        planning_horizon=25,
+        optim_steps=5,
+        num_candidates=100,
+        num_particles=10,
+        optimizer=CEM(elite_fraction=0.1),
+        risk_measure=Mean(),
+        discount=1.0,
+        generator=torch.Generator().manual_seed(seed + 2),
+    )
+    fit = {"epochs": 50, "batch_size": 32, "holdout_fraction": 0.1, "update_normalizer": True}
+    start = time.perf_counter()
+    summary = _mpc_run("pets", env, model, planner, fit, PETS_EPISODES, seed)
+    returns, phases = summary["returns"], summary["phases"]
+    print(f"PETS {[round(r) for r in returns]} ({time.perf_counter() - start:.0f} s)")
+    assert phases == ["warmup"] + ["control"] * (PETS_EPISODES - 1)
+    last = sum(returns[-3:]) / 3
+    assert last >= PETS_MIN_RETURN, returns
+
+
+@pytest.mark.slow
+def test_mbmf_beats_random_on_pendulum():
+    """MBMF's model-based part (Nagabandi et al. 2018) beats random actions on Pendulum-v1.
+
+    A deterministic 2 x 500 ReLU MLP on normalised deltas (``DropoutWorldModel`` with dropout
+    0, MSE), random shooting (1000 uniform candidates, horizon 10, the best sequence's first
+    action), one random episode, then data aggregation with a refit after every episode. The
+    mean return of its last 3 planned episodes must beat the mean of 3 episodes of uniformly
+    random actions by ``MBMF_MARGIN``.
+    """
+    torch.set_num_threads(1)
+    seed = 0
+    torch.manual_seed(seed)
+    env = GymTaskEnv("Pendulum-v1")
+    model = DropoutWorldModel(3, 1, hidden_sizes=(500, 500), dropout=0.0)
+    model_env = DropoutModelEnv.from_env(
+        env, model, mode="mean", expected_num_samples=1,
+        generator=torch.Generator().manual_seed(seed + 1),
+    )  # fmt: skip
+    planner = CVaRPlanner(
+        model_env,
+        planning_horizon=10,
+        optim_steps=1,
+        num_candidates=1000,
+        num_particles=1,
+        optimizer=RandomShooting(),
+        risk_measure=Mean(),
+        discount=1.0,
+        generator=torch.Generator().manual_seed(seed + 2),
+    )
+    fit = {"epochs": 60, "batch_size": 512, "weight_decay_l2": 0.0, "update_normalizer": True}
+    start = time.perf_counter()
+    summary = _mpc_run("mbmf", env, model, planner, fit, MBMF_EPISODES, seed, baseline_episodes=3)
+    returns = summary["returns"]
+    random_return = summary["eval"]["random"]["return_mean"]
+    print(
+        f"MBMF {[round(r) for r in returns]}, random {random_return:.0f} "
+        f"({time.perf_counter() - start:.0f} s)"
+    )
+    last = sum(returns[-3:]) / 3
+    assert last >= random_return + MBMF_MARGIN, returns
