@@ -28,6 +28,7 @@ from torchrl_ramco.envs.rewards import (
     pendulum_reward,
 )
 from torchrl_ramco.trainers.baselines import UniformPolicy
+from torchrl_ramco.trainers.results import phase_returns
 from torchrl_ramco.warmup.base import make_warmup_agent
 from torchrl_ramco_recipes.utils import has_reward_fn, make_env, make_world_model
 
@@ -270,4 +271,5 @@ def test_recipe_smoke_known_and_learned_reward(tmp_path):
     assert len(summaries) == 2
     for res in summaries:
         assert res["env"] == "gym"
-        assert len(res["ramco_returns"]) == 1 and math.isfinite(res["ramco_returns"][0])
+        control = phase_returns(res, "control")
+        assert len(control) == 1 and math.isfinite(control[0])
