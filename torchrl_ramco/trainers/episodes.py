@@ -7,7 +7,9 @@ of a loop from the real data it produced; the functions below read the per-episo
 Real episodes reach a loop in two layouts:
 
 * *rollouts* of batch ``(num_episodes, T)``, one contiguous episode per row (what
-  :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` returns);
+  :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` returns), episodes shorter than
+  ``T`` padded after their end, their real steps marked by
+  :data:`~torchrl_ramco.trainers.rollout.VALID_KEY` (every step is real without it);
 * an agent's *flat data* (what a warm-up agent's ``collect`` returns), a ``(N,)`` stream of
   transitions in which done flags delimit the episodes, and whose returns the agent reports
   itself (``episode_returns``).
@@ -27,6 +29,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_ramco.trainers.results import episode_row
+from torchrl_ramco.trainers.rollout import episode_lengths, valid_mask
 
 __all__ = [
     "EpisodeLog",
@@ -43,15 +46,33 @@ ForwardFn = Callable[[TensorDictBase], torch.Tensor]
 
 
 def rollout_returns(rollouts: TensorDictBase) -> list[float]:
-    """Undiscounted return of every episode of ``(num_episodes, T)`` rollouts."""
-    return [float(r) for r in rollouts.get(("next", "reward")).sum(dim=(-2, -1))]
+    """Undiscounted return of every episode of ``(num_episodes, T)`` rollouts (real steps only).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from torchrl_ramco.trainers.rollout import VALID_KEY
+        >>> td = TensorDict({("next", "reward"): torch.ones(2, 3, 1),
+        ...                  VALID_KEY: torch.tensor([[True, True, True], [True, False, False]])},
+        ...                 batch_size=[2, 3])
+        >>> rollout_returns(td)
+        [3.0, 1.0]
+    """
+    reward = rollouts.get(("next", "reward"))
+    reward = torch.where(valid_mask(rollouts).unsqueeze(-1), reward, torch.zeros_like(reward))
+    return [float(r) for r in reward.sum(dim=(-2, -1))]
 
 
 def rollout_forward(fn: ForwardFn | None, rollouts: TensorDictBase) -> list[float]:
-    """Forward displacement of each ``(num_episodes, T)`` episode (NaN without ``fn``)."""
+    """Forward displacement of each ``(num_episodes, T)`` episode (NaN without ``fn``).
+
+    ``fn`` sees each episode up to its last real step (padded episodes one at a time).
+    """
     if fn is None:
         return [math.nan] * rollouts.shape[0]
-    return [float(d) for d in fn(rollouts)]
+    lengths = episode_lengths(rollouts).tolist()
+    if all(length == rollouts.shape[-1] for length in lengths):
+        return [float(d) for d in fn(rollouts)]
+    return [float(fn(rollouts[k : k + 1, :length])[0]) for k, length in enumerate(lengths)]
 
 
 def segment_ends(data: TensorDictBase, num_episodes: int, total: int) -> list[int]:
@@ -135,6 +156,15 @@ class EpisodeLog:
         >>> [(r["episode"], r["real_steps_end"], r["return"], r["length"], r["wall_s"])
         ...  for r in rows]
         [(0, 13, 3.0, 3, 1.0), (1, 16, 3.0, 3, 2.0)]
+
+        An episode that ended after its first step (padded, see
+        :data:`~torchrl_ramco.trainers.rollout.VALID_KEY`) counts that step only:
+
+        >>> from torchrl_ramco.trainers.rollout import VALID_KEY
+        >>> rollouts[VALID_KEY] = torch.tensor([[True, True, True], [True, False, False]])
+        >>> rows = log.record_rollouts("control", rollouts, real_steps=16, t0=2.0, t1=4.0)
+        >>> [(r["real_steps_end"], r["return"], r["length"]) for r in rows]
+        [(19, 3.0, 3), (20, 1.0, 1)]
     """
 
     def __init__(
@@ -166,12 +196,15 @@ class EpisodeLog:
 
         Args:
             phase: the rows' phase.
-            rollouts: one episode per row, ``num_episodes`` a multiple of B (as
+            rollouts: one episode per row, ``num_episodes`` a multiple of B, padded rows
+                marked by :data:`~torchrl_ramco.trainers.rollout.VALID_KEY` (as
                 :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` returns them).
+                An episode's length, return and forward displacement count its real steps.
             real_steps: real training steps before the rollouts. Episode ``k`` ended with
-                batched rollout ``k // B``: at ``real_steps + (k // B + 1) * B * T`` (an
-                ``eval`` phase takes no training step: at ``real_steps``), and at the same
-                share of ``t0 -> t1``.
+                batched rollout ``k // B``: at ``real_steps`` plus the real steps of the
+                rollouts up to that one (``(k // B + 1) * B * T`` if no episode ended early;
+                an ``eval`` phase takes no training step: at ``real_steps``), and at the
+                share ``(k // B + 1) / num_rollouts`` of ``t0 -> t1``.
             t0: run wall seconds when the rollouts started.
             t1: run wall seconds when they ended.
             iteration: the rows' iteration (-1: none).
@@ -180,15 +213,18 @@ class EpisodeLog:
         Returns:
             The new rows.
         """
-        n, length = rollouts.shape[0], rollouts.shape[-1]
+        n = rollouts.shape[0]
+        lengths = episode_lengths(rollouts).tolist()
         num_rollouts = math.ceil(n / self.batch)
         done = [(k // self.batch + 1) for k in range(n)]
-        ends = [real_steps + (0 if phase == "eval" else d * self.batch * length) for d in done]
+        # Real steps when batched rollout d - 1 ended: those of its rows and the earlier ones'.
+        steps = [sum(lengths[: d * self.batch]) for d in done]
+        ends = [real_steps + (0 if phase == "eval" else s) for s in steps]
         return self._append(
             phase,
             rollout_returns(rollouts),
             ends,
-            [length] * n,
+            lengths,
             [t0 + (t1 - t0) * d / num_rollouts for d in done],
             rollout_forward(self.forward_displacement, rollouts),
             iteration,

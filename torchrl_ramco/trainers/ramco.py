@@ -63,7 +63,7 @@ from torchrl_ramco.trainers.checkpoint import (
 from torchrl_ramco.trainers.episodes import EpisodeLog
 from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtocol, check_protocol
 from torchrl_ramco.trainers.results import mean, results_summary
-from torchrl_ramco.trainers.rollout import controlled_rollouts
+from torchrl_ramco.trainers.rollout import controlled_rollouts, valid_steps
 from torchrl_ramco.trainers.settings import check_settings
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
 from torchrl_ramco.trainers.world_model_validation import multi_step_validation
@@ -344,7 +344,8 @@ class RAMCOTrainer:
         self.validation = multi_step_validation(
             self.world_model, rollouts, generator=self.generator, **self.validation_kwargs
         )
-        new = rollouts.select(*TRANSITION_KEYS).reshape(-1)
+        # Episodes that ended early are padded in ``rollouts``: only their real steps join D.
+        new = valid_steps(rollouts).select(*TRANSITION_KEYS)
         self.dataset = torch.cat([self.dataset, new], 0)
         self.real_steps = self.dataset.shape[0]
 

@@ -7,6 +7,13 @@ to the warm-up policy's action (and is counted): a non-finite planned action, or
 :class:`~torchrl_ramco.modules.world_model.NonFinitePredictionError` raised while planning.
 It times every planning call and keeps the planner's per-step diagnostics
 (``planner.last_info``) for logging.
+
+Episodes end early when the env terminates (a fallen pendulum, a flipped robot), so the
+episodes of :func:`controlled_rollouts` and :func:`random_rollouts` differ in length: each row
+holds one episode padded after its end to the longest, and :data:`VALID_KEY` marks the real
+steps (TorchRL's convention for padded trajectories, as ``split_trajectories`` writes it). The
+padding's values are not data (zeros, or a batched row's last transition repeated). Read them with
+:func:`valid_mask`, :func:`episode_lengths` and :func:`valid_steps`.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ from collections.abc import Callable
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDictBase, pad
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
@@ -26,7 +33,108 @@ from torchrl_ramco.modules.world_model import NonFinitePredictionError
 from torchrl_ramco.trainers.baselines import UniformPolicy
 from torchrl_ramco.trainers.protocols import MPCPolicyProtocol
 
-__all__ = ["PlannerPolicy", "controlled_rollouts", "random_rollouts"]
+__all__ = [
+    "VALID_KEY",
+    "PlannerPolicy",
+    "controlled_rollouts",
+    "episode_lengths",
+    "random_rollouts",
+    "valid_mask",
+    "valid_steps",
+]
+
+#: Key of the boolean ``(num_episodes, T)`` entry of padded rollouts: ``True`` at the real
+#: steps of each episode (a prefix of its row), ``False`` at the padding after its end.
+VALID_KEY: tuple = ("collector", "mask")
+
+
+def valid_mask(rollouts: TensorDictBase) -> torch.Tensor:
+    """The real steps of ``(*episodes, T)`` rollouts: their :data:`VALID_KEY`, ``(*episodes, T)``.
+
+    Rollouts without the entry (built by hand, or all of one length) are valid everywhere.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> valid_mask(TensorDict({}, batch_size=[2, 3])).all().item()
+        True
+    """
+    mask = rollouts.get(VALID_KEY, None)
+    if mask is None:
+        return torch.ones(rollouts.batch_size, dtype=torch.bool, device=rollouts.device)
+    if mask.shape != rollouts.batch_size or mask.dtype != torch.bool:
+        raise ValueError(
+            f"rollouts: {VALID_KEY!r} must be a bool tensor of the batch shape "
+            f"{tuple(rollouts.batch_size)}, got {mask.dtype} {tuple(mask.shape)}"
+        )
+    return mask
+
+
+def episode_lengths(rollouts: TensorDictBase) -> torch.Tensor:
+    """Real steps of each episode of ``(*episodes, T)`` rollouts: long ``(*episodes,)``."""
+    return valid_mask(rollouts).sum(-1)
+
+
+def valid_steps(rollouts: TensorDictBase) -> TensorDictBase:
+    """The real transitions of ``(*episodes, T)`` rollouts, flat ``(sum of lengths,)`` in order.
+
+    Episode by episode, each in time order (the padding dropped); without padding this is
+    ``rollouts.reshape(-1)``.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"x": torch.arange(6).reshape(2, 3),
+        ...                  VALID_KEY: torch.tensor([[True, True, True], [True, False, False]])},
+        ...                 batch_size=[2, 3])
+        >>> valid_steps(td)["x"].tolist()
+        [0, 1, 2, 3]
+    """
+    mask = valid_mask(rollouts)
+    flat = rollouts.reshape(-1)
+    if bool(mask.all()):
+        return flat
+    return flat[mask.reshape(-1)]
+
+
+def _rollout(env: EnvBase, max_steps: int, policy: Callable) -> TensorDictBase:
+    """One (batched) rollout of ``env`` to ``max_steps`` or until every episode in it is done.
+
+    An unbatched env stops at its episode's done flag. A batched env runs until all its rows
+    are done (TorchRL's ``break_when_all_done``): a row done earlier takes no further step
+    (partial steps; an env that cannot skip rows steps them anyway) and repeats its last
+    transition, which :func:`_join_episodes` marks as padding.
+    """
+    if env.batch_size:
+        return env.rollout(max_steps, policy=policy, break_when_all_done=True)
+    return env.rollout(max_steps, policy=policy, break_when_any_done=True)
+
+
+def _join_episodes(rollouts: list[TensorDictBase]) -> TensorDictBase:
+    """Join rollouts of batch ``(T_i,)`` or ``(*B, T_i)`` into padded ``(num_episodes, T)``.
+
+    Every row is one episode, real up to its first done flag (included) and padding after it
+    (a batched rollout's rows end at their own done flags); shorter rollouts are padded with
+    zeros to the longest ``T``. :data:`VALID_KEY` marks the real steps.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> def episode(length):
+        ...     done = torch.zeros(length, 1, dtype=torch.bool)
+        ...     done[-1] = True
+        ...     return TensorDict({("next", "done"): done}, batch_size=[length])
+        >>> joined = _join_episodes([episode(3), episode(1)])
+        >>> joined.shape, joined[VALID_KEY].sum(-1).tolist()
+        (torch.Size([2, 3]), [3, 1])
+    """
+    rows = []
+    for td in rollouts:
+        td = td.reshape(-1, td.shape[-1]) if td.ndim > 1 else td.unsqueeze(0)
+        done = td.get(("next", "done")).reshape(*td.shape, -1).any(-1).long()
+        rows.append(td.set(VALID_KEY, (done.cumsum(-1) - done) == 0))
+    length = max(td.shape[-1] for td in rows)
+    rows = [
+        td if td.shape[-1] == length else pad(td, [0, 0, 0, length - td.shape[-1]]) for td in rows
+    ]
+    return torch.cat(rows, 0)
 
 
 class PlannerPolicy:
@@ -130,7 +238,10 @@ def controlled_rollouts(
 
     A real env of batch size ``(B,)`` runs ``ceil(num_episodes / B)`` batched rollouts; each
     real step is *one* planner call for all ``B`` rows. The planner's warm-start memory is
-    cleared (``planner.reset()``) at the start of every rollout.
+    cleared (``planner.reset()``) at the start of every rollout. An episode ends at
+    ``max_steps`` or at its done flag (terminated or truncated); a batched rollout goes on
+    until all its ``B`` episodes have ended, the rows done earlier waiting (TorchRL's partial
+    steps, ``break_when_all_done``).
 
     Args:
         env: the real env, batch size ``()`` or ``(B,)``.
@@ -142,8 +253,10 @@ def controlled_rollouts(
         description: the bar's label.
 
     Returns:
-        ``(rollouts, policy)``: ``rollouts`` of batch ``(num_rollouts * B, T)`` with the env's
-        keys, and the :class:`PlannerPolicy` holding per-step timings and planner diagnostics.
+        ``(rollouts, policy)``: ``rollouts`` of batch ``(num_rollouts * B, T)``, one episode
+        per row, with the env's keys and :data:`VALID_KEY` (``T`` is the longest episode, the
+        shorter ones are padded), and the :class:`PlannerPolicy` holding per-step timings and
+        planner diagnostics.
     """
     num_episodes = check_int("num_episodes", num_episodes, minimum=1)
     batch = max(1, math.prod(env.batch_size))
@@ -155,10 +268,9 @@ def controlled_rollouts(
         if isinstance(planner, MPCPolicyProtocol):
             planner.reset()
         with torch.no_grad():
-            td = env.rollout(max_steps, policy=policy, break_when_any_done=True)
-        episodes.append(td.reshape(-1, td.shape[-1]) if td.ndim > 1 else td.unsqueeze(0))
+            episodes.append(_rollout(env, max_steps, policy))
     bar.close()
-    return torch.cat(episodes, 0), policy
+    return _join_episodes(episodes), policy
 
 
 def random_rollouts(
@@ -173,16 +285,15 @@ def random_rollouts(
         generator: draws the actions (the global RNG is left alone).
 
     Returns:
-        Rollouts of batch ``(num_rollouts * B, T)``.
+        Rollouts of batch ``(num_rollouts * B, T)`` padded as :func:`controlled_rollouts`'.
     """
     num_episodes = check_int("num_episodes", num_episodes, minimum=1)
     uniform = UniformPolicy(env.action_spec, generator)
     batch = max(1, math.prod(env.batch_size))
     episodes = []
     for _ in range(math.ceil(num_episodes / batch)):
-        td = env.rollout(max_steps, policy=uniform, break_when_any_done=True)
-        episodes.append(td.reshape(-1, td.shape[-1]) if td.ndim > 1 else td.unsqueeze(0))
-    return torch.cat(episodes, 0)
+        episodes.append(_rollout(env, max_steps, uniform))
+    return _join_episodes(episodes)
 
 
 def _scalar_info(info: Any) -> dict[str, float]:

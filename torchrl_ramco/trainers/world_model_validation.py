@@ -14,6 +14,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_ramco._checks import check_int, check_int_sequence
+from torchrl_ramco.trainers.rollout import VALID_KEY, episode_lengths
 
 _KEYS: tuple = ("observation", "action", ("next", "observation"))
 
@@ -31,7 +32,7 @@ class ValidationTable:
         mse_normalized: the same error on z-scored observations, ``(s - s_hat) / std_s`` per
             dim with the model normaliser's observation std: comparable across dims and envs.
         num_windows: number of ``(trajectory, start)`` windows averaged per horizon: every start
-            ``t`` with ``t + T_val <= T`` of every trajectory.
+            ``t`` with ``t + T_val <= T`` of every trajectory (``T`` its real length).
         num_samples: ``K``, the dropout samples of the Monte Carlo expectation (Eq. 8).
         observation_dim: state dims summed over (divide by it for a per-dim error).
     """
@@ -83,6 +84,20 @@ def _check_trajectories(model: torch.nn.Module, trajectories: TensorDictBase) ->
             )
         if not torch.isfinite(value).all():
             raise ValueError(f"trajectories: {key!r} holds non-finite values")
+
+
+def _real_lengths(trajectories: TensorDictBase) -> torch.Tensor | None:
+    """Real length of each ``(num_traj, T)`` trajectory, or ``None`` if every step is real."""
+    mask = trajectories.get(VALID_KEY, None)
+    if mask is None or bool(mask.all()):
+        return None
+    lengths = episode_lengths(trajectories)
+    prefix = torch.arange(mask.shape[-1], device=mask.device) < lengths.unsqueeze(-1)
+    if not torch.equal(mask, prefix) or not bool((lengths > 0).all()):
+        raise ValueError(
+            f"trajectories: {VALID_KEY!r} must mark a non-empty prefix of every trajectory"
+        )
+    return lengths
 
 
 @torch.no_grad()
@@ -163,7 +178,12 @@ def multi_step_validation(
         trajectories: tensordict of batch shape ``(num_traj, T)`` (or ``(*num_traj, T)``,
             flattened) with ``"observation"``, ``"action"`` and ``("next", "observation")``,
             consecutive in time along the last batch dim (no resets inside a trajectory).
-        horizons: the ``T_val`` to report; those greater than ``T`` are skipped with a warning.
+            Trajectories that ended early are padded after their end, their real steps marked
+            by :data:`~torchrl_ramco.trainers.rollout.VALID_KEY` (bool ``(num_traj, T)``, a
+            prefix of each row; as :func:`~torchrl_ramco.trainers.rollout.
+            controlled_rollouts` returns them): a window lies inside the real steps.
+        horizons: the ``T_val`` to report; those greater than the longest trajectory's real
+            length are skipped with a warning.
         num_samples: K, dropout samples per step (the original used 5 for validation).
         generator: for the dropout masks.
 
@@ -197,15 +217,20 @@ def multi_step_validation(
     if not horizons:
         raise ValueError("horizons must be a non-empty sequence of ints >= 1, got ()")
     num_traj, T = trajectories.batch_size
-    kept = sorted({int(h) for h in horizons if int(h) <= T})
-    skipped = sorted({int(h) for h in horizons if int(h) > T})
+    lengths = _real_lengths(trajectories)
+    longest = T if lengths is None else int(lengths.max())
+    kept = sorted({int(h) for h in horizons if int(h) <= longest})
+    skipped = sorted({int(h) for h in horizons if int(h) > longest})
     if skipped:
         warnings.warn(
-            f"multi_step_validation: horizons {skipped} exceed the trajectory length {T}; skipped",
+            f"multi_step_validation: horizons {skipped} exceed the trajectory length "
+            f"{longest}; skipped",
             stacklevel=2,
         )
     if not kept:
-        raise ValueError(f"horizons: none of {list(horizons)} fits trajectories of length {T}")
+        raise ValueError(
+            f"horizons: none of {list(horizons)} fits trajectories of length {longest}"
+        )
 
     trajectories = trajectories.to(model.device)
     obs = trajectories.get("observation")
@@ -215,11 +240,20 @@ def multi_step_validation(
     max_h = kept[-1]
     # err[k][:, t] is the error at step k + 1 of the rollout started at t. At step k only the
     # starts t <= T - h of the shortest horizon h > k are still needed: a prefix of starts.
+    if lengths is not None:
+        lengths = lengths.to(model.device).unsqueeze(-1)  # (num_traj, 1)
+        start = torch.arange(T, device=model.device)
     state = obs
     err_raw, err_norm = [], []
     for k in range(max_h):
         needed = T - next(h for h in kept if h > k) + 1
         state = state[:, :needed]
+        if lengths is not None:
+            # A rollout started at t whose step k would leave the real steps (t + k >= length)
+            # is in no window from now on: restart it from its first state, so that it never
+            # runs open loop on padding (its errors are dropped below).
+            inside = (start[:needed] + k < lengths).unsqueeze(-1)
+            state = torch.where(inside, state, obs[:, :needed])
         state, _ = model.predict(
             state, actions[:, k : k + needed], num_samples=num_samples, generator=generator
         )
@@ -233,9 +267,15 @@ def multi_step_validation(
         # Windows of horizon h: the first h steps of the rollouts started at t < starts.
         raw = torch.stack([e[:, :starts] for e in err_raw[:h]]).mean(0)
         norm = torch.stack([e[:, :starts] for e in err_norm[:h]]).mean(0)
-        mse_raw.append(raw.mean().item())
-        mse_norm.append(norm.mean().item())
-        windows.append(num_traj * starts)
+        if lengths is None:
+            mse_raw.append(raw.mean().item())
+            mse_norm.append(norm.mean().item())
+            windows.append(num_traj * starts)
+        else:  # only the windows inside the real steps: t + h <= length
+            window = start[:starts] + h <= lengths
+            mse_raw.append(raw[window].mean().item())
+            mse_norm.append(norm[window].mean().item())
+            windows.append(int(window.sum()))
     return ValidationTable(
         horizons=kept,
         mse_raw=mse_raw,
