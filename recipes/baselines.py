@@ -36,6 +36,7 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 
 from torchrl_ramco._checks import check_int
 from torchrl_ramco._registry import Registry
+from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME
 from torchrl_ramco.trainers.mbpo import MBPOTrainer
 from torchrl_ramco_recipes import folders, outputs, utils
@@ -57,24 +58,6 @@ class Loop:
 
     build: Callable[[DictConfig], dict[str, Any]]
     make_trainer: Callable[[dict[str, Any], Logger | None, Path], Any]
-
-
-def termination_fn(env: Any) -> Any:
-    """The env's known ``termination_fn(obs, act, next_obs)``, or None when it has none.
-
-    The rule of ``EnsembleModelEnv.from_env``: a callable ``env.termination_fn`` that does not
-    raise ``NotImplementedError`` (``GymTaskEnv`` sets it from ``envs/rewards.py``); Eidos and
-    AntX never terminate.
-    """
-    fn = getattr(env, "termination_fn", None)
-    if not callable(fn):
-        return None
-    obs = env.observation_spec["observation"].zero()
-    try:
-        fn(obs, env.action_spec.zero(), obs)
-    except NotImplementedError:
-        return None
-    return fn
 
 
 def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
@@ -116,7 +99,7 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
         model=model,
         agent=agent,
         reward_fn=None if model.reward_head else env.reward_fn,
-        termination_fn=termination_fn(env),
+        termination_fn=known_env_fn(env, "termination_fn"),  # None: Eidos, AntX never end
         forward_displacement=utils.forward_displacement_fn(cfg.env.name),
         generator=generators["fit"],
         generators={name: generators[name] for name in ("fit", "warmup")},

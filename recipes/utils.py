@@ -30,6 +30,7 @@ from torchrl_ramco._registry import Registry
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.envs.registry import ENVS, ORACLE_ENVS
+from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME, find_checkpoint, load_checkpoint
@@ -564,16 +565,8 @@ def restore_global_rng(checkpoint: dict[str, Any]) -> None:
 
 # --------------------------------------------------------------------------------- helpers
 def has_reward_fn(env: EnvBase) -> bool:
-    """Whether ``env.reward_fn`` computes the reward from observations (contract of the envs)."""
-    fn = getattr(env, "reward_fn", None)
-    if fn is None:
-        return False
-    obs = env.observation_spec["observation"].zero()
-    try:
-        fn(obs, env.action_spec.zero(), obs)
-    except NotImplementedError:
-        return False
-    return True
+    """Whether ``env.reward_fn`` computes the reward from observations (``known_env_fn``)."""
+    return known_env_fn(env, "reward_fn") is not None
 
 
 def _container(cfg: Any) -> dict[str, Any]:

@@ -14,19 +14,28 @@ import torch
 from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_ramco.envs import ENVS, EidosEnv, GymTaskEnv
+from torchrl_ramco.envs import ENVS, DropoutModelEnv, EidosEnv, EnsembleModelEnv, GymTaskEnv
 from torchrl_ramco.envs.antx import antx_reward
 from torchrl_ramco.envs.registration import ANTX_ID, EIDOS_ID
 from torchrl_ramco.envs.rewards import (
     REWARD_FNS,
     TERMINATION_FNS,
     FromEnv,
+    ant_termination,
+    hopper_termination,
+    inverted_double_pendulum_termination,
+    inverted_pendulum_reward,
+    inverted_pendulum_termination,
+    known_env_fn,
     known_reward_fn,
     known_termination_fn,
     mountain_car_continuous_reward,
     mountain_car_continuous_termination,
     pendulum_reward,
+    walker2d_termination,
 )
+from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
+from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.trainers.baselines import UniformPolicy
 from torchrl_ramco.trainers.results import phase_returns
 from torchrl_ramco.warmup.base import make_warmup_agent
@@ -113,7 +122,10 @@ def test_pendulum_reward_fn_matches_env_reward():
     r = env.reward_fn(td["observation"], td["action"], td["next", "observation"])
     assert r.shape == (200, 1)
     torch.testing.assert_close(r, td["next", "reward"], atol=1e-5, rtol=0)
-    assert env.termination_fn is None and known_termination_fn("Pendulum-v1") is None
+    assert known_env_fn(env, "termination_fn") is None  # Pendulum never terminates
+    assert known_termination_fn("Pendulum-v1") is None
+    with pytest.raises(NotImplementedError, match="no known termination function"):
+        env.termination_fn(td["observation"], td["action"], td["next", "observation"])
 
 
 def test_mountain_car_reward_and_termination_match_gymnasium():
@@ -134,7 +146,91 @@ def test_mountain_car_reward_and_termination_match_gymnasium():
         ends += terminated
     assert 20 < ends < 180, ends
     env = GymTaskEnv("MountainCarContinuous-v0")
-    assert env.termination_fn is mountain_car_continuous_termination
+    assert known_env_fn(env, "termination_fn") == env.termination_fn
+    assert env._termination_fn is mountain_car_continuous_termination
+
+
+# MuJoCo rules (gymnasium v5), each against the real env's ``terminated`` on random rollouts:
+# id, rule, random steps, least episode ends, restart height range (Ant rarely falls at random:
+# its episodes restart from a torso height drawn around the healthy range [0.2, 1]).
+MUJOCO_RULES = [
+    ("InvertedPendulum-v5", inverted_pendulum_termination, 1500, 150, None),
+    ("InvertedDoublePendulum-v5", inverted_double_pendulum_termination, 1500, 150, None),
+    ("Hopper-v5", hopper_termination, 1500, 40, None),
+    ("Walker2d-v5", walker2d_termination, 1500, 40, None),
+    ("Ant-v5", ant_termination, 1500, 40, (0.1, 1.1)),
+]
+
+
+def _random_transitions(env_id, steps, restart_z, seed=0):
+    """``(obs, act, next_obs, reward, terminated)`` of random steps, float32 as GymTaskEnv's."""
+    genv = gymnasium.make(env_id)
+    genv.action_space.seed(seed)
+    rng = np.random.default_rng(seed)
+
+    def restart(s):
+        obs = genv.reset(seed=s)[0]
+        if restart_z is None:
+            return obs
+        inner = genv.unwrapped
+        qpos = inner.data.qpos.copy()
+        qpos[2] = rng.uniform(*restart_z)  # the torso's height
+        inner.set_state(qpos, inner.data.qvel.copy())
+        return inner._get_obs()
+
+    rows, obs = [], restart(seed)
+    for t in range(steps):
+        action = genv.action_space.sample()
+        nxt, reward, terminated, truncated, _ = genv.step(action)
+        rows.append((obs, action, nxt, reward, terminated))
+        restart_now = restart_z is not None and rng.random() < 0.05
+        obs = restart(seed + t + 1) if terminated or truncated or restart_now else nxt
+    genv.close()
+    columns = [np.stack([np.asarray(r[i], np.float64) for r in rows]) for i in range(5)]
+    obs, act, nxt, reward, terminated = (torch.as_tensor(c, dtype=torch.float32) for c in columns)
+    return obs, act, nxt, reward[:, None], terminated[:, None].bool()
+
+
+@pytest.mark.parametrize(
+    "env_id, rule, steps, min_ends, restart_z", MUJOCO_RULES, ids=[r[0] for r in MUJOCO_RULES]
+)
+def test_mujoco_termination_matches_gymnasium(env_id, rule, steps, min_ends, restart_z):
+    obs, act, nxt, _, terminated = _random_transitions(env_id, steps, restart_z)
+    ends = int(terminated.sum())
+    assert min_ends <= ends < steps, ends  # both outcomes are well represented
+    mine = rule(obs, act, nxt)
+    assert mine.shape == (steps, 1) and mine.dtype == torch.bool
+    assert torch.equal(mine, terminated), int((mine != terminated).sum())
+    # batched over any leading shape, as the model envs call it
+    assert torch.equal(rule(obs.view(3, -1, obs.shape[-1]), act.view(3, -1, act.shape[-1]),
+                            nxt.view(3, -1, nxt.shape[-1])), terminated.view(3, -1, 1))  # fmt: skip
+    # a diverged (nan) prediction ends the particle
+    assert rule(obs[:1], act[:1], torch.full_like(nxt[:1], float("nan"))).all()
+    assert TERMINATION_FNS.get(env_id) is rule
+    with pytest.raises(ValueError, match="next_observation must have shape"):
+        rule(obs, act, nxt[..., :-1])
+
+
+def test_inverted_pendulum_reward_matches_gymnasium():
+    obs, act, nxt, reward, terminated = _random_transitions("InvertedPendulum-v5", 500, None)
+    assert terminated.any() and (~terminated).any()
+    torch.testing.assert_close(inverted_pendulum_reward(obs, act, nxt), reward, rtol=0, atol=0)
+    assert REWARD_FNS.get("InvertedPendulum-v5") is inverted_pendulum_reward
+
+
+def test_model_envs_take_a_mujoco_termination_fn():
+    env = GymTaskEnv("Hopper-v5", max_steps=20)
+    td = env.rollout(20, break_when_any_done=False)
+    mine = env.termination_fn(td["observation"], td["action"], td["next", "observation"])
+    assert torch.equal(mine, td["next", "terminated"])
+    assert known_env_fn(env, "reward_fn") is None  # the x velocity is not observed
+    dropout = DropoutWorldModel(11, 3, hidden_sizes=(8,), reward_head=True)
+    ensemble = GaussianEnsembleWorldModel(11, 3, ensemble_size=2, hidden_sizes=(8,),
+                                          reward_head=True)  # fmt: skip
+    for model_env in (DropoutModelEnv.from_env(env, dropout),
+                      EnsembleModelEnv.from_env(env, ensemble)):  # fmt: skip
+        assert model_env.termination_fn == env.termination_fn and model_env.reward_fn is None
+        assert model_env.alive_key in model_env.state_spec.keys()
 
 
 def test_max_steps_truncates():
@@ -180,7 +276,12 @@ def test_unknown_reward_raises_not_implemented():
         env.reward_fn(td["observation"], td["action"], td["next", "observation"])
     assert not has_reward_fn(env)
     assert has_reward_fn(GymTaskEnv("Pendulum-v1"))
-    assert env.termination_fn is None
+    # both functions behave alike for an unknown id: they raise, known_env_fn says None
+    with pytest.raises(NotImplementedError, match="no known termination function .*Drift-v0"):
+        env.termination_fn(td["observation"], td["action"], td["next", "observation"])
+    assert known_env_fn(env, "reward_fn") is None and known_env_fn(env, "termination_fn") is None
+    with pytest.raises(ValueError, match="name must be one of"):
+        known_env_fn(env, "reward")
 
 
 def test_registry_lookups():
@@ -191,7 +292,8 @@ def test_registry_lookups():
         REWARD_FNS.get("Hopper-v5")
     with pytest.raises(ValueError, match="unknown termination function 'antx'"):
         TERMINATION_FNS.get("antx")  # AntX is only ever truncated
-    assert known_reward_fn("Hopper-v5") is None and known_termination_fn("Hopper-v5") is None
+    assert known_reward_fn("Hopper-v5") is None  # needs the x velocity: the reward head learns it
+    assert known_termination_fn("Hopper-v5") is hopper_termination
     with pytest.raises(ValueError, match="env is needed"):
         known_reward_fn("eidos")
     eidos = EidosEnv(state_dim=3, action_dim=2, hidden_dim=8)
@@ -235,7 +337,8 @@ def test_warmup_agents_collect(name):
 
 
 @pytest.mark.parametrize(
-    ("env_id", "learned"), [("Pendulum-v1", False), ("InvertedPendulum-v5", True)]
+    ("env_id", "learned"),
+    [("Pendulum-v1", False), ("InvertedPendulum-v5", False), ("InvertedDoublePendulum-v5", True)],
 )
 def test_recipe_picks_reward_head_for_unknown_reward(env_id, learned):
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
@@ -246,7 +349,7 @@ def test_recipe_picks_reward_head_for_unknown_reward(env_id, learned):
 
 
 def test_recipe_smoke_known_and_learned_reward(tmp_path):
-    """Pendulum-v1 plans with its known reward; InvertedPendulum-v5 (unknown) learns one."""
+    """Pendulum-v1 plans with its known reward; InvertedDoublePendulum-v5 (unknown) learns one."""
     sweep = tmp_path / "sweep"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     args = [
@@ -255,7 +358,7 @@ def test_recipe_smoke_known_and_learned_reward(tmp_path):
         f"hydra.sweep.dir={sweep}",
         "experiment=smoke",
         "env=gym",
-        "env.id=Pendulum-v1,InvertedPendulum-v5",
+        "env.id=Pendulum-v1,InvertedDoublePendulum-v5",
         "logger=none",
     ]
     proc = subprocess.run(

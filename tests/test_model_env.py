@@ -23,7 +23,11 @@ def reward_fn(obs, act, next_obs):
     return -next_obs.pow(2).sum(-1, keepdim=True) - 0.1 * act.pow(2).sum(-1, keepdim=True)
 
 
-def make_env(mode="fixed", num_samples=1, seed=0, reward_head=False, model=None):
+def ended(obs, act, next_obs):
+    return next_obs[..., :1] > 0.5
+
+
+def make_env(mode="fixed", num_samples=1, seed=0, reward_head=False, model=None, **kwargs):
     if model is None:
         model = DropoutWorldModel(OBS, ACT, hidden_sizes=(16, 16), reward_head=reward_head)
     return DropoutModelEnv(
@@ -34,6 +38,7 @@ def make_env(mode="fixed", num_samples=1, seed=0, reward_head=False, model=None)
         mode=mode,
         num_samples=num_samples,
         generator=gen(seed),
+        **kwargs,
     )
 
 
@@ -45,11 +50,40 @@ def start(*batch, seed=1):
 @pytest.mark.parametrize(
     "mode,num_samples", [("fixed", 1), ("fixed", 3), ("fresh", 1), ("fresh", 3), ("mean", 1)]
 )
-def test_check_env_specs(mode, num_samples):
-    env = make_env(mode, num_samples)
+@pytest.mark.parametrize("termination", [False, True])
+def test_check_env_specs(mode, num_samples, termination):
+    env = make_env(mode, num_samples, termination_fn=ended if termination else None)
     assert not env.batch_locked and env.batch_size == ()
     check_env_specs(env, tensordict=env.reset(start(4)))
     check_env_specs(env, tensordict=start(2, 3))  # no reset: the first step fills the state
+    assert (env.alive_key in env.state_spec.keys()) == termination
+
+
+def test_termination_zeroes_the_rewards_after_the_ending_step():
+    env = make_env("mean", termination_fn=ended)
+    free = make_env("mean", model=env.world_model)
+    td = env.reset(start(64))
+    assert td[env.alive_key].all()
+    policy = lambda td: td.set("action", torch.full((*td.batch_size, ACT), 0.7))  # noqa: E731
+    roll = env.rollout(6, policy, auto_reset=False, tensordict=td.clone())
+    base = free.rollout(6, policy, auto_reset=False, tensordict=free.reset(start(64)))
+    assert not roll["next", "done"].any()  # the env itself never ends
+    torch.testing.assert_close(roll["next", "observation"], base["next", "observation"])
+    hit = ended(None, None, base["next", "observation"])  # (64, 6, 1)
+    alive_after = ~hit.cumsum(1).bool()  # alive after step t: no end up to t
+    alive_before = torch.cat([torch.ones_like(hit[:, :1]), alive_after[:, :-1]], 1)
+    assert hit.any() and alive_after.any() and (~alive_after).any()
+    torch.testing.assert_close(roll["next", "alive"], alive_after)
+    torch.testing.assert_close(roll["alive"], alive_after)  # step_mdp carries the input's flag
+    want = torch.where(alive_before, base["next", "reward"], torch.zeros(()))
+    torch.testing.assert_close(roll["next", "reward"], want)
+    with pytest.raises(ValueError, match="'alive' must be a bool"):
+        env.reset(start(3).set("alive", torch.ones(3, 1)))
+    with pytest.raises(ValueError, match="termination_fn must be callable"):
+        make_env(termination_fn=3)
+    bad = make_env(termination_fn=lambda s, a, s2: s2[..., :1])
+    with pytest.raises(ValueError, match="termination_fn must return a bool"):
+        bad.step(bad.reset(start(2)).set("action", torch.zeros(2, ACT)))
 
 
 def test_reward_head_env_specs_and_reward():
@@ -188,6 +222,22 @@ def test_from_env_uses_real_specs_and_reward_fn():
     nxt = env.step(td)["next"]
     torch.testing.assert_close(nxt["reward"], real.reward_fn(obs, td["action"], nxt["observation"]))
     check_env_specs(env, tensordict=env.reset(TensorDict(observation=obs, batch_size=[2])))
+    assert env.termination_fn is None  # Eidos is only truncated
+
+
+def test_from_env_takes_the_real_termination_fn():
+    real = EidosEnv(state_dim=OBS, action_dim=ACT, hidden_dim=8)
+    model = DropoutWorldModel(OBS, ACT, hidden_sizes=(8, 8))
+    real.termination_fn = ended  # what GymTaskEnv has for an env that terminates
+    env = DropoutModelEnv.from_env(real, model, generator=gen())
+    assert env.termination_fn is ended and env.alive_key in env.state_spec.keys()
+
+    def unknown(s, a, s2):
+        raise NotImplementedError("no termination rule")
+
+    real.termination_fn = unknown
+    assert DropoutModelEnv.from_env(real, model).termination_fn is None
+    assert DropoutModelEnv.from_env(real, model, termination_fn=ended).termination_fn is ended
 
 
 def test_bad_arguments():
@@ -377,12 +427,17 @@ def _rollout_returns(env, state, actions, discount):
 
 
 @pytest.mark.parametrize(
-    "mode, num_samples, reward_head",
-    [("fixed", 1, False), ("fixed", 1, True), ("fixed", 3, False), ("fresh", 1, False),
-     ("fresh", 2, True), ("mean", 1, False)],
+    "mode, num_samples, reward_head, termination",
+    [("fixed", 1, False, False), ("fixed", 1, True, False), ("fixed", 3, False, False),
+     ("fresh", 1, False, False), ("fresh", 2, True, False), ("mean", 1, False, False),
+     ("fixed", 1, False, True), ("fixed", 1, True, True), ("fixed", 3, False, True),
+     ("fresh", 2, True, True), ("mean", 1, False, True)],
 )  # fmt: skip
-def test_particle_rollout_equals_env_rollout_from_its_state(mode, num_samples, reward_head):
-    env = make_env(mode, num_samples=num_samples, reward_head=reward_head, seed=5)
+def test_particle_rollout_equals_env_rollout_from_its_state(
+    mode, num_samples, reward_head, termination
+):
+    env = make_env(mode, num_samples=num_samples, reward_head=reward_head, seed=5,
+                   termination_fn=ended if termination else None)  # fmt: skip
     td = start(2)
     roll = env.particle_rollout(td, 3, generator=gen(6))
     actions = torch.rand(2, 4, 3, ACT, generator=gen(7)) * 2 - 1
@@ -396,6 +451,15 @@ def test_particle_rollout_equals_env_rollout_from_its_state(mode, num_samples, r
     torch.testing.assert_close(fast, generic)
     if mode != "mean":
         assert fast.std(-1).gt(0).all()  # particles disagree: dropout is on
+    if termination:  # the rule is in play: without it the same particles earn otherwise
+        assert env.alive_key in roll.state.keys() and roll.state[env.alive_key].all()
+        free = make_env(
+            mode, num_samples=num_samples, reward_head=reward_head, seed=5, model=env.world_model
+        )
+        env.generator.set_state(rng)
+        free.generator.set_state(rng)
+        free_returns = free.particle_rollout(td, 3, generator=gen(6)).returns(actions, 0.9)
+        assert not torch.equal(fast, free_returns)
 
 
 @pytest.mark.parametrize(
@@ -501,3 +565,18 @@ def test_chunked_particle_rollout_equals_one_block_and_the_model(monkeypatch, re
         ref += 0.9**t * r.squeeze(-1)
         s = s2
     torch.testing.assert_close(chunked, ref)
+
+
+def test_chunked_particle_rollout_with_termination_equals_env_rollout(monkeypatch):
+    from torchrl_ramco.envs import _dropout_particles
+
+    env = make_env(termination_fn=ended, seed=3)
+    td = start(2, seed=4)
+    actions = torch.rand(2, 5, 3, ACT, generator=gen(5)) * 2 - 1
+    whole = env.particle_rollout(td, 4, generator=gen(6)).returns(actions, 0.9)
+    monkeypatch.setattr(_dropout_particles, "_CHUNK_ROWS", 15)  # chunks across problems
+    roll = env.particle_rollout(td, 4, generator=gen(6))
+    chunked = roll.returns(actions, 0.9)
+    torch.testing.assert_close(chunked, whole)
+    state = td.unsqueeze(-1).expand(2, 4).to_tensordict().update(roll.state)
+    torch.testing.assert_close(chunked, _rollout_returns(env, state, actions, 0.9))

@@ -108,6 +108,30 @@ def test_mbmf_shaped_planner_composes():
     torch.testing.assert_close(info["risk"], optimizer.best_loss)  # the best sample is the plan
 
 
+def _ended(obs: Tensor, act: Tensor, next_obs: Tensor) -> Tensor:
+    return next_obs[..., :1] > 0.3
+
+
+@pytest.mark.parametrize("mode", ["fixed", "mean"])  # RAMCO's particles, MBMF's mean model
+def test_dropout_termination_fast_path_equals_generic_path(mode):
+    # A terminated particle earns nothing afterwards on both paths, so they plan alike; the
+    # rule changes the plan's scores (here it ends most particles within the horizon).
+    def plan(fast, termination_fn):
+        env = _dropout_env(mode=mode, termination_fn=termination_fn)
+        planner = CVaRPlanner(
+            env, planning_horizon=4, optim_steps=2, num_candidates=16,
+            num_particles=1 if mode == "mean" else 3, optimizer=CEM(), risk_measure=Mean(),
+            discount=0.9, generator=_gen(0), fast_path=fast,
+        )  # fmt: skip
+        return planner(_start(2))["action"], planner.last_info["risk"]
+
+    (a_fast, r_fast), (a_slow, r_slow) = plan(True, _ended), plan(False, _ended)
+    torch.testing.assert_close(a_fast, a_slow)
+    torch.testing.assert_close(r_fast, r_slow)
+    _, r_free = plan(True, None)
+    assert not torch.allclose(r_fast, r_free)
+
+
 # -- a user-written model env with the fast interface --------------------------------------------
 class _LinearModel(nn.Module):
     def __init__(self, a: Tensor, b: Tensor) -> None:

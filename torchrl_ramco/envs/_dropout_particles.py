@@ -40,6 +40,9 @@ class DropoutParticleRollout:
     particle-major layout ``(b * M, N, .)``, built once per rollout object; otherwise
     :meth:`DropoutModelEnv.predict_step` on ``(b, N, M, .)``.
 
+    With a ``termination_fn`` every particle starts alive and earns nothing after the step that
+    ends it, as in ``env.step``; :attr:`state` then also holds the ``"alive"`` flags.
+
     Args:
         env: the model env.
         tensordict: start states, batch size ``(*batch)``, with the env's observation entry.
@@ -69,14 +72,20 @@ class DropoutParticleRollout:
 
     @property
     def state(self) -> TensorDictBase:
-        """The masks as tensordict entries under ``env.mask_keys``, batch ``(*batch, M)``."""
+        """Per-particle entries, batch ``(*batch, M)``: the masks and the alive flags.
+
+        The masks under ``env.mask_keys`` (``mode="fixed"``), ``env.alive_key`` all ``True``
+        with a ``termination_fn``.
+        """
+        env = self.env
         batch = (*self.batch_shape, self.num_particles)
         masks = self.masks or ()
         entries = {
-            key: mask.reshape(*batch, *mask.shape[2:])
-            for key, mask in zip(self.env.mask_keys, masks)
+            key: mask.reshape(*batch, *mask.shape[2:]) for key, mask in zip(env.mask_keys, masks)
         }
-        return TensorDict(entries, batch_size=batch, device=self.env.device)
+        if env.termination_fn is not None:
+            entries[env.alive_key] = env._all_alive(batch)
+        return TensorDict(entries, batch_size=batch, device=env.device)
 
     def returns(self, actions: Tensor, discount: float) -> Tensor:
         """Discounted particle returns ``(*batch, N, M)`` of ``actions (*batch, N, H, A)``."""
@@ -116,13 +125,17 @@ class DropoutParticleRollout:
             problem = torch.arange(rows.start, rows.stop, device=actions.device) // m
             obs = observation[problem, None, :].expand(-1, n, -1)
             acts = actions[problem]  # (P, N, H, A)
+            alive = None if env.termination_fn is None else env._all_alive(obs.shape[:-1])
             for t in range(horizon):
                 act = acts[:, :, t, :]
                 next_obs, reward = net(obs, act, rows)
                 next_obs = next_obs.to(obs_dtype)
                 if env.reward_fn is not None:
                     reward = env.reward_fn(obs, act, next_obs)
-                returns[rows] += weights[t] * reward.squeeze(-1).to(returns.dtype)
+                reward = reward.to(returns.dtype)
+                if alive is not None:
+                    reward, alive = env._apply_termination(obs, act, next_obs, reward, alive)
+                returns[rows] += weights[t] * reward.squeeze(-1)
                 obs = next_obs
         return returns.view(b, m, n).transpose(1, 2)
 
@@ -132,11 +145,16 @@ class DropoutParticleRollout:
         b, n, horizon, a_dim = actions.shape
         m, observation = self.num_particles, self.observation
         masks = None if masks is None else tuple(mk.unsqueeze(1) for mk in masks)
+        env = self.env
         obs = observation[:, None, None, :].expand(b, n, m, observation.shape[-1])
+        alive = None if env.termination_fn is None else env._all_alive((b, n, m))
         returns = actions.new_zeros(b, n, m)
         for t in range(horizon):
             act = actions[:, :, None, t, :].expand(b, n, m, a_dim)
-            next_obs, reward = self.env.predict_step(obs, act, masks)
-            returns = returns + weights[t] * reward.squeeze(-1).to(returns.dtype)
+            next_obs, reward = env.predict_step(obs, act, masks)
+            reward = reward.to(returns.dtype).expand(b, n, m, 1)
+            if alive is not None:
+                reward, alive = env._apply_termination(obs, act, next_obs, reward, alive)
+            returns = returns + weights[t] * reward.squeeze(-1)
             obs = next_obs
         return returns

@@ -116,7 +116,7 @@ class EnsembleParticleRollout:
         if self.members is not None:
             state.set(env.member_key, self.members.reshape(batch))
         if env.termination_fn is not None:
-            state.set(env.alive_key, torch.ones(*batch, 1, dtype=torch.bool, device=env.device))
+            state.set(env.alive_key, env._all_alive(batch))
         return state
 
     def returns(self, actions: Tensor, discount: float) -> Tensor:
@@ -147,9 +147,7 @@ class EnsembleParticleRollout:
         obs_dtype = env.observation_spec[env.observation_key].dtype
         obs = self.observation[slot_b, None, :].expand(*slot_b.shape, n, -1)  # (U, R, N, d)
         acts = actions[slot_b]  # (U, R, N, H, A)
-        alive = None
-        if env.termination_fn is not None:
-            alive = torch.ones(*obs.shape[:-1], 1, dtype=torch.bool, device=obs.device)
+        alive = None if env.termination_fn is None else env._all_alive(obs.shape[:-1])
         returns = actions.new_zeros(obs.shape[:-1])
         for t in range(horizon):
             act = acts[..., t, :]
@@ -190,9 +188,7 @@ class EnsembleParticleRollout:
         """``env.step``'s arithmetic on rows ``obs (*rows, d)``, actions ``(*rows, H, A)``."""
         env = self.env
         rows = obs.shape[:-1]
-        alive = None
-        if env.termination_fn is not None:
-            alive = torch.ones(*rows, 1, dtype=torch.bool, device=obs.device)
+        alive = None if env.termination_fn is None else env._all_alive(rows)
         returns = actions.new_zeros(rows)
         for t in range(actions.shape[-2]):
             act = actions[..., t, :]

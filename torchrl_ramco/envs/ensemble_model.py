@@ -8,7 +8,7 @@ from typing import Literal
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 from torch import Tensor
-from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
+from torchrl.data import Categorical, TensorSpec
 from torchrl.envs import EnvBase
 
 from torchrl_ramco._checks import check_bool, check_choice, check_device, check_int
@@ -52,14 +52,9 @@ class EnsembleModelEnv(ImaginedEnvBase):
     (the real env's) or, with ``reward_fn=None``, from the model's reward head (the member's
     reward, sampled or its mean as ``s'``). With a ``termination_fn(observation, action,
     next_observation) -> (..., 1)`` bool, a particle earns nothing after the step that ends it
-    (its own reward is kept: PETS' and mbrl-lib's ``ModelEnv`` semantics). The env itself never
-    ends (``done`` is always ``False``, as for every :class:`ImaginedEnvBase`: a planner's
-    rollout must not reset mid-horizon); instead each row carries an :attr:`alive_key` entry
-    (``"alive"``, bool ``(*batch, 1)``, in the state spec; ``True`` where missing): a step
-    multiplies its reward by the flag it finds (``where``, so a diverged dead particle adds
-    ``0``, not ``nan``), then writes the updated flag both to ``("next", "alive")`` and over the
-    input's ``"alive"`` (TorchRL's ``step_mdp`` carries state entries from the step's input, so
-    in an ``env.rollout`` record the root ``"alive"`` of step ``t`` is the flag *after* it).
+    (its own reward is kept: PETS' and mbrl-lib's ``ModelEnv`` semantics), through the
+    :attr:`alive_key` (``"alive"``) state flag of :class:`ImaginedEnvBase`; the env itself never
+    ends (``done`` is always ``False``: a planner's rollout must not reset mid-horizon).
 
     Planners' fast interface (:mod:`~torchrl_ramco.modules.planners.imagination`,
     ``docs/architecture.md``): :meth:`particle_rollout` gives the returns of ``M`` particles per
@@ -108,8 +103,6 @@ class EnsembleModelEnv(ImaginedEnvBase):
 
     member_key: NestedKey = "ensemble_member"
     """Tensordict key of each row's ensemble member (``propagation="tsinf"``)."""
-    alive_key: NestedKey = "alive"
-    """Tensordict key of each row's survival flag (with a ``termination_fn``)."""
 
     def __init__(
         self,
@@ -134,50 +127,22 @@ class EnsembleModelEnv(ImaginedEnvBase):
             )
         check_choice("propagation", propagation, _PROPAGATIONS)
         check_bool("sample", sample)
-        for name, fn in (("reward_fn", reward_fn), ("termination_fn", termination_fn)):
-            if fn is not None and not callable(fn):
-                raise ValueError(f"{name} must be callable or None, got {type(fn).__name__}")
-        if reward_fn is None and not world_model.reward_head:
-            raise ValueError(
-                "reward_fn is None and the world model has no reward head "
-                "(build it with reward_head=True or pass the env's reward_fn)"
-            )
         device = check_device(device) if device is not None else world_model.device
         super().__init__(
             world_model, device=device, batch_size=torch.Size(batch_size),
             allow_done_after_reset=True,
         )  # fmt: skip
-        self.reward_fn = reward_fn
-        self.termination_fn = termination_fn
         self.propagation = propagation
         self.sample = sample
         self.generator = generator
-        self.observation_key = observation_key
-        batch = self.batch_size
-        if isinstance(observation_spec, Composite):
-            observation_spec = observation_spec[observation_key]
-        obs_dim, act_dim = world_model.observation_dim, world_model.action_dim
-        if observation_spec.shape[-1:] != (obs_dim,):
-            raise ValueError(
-                f"observation_spec must have shape ({obs_dim},), "
-                f"got {tuple(observation_spec.shape)}"
-            )
-        if action_spec.shape[-1:] != (act_dim,):
-            raise ValueError(
-                f"action_spec must have shape ({act_dim},), got {tuple(action_spec.shape)}"
-            )
-        obs_spec = observation_spec.clone().to(device).expand(*batch, obs_dim)
-        self.observation_spec = Composite({observation_key: obs_spec}, shape=batch, device=device)
-        act_spec = action_spec.clone().to(device).expand(*batch, act_dim)
-        self.full_action_spec = Composite({action_key: act_spec}, shape=batch, device=device)
-        self.reward_spec = Unbounded((*batch, 1), dtype=obs_spec.dtype, device=device)
-        self._set_done_spec()
-        state = Composite(shape=batch, device=device)
+        state = self._set_model_specs(
+            action_spec=action_spec, observation_spec=observation_spec, reward_fn=reward_fn,
+            termination_fn=termination_fn, observation_key=observation_key,
+            action_key=action_key,
+        )  # fmt: skip
         if propagation == "tsinf":
-            e = world_model.ensemble_size
+            e, batch = world_model.ensemble_size, self.batch_size
             state[self.member_key] = Categorical(e, batch, dtype=torch.long, device=device)
-        if termination_fn is not None:
-            state[self.alive_key] = Categorical(2, (*batch, 1), dtype=torch.bool, device=device)
         self.state_spec = state
 
     @classmethod
@@ -194,22 +159,15 @@ class EnsembleModelEnv(ImaginedEnvBase):
         As :meth:`DropoutModelEnv.from_env
         <torchrl_ramco.envs.model_based.DropoutModelEnv.from_env>`: ``env.reward_fn`` when
         ``reward_fn`` is ``None`` and the env can compute it (else the model's reward head), the
-        env's observation and action keys. ``termination_fn=None`` takes ``env.termination_fn``
-        when the env has a callable one that does not raise ``NotImplementedError``
-        (:class:`~torchrl_ramco.envs.gym.GymTaskEnv` sets it from
-        :data:`~torchrl_ramco.envs.rewards.TERMINATION_FNS`); an env without one never ends in
+        env's observation and action keys, and ``env.termination_fn`` when ``termination_fn``
+        is ``None`` and the env has a working one
+        (:func:`~torchrl_ramco.envs.rewards.known_env_fn`;
+        :class:`~torchrl_ramco.envs.gym.GymTaskEnv` takes it from
+        :data:`~torchrl_ramco.envs.rewards.TERMINATION_FNS`): an env without one never ends in
         imagination. ``kwargs`` go to the constructor.
         """
-        args = cls._from_env_arguments(env, world_model, reward_fn, kwargs)
-        if termination_fn is None and callable(getattr(env, "termination_fn", None)):
-            obs = args["observation_spec"].zero().to(world_model.dtype)
-            act = args["action_spec"].zero().to(world_model.dtype)
-            try:
-                env.termination_fn(obs, act, obs)
-                termination_fn = env.termination_fn
-            except NotImplementedError:
-                termination_fn = None
-        return cls(world_model, termination_fn=termination_fn, **args)
+        args = cls._from_env_arguments(env, world_model, reward_fn, termination_fn, kwargs)
+        return cls(world_model, **args)
 
     # reset / step -------------------------------------------------------------------------
 
@@ -228,13 +186,7 @@ class EnsembleModelEnv(ImaginedEnvBase):
                 state.set(self.member_key, self._check_members(tensordict))
             else:
                 state.set(self.member_key, self.sample_members(batch))
-        if self.termination_fn is not None:
-            if self.alive_key in keys:
-                state.set(self.alive_key, self._check_alive(tensordict))
-            else:
-                state.set(self.alive_key, torch.ones(*batch, 1, dtype=torch.bool,
-                                                     device=self.device))  # fmt: skip
-        return state
+        return state.update(self._alive_td(tensordict))
 
     def sample_members(self, batch_shape: Sequence[int] | torch.Size) -> Tensor:
         """Uniform elite members ``batch_shape`` (long), from :attr:`generator`."""
@@ -256,16 +208,6 @@ class EnsembleModelEnv(ImaginedEnvBase):
             )
         return members
 
-    def _check_alive(self, tensordict: TensorDictBase) -> Tensor:
-        alive = tensordict.get(self.alive_key)
-        want = (*tensordict.batch_size, 1)
-        if alive.dtype != torch.bool or tuple(alive.shape) != want:
-            raise ValueError(
-                f"{self.alive_key!r} must be a bool tensor of shape (*batch, 1) = {want} (the "
-                f"state spec), got {alive.dtype} {tuple(alive.shape)}"
-            )
-        return alive
-
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get(self.observation_key)
         action = tensordict.get(self.action_key)
@@ -284,11 +226,7 @@ class EnsembleModelEnv(ImaginedEnvBase):
         next_obs, reward = self.predict_step(obs, action, members)
         reward = reward.to(self.reward_spec.dtype).expand(*batch_shape, 1)
         out = TensorDict(batch_size=batch_shape, device=self.device)
-        if self.termination_fn is not None:
-            alive = tensordict.get(self.alive_key)
-            reward, alive = self._apply_termination(obs, action, next_obs, reward, alive)
-            tensordict.set(self.alive_key, alive)  # step_mdp carries it from the input
-            out.set(self.alive_key, alive)
+        reward = self._terminate_step(tensordict, next_obs, reward, out)
         out.set(self.observation_key, next_obs)
         out.set("reward", reward)
         return out.update(self._done_td(batch_shape))
@@ -331,24 +269,6 @@ class EnsembleModelEnv(ImaginedEnvBase):
         noise = torch.randn(mean.shape, generator=self.generator, dtype=mean.dtype,
                             device=mean.device)  # fmt: skip
         return mean + noise * (0.5 * logvar).exp()
-
-    def _apply_termination(
-        self, observation: Tensor, action: Tensor, next_observation: Tensor, reward: Tensor,
-        alive: Tensor,
-    ) -> tuple[Tensor, Tensor]:  # fmt: skip
-        """``(reward where alive else 0, alive & ~termination_fn(...))``, shapes ``(*batch, 1)``.
-
-        Raises:
-            ValueError: if ``termination_fn`` does not return a bool tensor.
-        """
-        ended = self.termination_fn(observation, action, next_observation)
-        if not isinstance(ended, Tensor) or ended.dtype != torch.bool:
-            raise ValueError(
-                "termination_fn must return a bool tensor (..., 1), got "
-                f"{getattr(ended, 'dtype', type(ended).__name__)}"
-            )
-        reward = torch.where(alive, reward, torch.zeros_like(reward))
-        return reward, alive & ~ended.expand_as(alive)
 
     # planners' fast interface (torchrl_ramco.modules.planners.imagination) ------------------
 

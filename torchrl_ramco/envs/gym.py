@@ -15,7 +15,7 @@ import torchrl_ramco.envs.registration  # noqa: F401  (the package's own gymnasi
 from torchrl_ramco._checks import check_batch_size, check_device, check_optional_int
 from torchrl_ramco.envs.rewards import (
     REWARD_FNS,
-    TerminationFn,
+    TERMINATION_FNS,
     known_reward_fn,
     known_termination_fn,
 )
@@ -43,11 +43,14 @@ class GymTaskEnv(TransformedEnv):
       ``Bounded`` spec, ``("next", "reward")`` ``(1,)``, ``"done"``/``"terminated"``/
       ``"truncated"`` ``(1,)``; ``batch_size == ()``;
     * :attr:`max_steps`, the episode cap, enforced by gymnasium's ``TimeLimit`` (``truncated``);
-    * :meth:`reward_fn` from :data:`~torchrl_ramco.envs.rewards.REWARD_FNS` (it raises
-      ``NotImplementedError`` for an id without a known reward: model-based algorithms then
-      learn the reward with a reward head, see ``recipes/utils.py has_reward_fn``);
-    * :attr:`termination_fn` from :data:`~torchrl_ramco.envs.rewards.TERMINATION_FNS`, or
-      ``None`` (never terminates, or the rule is unknown);
+    * :meth:`reward_fn` from :data:`~torchrl_ramco.envs.rewards.REWARD_FNS` and
+      :meth:`termination_fn` from :data:`~torchrl_ramco.envs.rewards.TERMINATION_FNS`. Both
+      are always methods and behave alike for an id their registry does not know: calling
+      them raises ``NotImplementedError`` (the contract of the package's real envs, as
+      ``EidosEnv.reward_fn`` for a POMDP). :func:`~torchrl_ramco.envs.rewards.known_env_fn`
+      turns that into ``None``: model-based algorithms then learn the reward with a reward
+      head, and imagined rollouts run to the horizon (an env that never terminates, such as
+      Pendulum, has no termination rule either);
     * seeding by :meth:`set_seed` (gymnasium's ``reset(seed=...)``).
 
     The ids ``torchrl_ramco/Eidos-v0`` and ``torchrl_ramco/AntX-v0`` work too (their known
@@ -68,6 +71,7 @@ class GymTaskEnv(TransformedEnv):
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
+        >>> from torchrl_ramco.envs.rewards import known_env_fn
         >>> env = GymTaskEnv("Pendulum-v1", max_steps=5)
         >>> check_env_specs(env, seed=0)
         >>> td = env.rollout(10)
@@ -76,7 +80,7 @@ class GymTaskEnv(TransformedEnv):
         >>> r = env.reward_fn(td["observation"], td["action"], td["next", "observation"])
         >>> torch.allclose(r, td["next", "reward"], atol=1e-5)
         True
-        >>> env.termination_fn is None
+        >>> known_env_fn(env, "termination_fn") is None  # Pendulum never terminates
         True
     """
 
@@ -109,8 +113,7 @@ class GymTaskEnv(TransformedEnv):
         self.max_steps = max_steps
         gym_env = base._env
         self._reward_fn = known_reward_fn(id, gym_env)
-        self.termination_fn: TerminationFn | None = known_termination_fn(id, gym_env)
-        """The termination function, or ``None`` when there is none (see the class doc)."""
+        self._termination_fn = known_termination_fn(id, gym_env)
 
     @staticmethod
     def _check_spaces(id: str, base: GymEnv) -> None:
@@ -158,3 +161,28 @@ class GymTaskEnv(TransformedEnv):
                 f"{REWARD_FNS.choices_text()}"
             )
         return self._reward_fn(observation, action, next_observation)
+
+    def termination_fn(
+        self, observation: Tensor, action: Tensor, next_observation: Tensor
+    ) -> Tensor:
+        """Whether a transition ends the episode, ``(*batch, 1)`` bool, if the registry knows it.
+
+        ``terminated``, not the time limit's ``truncated``.
+
+        Args:
+            observation: ``(*batch, obs_dim)``.
+            action: ``(*batch, action_dim)``.
+            next_observation: ``(*batch, obs_dim)``.
+
+        Raises:
+            NotImplementedError: when no termination function is registered for
+                :attr:`env_id` (the env never terminates, or its rule is unknown).
+        """
+        if self._termination_fn is None:
+            raise NotImplementedError(
+                f"no known termination function for gymnasium env {self.env_id!r} (it never "
+                f"terminates, or its rule is unknown): imagined rollouts run to the horizon; "
+                f"register one with torchrl_ramco.envs.rewards.TERMINATION_FNS.register("
+                f"{self.env_id!r}, fn); known: {TERMINATION_FNS.choices_text()}"
+            )
+        return self._termination_fn(observation, action, next_observation)

@@ -1,7 +1,10 @@
 """The base of imagined envs: rollouts start from a real observation and never end.
 
-Shared by :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv` and the oracle envs
-(:mod:`~torchrl_ramco.envs.oracle`); a user's own model env may build on it too.
+Shared by :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv`,
+:class:`~torchrl_ramco.envs.ensemble_model.EnsembleModelEnv` and the oracle envs
+(:mod:`~torchrl_ramco.envs.oracle`); a user's own model env may build on it too. The two model
+envs share here their spec and reward checks and the optional ``termination_fn`` (an
+``"alive"`` state flag instead of ``done``).
 """
 
 from __future__ import annotations
@@ -9,13 +12,14 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torch import nn
-from torchrl.data import Categorical, Composite
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from torch import Tensor, nn
+from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.model_based import ModelBasedEnvBase
 
 from torchrl_ramco._checks import check_entries
+from torchrl_ramco.envs.rewards import RewardFn, TerminationFn, known_env_fn
 
 __all__ = ["ImaginedEnvBase"]
 
@@ -30,19 +34,42 @@ class ImaginedEnvBase(ModelBasedEnvBase):
     input, ``done``/``terminated``/``truncated`` are always ``False`` and
     :meth:`any_done`/:meth:`maybe_reset` are no-ops (as TorchRL's ``DreamerEnv``), so a
     planner's ``env.rollout`` never resets mid-horizon.
+
+    Termination (the model envs; PETS, Chua et al. 2018, and mbrl-lib's ``ModelEnv``): with a
+    ``termination_fn(observation, action, next_observation) -> (..., 1)`` bool a particle earns
+    nothing after the step that ends it (its own reward is kept), while the env still never
+    ends. Each row carries an :attr:`alive_key` entry (``"alive"``, bool ``(*batch, 1)``, in the
+    state spec; ``True`` where missing): a step multiplies its reward by the flag it finds
+    (``where``, so a diverged dead particle adds ``0``, not ``nan``), then writes the updated
+    flag both to ``("next", "alive")`` and over the input's ``"alive"`` (TorchRL's ``step_mdp``
+    carries state entries from the step's input, so in an ``env.rollout`` record the root
+    ``"alive"`` of step ``t`` is the flag *after* it). The particle paths apply the same rule
+    with :meth:`_apply_termination`.
     """
+
+    alive_key: NestedKey = "alive"
+    """Tensordict key of each row's survival flag (with a ``termination_fn``)."""
+    termination_fn: TerminationFn | None = None
+    """The termination rule, or ``None`` (particles never end)."""
 
     @staticmethod
     def _from_env_arguments(
-        env: EnvBase, world_model: nn.Module, reward_fn: Any, kwargs: dict[str, Any]
+        env: EnvBase,
+        world_model: nn.Module,
+        reward_fn: RewardFn | None,
+        termination_fn: TerminationFn | None,
+        kwargs: dict[str, Any],
     ) -> dict[str, Any]:
         """Constructor arguments of a model env built from a real env's (unbatched) specs.
 
         The ``from_env`` of :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv` and
-        :class:`~torchrl_ramco.envs.ensemble_model.EnsembleModelEnv`: ``env.reward_fn`` when
-        ``reward_fn`` is ``None`` and the env can compute its reward from observations (its
-        ``reward_fn`` does not raise ``NotImplementedError``), else ``None`` (the model's reward
-        head; an error without one). The observation entry is the env's only observation key
+        :class:`~torchrl_ramco.envs.ensemble_model.EnsembleModelEnv`. ``reward_fn=None`` takes
+        ``env.reward_fn`` when the env can compute its reward from observations
+        (:func:`~torchrl_ramco.envs.rewards.known_env_fn`), else ``None`` (the model's reward
+        head; an error without one). ``termination_fn=None`` takes ``env.termination_fn`` the
+        same way (:class:`~torchrl_ramco.envs.gym.GymTaskEnv` has one for the ids of
+        :data:`~torchrl_ramco.envs.rewards.TERMINATION_FNS`), else ``None``: imagined particles
+        never end. The observation entry is the env's only observation key
         (``observation_key=`` in ``kwargs`` picks one of several), the action entry the env's
         ``action_key``. ``world_model`` needs ``dtype`` and ``reward_head``; ``kwargs`` are
         passed on.
@@ -58,24 +85,83 @@ class ImaginedEnvBase(ModelBasedEnvBase):
         observation_spec = env.observation_spec[key]
         if index:
             action_spec, observation_spec = action_spec[index], observation_spec[index]
-        if reward_fn is None and callable(getattr(env, "reward_fn", None)):
-            probe = observation_spec.zero().to(world_model.dtype)
-            try:
-                env.reward_fn(probe, action_spec.zero().to(world_model.dtype), probe)
-                reward_fn = env.reward_fn
-            except NotImplementedError as err:
-                if not world_model.reward_head:
-                    raise ValueError(
-                        f"{type(env).__name__}.reward_fn is unavailable ({err}) and the world "
-                        "model has no reward head (build it with reward_head=True)"
-                    ) from err
+        probe = {"observation_key": key, "dtype": world_model.dtype}
+        if reward_fn is None:
+            reward_fn = known_env_fn(env, "reward_fn", **probe)
+            if reward_fn is None and not world_model.reward_head:
+                raise ValueError(
+                    f"{type(env).__name__}.reward_fn is unavailable (absent, or it raises "
+                    "NotImplementedError) and the world model has no reward head (build it "
+                    "with reward_head=True)"
+                )
+        if termination_fn is None:
+            termination_fn = known_env_fn(env, "termination_fn", **probe)
         return {
             "action_spec": action_spec,
             "observation_spec": observation_spec,
             "reward_fn": reward_fn,
+            "termination_fn": termination_fn,
             "observation_key": key,
             **kwargs,
         }
+
+    def _set_model_specs(
+        self,
+        *,
+        action_spec: TensorSpec,
+        observation_spec: TensorSpec,
+        reward_fn: RewardFn | None,
+        termination_fn: TerminationFn | None,
+        observation_key: NestedKey,
+        action_key: NestedKey,
+    ) -> Composite:
+        """Checks and sets what both model envs take alike; returns their start of a state spec.
+
+        Sets :attr:`reward_fn`, :attr:`termination_fn`, :attr:`observation_key`, the
+        observation, action, reward and done specs (batched by ``self.batch_size``, on
+        ``self.device``). The returned state spec holds :attr:`alive_key` with a
+        ``termination_fn``; the subclass adds its own entries and assigns it.
+
+        Raises:
+            ValueError: for a non-callable ``reward_fn``/``termination_fn``, ``reward_fn=None``
+                with a world model without a reward head, or specs whose last dim is not the
+                world model's ``observation_dim``/``action_dim``.
+        """
+        world_model = self.world_model
+        for name, fn in (("reward_fn", reward_fn), ("termination_fn", termination_fn)):
+            if fn is not None and not callable(fn):
+                raise ValueError(f"{name} must be callable or None, got {type(fn).__name__}")
+        if reward_fn is None and not world_model.reward_head:
+            raise ValueError(
+                "reward_fn is None and the world model has no reward head "
+                "(build it with reward_head=True or pass the env's reward_fn)"
+            )
+        if isinstance(observation_spec, Composite):
+            observation_spec = observation_spec[observation_key]
+        obs_dim, act_dim = world_model.observation_dim, world_model.action_dim
+        if observation_spec.shape[-1:] != (obs_dim,):
+            raise ValueError(
+                f"observation_spec must have shape ({obs_dim},), "
+                f"got {tuple(observation_spec.shape)}"
+            )
+        if action_spec.shape[-1:] != (act_dim,):
+            raise ValueError(
+                f"action_spec must have shape ({act_dim},), got {tuple(action_spec.shape)}"
+            )
+        self.reward_fn = reward_fn
+        self.termination_fn = termination_fn
+        self.observation_key = observation_key
+        batch, device = self.batch_size, self.device
+        obs_spec = observation_spec.clone().to(device).expand(*batch, obs_dim)
+        self.observation_spec = Composite({observation_key: obs_spec}, shape=batch, device=device)
+        act_spec = action_spec.clone().to(device).expand(*batch, act_dim)
+        self.full_action_spec = Composite({action_key: act_spec}, shape=batch, device=device)
+        self.reward_spec = Unbounded((*batch, 1), dtype=obs_spec.dtype, device=device)
+        self._set_done_spec()
+        state = Composite(shape=batch, device=device)
+        if termination_fn is not None:
+            state[self.alive_key] = Categorical(2, (*batch, 1), dtype=torch.bool, device=device)
+        return state
 
     def _set_done_spec(self) -> None:
         batch, device = self.batch_size, self.device
@@ -114,3 +200,69 @@ class ImaginedEnvBase(ModelBasedEnvBase):
         shape = (*batch_shape, 1)
         flags = {k: torch.zeros(shape, dtype=torch.bool, device=self.device) for k in _DONE_KEYS}
         return TensorDict(flags, batch_size=batch_shape)
+
+    # termination (model envs with a termination_fn) -----------------------------------------
+
+    def _alive_td(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The checked :attr:`alive_key` of ``tensordict``, all ``True`` where missing.
+
+        Empty without a ``termination_fn``.
+
+        Raises:
+            ValueError: unless a present flag is bool ``(*batch, 1)``.
+        """
+        batch = tensordict.batch_size
+        out = TensorDict(batch_size=batch, device=self.device)
+        if self.termination_fn is None:
+            return out
+        if self.alive_key not in tensordict.keys(True):
+            return out.set(self.alive_key, self._all_alive(batch))
+        alive = tensordict.get(self.alive_key)
+        want = (*batch, 1)
+        if alive.dtype != torch.bool or tuple(alive.shape) != want:
+            raise ValueError(
+                f"{self.alive_key!r} must be a bool tensor of shape (*batch, 1) = {want} (the "
+                f"state spec), got {alive.dtype} {tuple(alive.shape)}"
+            )
+        return out.set(self.alive_key, alive)
+
+    def _all_alive(self, batch_shape: torch.Size | tuple[int, ...]) -> Tensor:
+        return torch.ones(*batch_shape, 1, dtype=torch.bool, device=self.device)
+
+    def _apply_termination(
+        self, observation: Tensor, action: Tensor, next_observation: Tensor, reward: Tensor,
+        alive: Tensor,
+    ) -> tuple[Tensor, Tensor]:  # fmt: skip
+        """``(reward where alive else 0, alive & ~termination_fn(...))``, shapes ``(*batch, 1)``.
+
+        Raises:
+            ValueError: if ``termination_fn`` does not return a bool tensor.
+        """
+        ended = self.termination_fn(observation, action, next_observation)
+        if not isinstance(ended, Tensor) or ended.dtype != torch.bool:
+            raise ValueError(
+                "termination_fn must return a bool tensor (..., 1), got "
+                f"{getattr(ended, 'dtype', type(ended).__name__)}"
+            )
+        reward = torch.where(alive, reward, torch.zeros_like(reward))
+        return reward, alive & ~ended.expand_as(alive)
+
+    def _terminate_step(
+        self, tensordict: TensorDictBase, next_observation: Tensor, reward: Tensor,
+        out: TensorDictBase,
+    ) -> Tensor:  # fmt: skip
+        """A step's termination: the reward ``(*batch, 1)`` to record; updates the flags.
+
+        Reads the flag of ``tensordict`` (filled by :meth:`_alive_td`), writes the new one over
+        it (``step_mdp`` carries it from the input) and into ``out``. No-op without a rule.
+        """
+        if self.termination_fn is None:
+            return reward
+        observation = tensordict.get(self.observation_key)
+        action = tensordict.get(self.action_key)
+        alive = tensordict.get(self.alive_key)
+        reward, alive = self._apply_termination(observation, action, next_observation, reward,
+                                                alive)  # fmt: skip
+        tensordict.set(self.alive_key, alive)
+        out.set(self.alive_key, alive)
+        return reward

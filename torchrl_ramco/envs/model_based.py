@@ -14,7 +14,7 @@ from torchrl.envs import EnvBase
 from torchrl_ramco._checks import check_choice, check_device, check_int
 from torchrl_ramco.envs._dropout_particles import DropoutParticleRollout
 from torchrl_ramco.envs.imagined import ImaginedEnvBase
-from torchrl_ramco.envs.rewards import RewardFn
+from torchrl_ramco.envs.rewards import RewardFn, TerminationFn
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 
 _MODES = ("fixed", "fresh", "mean")
@@ -54,7 +54,11 @@ class DropoutModelEnv(ImaginedEnvBase):
 
     The model env never terminates or truncates: ``done`` is always ``False`` and
     :meth:`any_done`/:meth:`maybe_reset` are no-ops (as ``DreamerEnv``), so a planner's
-    ``env.rollout`` never resets mid-horizon. :meth:`reset` needs the observation in its
+    ``env.rollout`` never resets mid-horizon. With a ``termination_fn(observation, action,
+    next_observation) -> (..., 1)`` bool (the real env's, e.g. Hopper's fall) a particle earns
+    nothing after the step that ends it, through the :attr:`alive_key` (``"alive"``) state flag
+    of :class:`ImaginedEnvBase` (MBMF, Nagabandi et al. 2018, and PETS plan with the benchmark's
+    termination). :meth:`reset` needs the observation in its
     input: imagination starts from a real state. A diverging prediction is returned as it is
     (non-finite observation and reward; planners score it ``+inf``), never raised: the model's
     own ``check_finite`` applies to direct model calls only.
@@ -73,6 +77,7 @@ class DropoutModelEnv(ImaginedEnvBase):
         observation_spec: unbatched spec of ``"observation"`` (a leaf, or a ``Composite``
             holding it).
         reward_fn: known reward function, or ``None`` for the model's reward head.
+        termination_fn: known termination rule, or ``None`` (particles never end).
         mode: ``"fixed"``, ``"fresh"`` or ``"mean"``.
         num_samples: dropout samples K per step (Eq. 9); ``1`` disables moment matching.
         generator: randomness of masks and moment-matched draws.
@@ -111,6 +116,7 @@ class DropoutModelEnv(ImaginedEnvBase):
         action_spec: TensorSpec,
         observation_spec: TensorSpec,
         reward_fn: RewardFn | None = None,
+        termination_fn: TerminationFn | None = None,
         mode: Literal["fixed", "fresh", "mean"] = "fixed",
         num_samples: int = 1,
         generator: torch.Generator | None = None,
@@ -129,45 +135,24 @@ class DropoutModelEnv(ImaginedEnvBase):
         check_int("expected_num_samples", expected_num_samples, minimum=1)
         if mode == "mean" and num_samples > 1:
             raise ValueError("mode='mean' is deterministic: num_samples must be 1")
-        if reward_fn is None and not world_model.reward_head:
-            raise ValueError(
-                "reward_fn is None and the world model has no reward head "
-                "(build it with reward_head=True or pass the env's reward_fn)"
-            )
         device = check_device(device) if device is not None else world_model.device
         super().__init__(
             world_model, device=device, batch_size=torch.Size(batch_size),
             allow_done_after_reset=True,
         )  # fmt: skip
-        self.reward_fn = reward_fn
         self.mode = mode
         self.num_samples = num_samples
         self.expected_num_samples = expected_num_samples
         self.generator = generator
-        self.observation_key = observation_key
+        state = self._set_model_specs(
+            action_spec=action_spec, observation_spec=observation_spec, reward_fn=reward_fn,
+            termination_fn=termination_fn, observation_key=observation_key,
+            action_key=action_key,
+        )  # fmt: skip
         batch = self.batch_size
-        if isinstance(observation_spec, Composite):
-            observation_spec = observation_spec[observation_key]
-        obs_dim, act_dim = world_model.observation_dim, world_model.action_dim
-        if observation_spec.shape[-1:] != (obs_dim,):
-            raise ValueError(
-                f"observation_spec must have shape ({obs_dim},), "
-                f"got {tuple(observation_spec.shape)}"
-            )
-        if action_spec.shape[-1:] != (act_dim,):
-            raise ValueError(
-                f"action_spec must have shape ({act_dim},), got {tuple(action_spec.shape)}"
-            )
-        obs_spec = observation_spec.clone().to(device).expand(*batch, obs_dim)
-        self.observation_spec = Composite({observation_key: obs_spec}, shape=batch, device=device)
-        act_spec = action_spec.clone().to(device).expand(*batch, act_dim)
-        self.full_action_spec = Composite({action_key: act_spec}, shape=batch, device=device)
-        self.reward_spec = Unbounded((*batch, 1), dtype=obs_spec.dtype, device=device)
-        self._set_done_spec()
         self._frozen: tuple[Tensor, ...] | None = None
         self.mask_keys: tuple[tuple[str, str], ...] = ()
         """Tensordict keys of the per-row dropout masks (``mode="fixed"`` only)."""
-        state = Composite(shape=batch, device=device)
         if mode == "fixed":
             self.mask_keys = tuple(
                 ("dropout_masks", f"layer_{i}") for i in range(len(world_model.in_features))
@@ -190,17 +175,21 @@ class DropoutModelEnv(ImaginedEnvBase):
         env: EnvBase,
         world_model: DropoutWorldModel,
         reward_fn: RewardFn | None = None,
+        termination_fn: TerminationFn | None = None,
         **kwargs,
     ) -> DropoutModelEnv:
         """Builds the model env with the (unbatched) specs of a real env.
 
         Uses ``env.reward_fn`` when ``reward_fn`` is ``None`` and the env can compute its
-        reward from observations (its ``reward_fn`` does not raise ``NotImplementedError``);
-        otherwise the model's reward head. The observation entry is the env's only observation
-        key (``observation_key=`` picks one of several), the action entry the env's
-        ``action_key``. ``kwargs`` go to the constructor.
+        reward from observations (:func:`~torchrl_ramco.envs.rewards.known_env_fn`: its
+        ``reward_fn`` does not raise ``NotImplementedError``); otherwise the model's reward
+        head. Likewise ``env.termination_fn`` when ``termination_fn`` is ``None`` and the env
+        has a working one, else none (particles never end). The observation entry is the env's
+        only observation key (``observation_key=`` picks one of several), the action entry the
+        env's ``action_key``. ``kwargs`` go to the constructor.
         """
-        return cls(world_model, **cls._from_env_arguments(env, world_model, reward_fn, kwargs))
+        args = cls._from_env_arguments(env, world_model, reward_fn, termination_fn, kwargs)
+        return cls(world_model, **args)
 
     # common random numbers for TorchRL's planners ----------------------------------------
 
@@ -251,7 +240,7 @@ class DropoutModelEnv(ImaginedEnvBase):
         out = super()._reset(tensordict)
         if self.mask_keys:
             out.update(self._masks_td(tensordict))
-        return out
+        return out.update(self._alive_td(tensordict))
 
     def _masks_td(self, tensordict: TensorDictBase) -> TensorDictBase:
         present = [key in tensordict.keys(True) for key in self.mask_keys]
@@ -310,21 +299,20 @@ class DropoutModelEnv(ImaginedEnvBase):
             else:
                 self._check_masks(tensordict)
             masks = tuple(tensordict.get(key) for key in self.mask_keys)
+        if self.termination_fn is not None:
+            tensordict.update(self._alive_td(tensordict))
         next_obs, reward = self.predict_step(obs, action, masks)
-        out = TensorDict(
-            {
-                self.observation_key: next_obs,
-                "reward": reward.to(self.reward_spec.dtype).expand(*batch_shape, 1),
-            },
-            batch_size=batch_shape,
-            device=self.device,
-        )
+        reward = reward.to(self.reward_spec.dtype).expand(*batch_shape, 1)
+        out = TensorDict(batch_size=batch_shape, device=self.device)
+        reward = self._terminate_step(tensordict, next_obs, reward, out)
+        out.set(self.observation_key, next_obs)
+        out.set("reward", reward)
         return out.update(self._done_td(batch_shape))
 
     def predict_step(
         self, observation: Tensor, action: Tensor, masks: Sequence[Tensor] | None = None
     ) -> tuple[Tensor, Tensor]:
-        """One imagined step on plain tensors: the step of :meth:`step`, without a tensordict.
+        """One imagined step on plain tensors: :meth:`step` without a tensordict or termination.
 
         Args:
             observation: ``(*batch, obs_dim)``.
