@@ -359,62 +359,19 @@ def test_mbpo_presets_compose_and_build(env, experiment):
 
 
 # ------------------------------------------------------------------------------ resume
-def test_pets_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
-    # As RAMCO's test: the same command twice, the second killed after its first checkpoint
-    # and continued with resume=true; 200 warm-up steps, then 3 episodes of 20 (total_frames).
-    common = ["algo=pets", "experiment=smoke", "total_frames=260", "trainer.num_iterations=null"]
-    common += ["logger=csv", "world_model.fit.epochs=2"]
+def _resume_after_sigkill(tmp_path, common, real_steps):
+    """Run ``common`` twice, the second killed after its first checkpoint, then resumed.
+
+    The uninterrupted run must end after ``real_steps``; the killed one is continued with
+    ``resume=true`` and must give the same results: returns, phases and every episode row but
+    its wall time. Returns ``(full_dir, killed_dir, killed_counters)``, the counters those of
+    the checkpoint the kill left.
+    """
     name = ",".join(sorted(common))
     run(common, tmp_path)
     full_dir, killed_dir = tmp_path / "outputs" / name, tmp_path / "outputs" / f"{name},run=2"
     full = results(full_dir)
-    assert full["real_steps"] == 260
-
-    proc = subprocess.Popen(
-        [sys.executable, str(RECIPE), *common],
-        cwd=tmp_path,
-        env=_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    checkpoint = killed_dir / "checkpoint.pt"
-    deadline = time.monotonic() + 240
-    while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert not (killed_dir / "results.json").exists(), "run finished before the kill"
-    killed_at = torch.load(checkpoint, weights_only=False)["counters"]["iteration"]
-    assert killed_at < 3
-
-    run([*common, "resume=true"], tmp_path)
-    resumed = results(killed_dir)
-    assert resumed["returns"] == full["returns"] and resumed["phases"] == full["phases"]
-    without_wall = [{k: v for k, v in r.items() if k != "wall_s"} for r in episodes(killed_dir)]
-    assert without_wall == [
-        {k: v for k, v in r.items() if k != "wall_s"} for r in episodes(full_dir)
-    ]
-    d_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)["dataset"]
-    d_resumed = torch.load(checkpoint, weights_only=False)["dataset"]
-    assert d_resumed.shape == (260,) and (d_resumed == d_full).all()
-    # The ensemble (weights, elites, normaliser) ends where the uninterrupted one ends.
-    m_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)["world_model"]
-    m_resumed = torch.load(checkpoint, weights_only=False)["world_model"]
-    assert m_full.keys() == m_resumed.keys()
-    assert all(torch.equal(m_full[k], m_resumed[k]) for k in m_full)
-    log = (killed_dir / "baselines.log").read_text()
-    assert f"resuming {killed_dir} after " in log
-
-
-def test_mbpo_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
-    # MBPO's smoke run (100 real steps, checkpoints at 60, 80 and 100) twice, the second killed
-    # after its first checkpoint and continued with resume=true.
-    common = ["algo=mbpo", "experiment=smoke", "logger=csv"]
-    name = ",".join(sorted(common))
-    run(common, tmp_path)
-    full_dir, killed_dir = tmp_path / "outputs" / name, tmp_path / "outputs" / f"{name},run=2"
-    full = results(full_dir)
-    assert full["real_steps"] == 100
+    assert full["real_steps"] == real_steps
 
     proc = subprocess.Popen(
         [sys.executable, str(RECIPE), *common],
@@ -430,28 +387,58 @@ def test_mbpo_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not (killed_dir / "results.json").exists(), "run finished before the kill"
-    killed_at = torch.load(checkpoint, weights_only=False)["counters"]["real_steps"]
-    assert killed_at < 100
+    killed = torch.load(checkpoint, weights_only=False)["counters"]
+    assert killed["real_steps"] < real_steps
 
     run([*common, "resume=true"], tmp_path)
     resumed = results(killed_dir)
-    assert resumed["returns"] == full["returns"]
-    for res in (full, resumed):  # a timing, not a result
-        res["details"]["last_fit"].pop("samples_per_second")
-    assert resumed["details"] == full["details"]
+    assert resumed["returns"] == full["returns"] and resumed["phases"] == full["phases"]
     without_wall = [{k: v for k, v in r.items() if k != "wall_s"} for r in episodes(killed_dir)]
     assert without_wall == [
         {k: v for k, v in r.items() if k != "wall_s"} for r in episodes(full_dir)
     ]
+    return full_dir, killed_dir, killed
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path, algo):
+    # PETS and MBMF (RAMCOTrainer), as RAMCO's test: 200 warm-up steps, then 3 iterations of
+    # one 20-step episode (total_frames), killed after the warm-up's or an iteration's
+    # checkpoint.
+    common = [f"algo={algo}", "experiment=smoke", "total_frames=260"]
+    common += ["trainer.num_iterations=null", "logger=csv", "world_model.fit.epochs=2"]
+    full_dir, killed_dir, killed = _resume_after_sigkill(tmp_path, common, 260)
+    assert killed["iteration"] < 3
     s_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)
-    s_resumed = torch.load(checkpoint, weights_only=False)
+    s_resumed = torch.load(killed_dir / "checkpoint.pt", weights_only=False)
+    assert (
+        s_resumed["dataset"].shape == (260,) and (s_resumed["dataset"] == s_full["dataset"]).all()
+    )
+    # The model (the ensemble's weights, elites and normaliser; MBMF's MLP) ends where the
+    # uninterrupted one ends.
+    assert _equal(s_full["world_model"], s_resumed["world_model"])
+    log = (killed_dir / "baselines.log").read_text()
+    assert f"resuming {killed_dir} after " in log
+
+
+def test_mbpo_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
+    # MBPO's smoke run (100 real steps, checkpoints at 60, 80 and 100), killed after its first
+    # checkpoint.
+    common = ["algo=mbpo", "experiment=smoke", "logger=csv"]
+    full_dir, killed_dir, killed = _resume_after_sigkill(tmp_path, common, 100)
+    full, resumed = results(full_dir), results(killed_dir)
+    for res in (full, resumed):  # a timing, not a result
+        res["details"]["last_fit"].pop("samples_per_second")
+    assert resumed["details"] == full["details"]
+    s_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)
+    s_resumed = torch.load(killed_dir / "checkpoint.pt", weights_only=False)
     # D_env, D_model, the ensemble and SAC's networks end where the uninterrupted run's end.
     for part in ("model", "model_optimizer"):
         assert _equal(s_full[part], s_resumed[part]), part
     assert _equal(s_full["model_buffer"]["_storage"], s_resumed["model_buffer"]["_storage"])
     assert _equal(s_full["agent"], s_resumed["agent"])
     log = (killed_dir / "baselines.log").read_text()
-    assert f"resuming {killed_dir} after {killed_at} real steps" in log
+    assert f"resuming {killed_dir} after {killed['real_steps']} real steps" in log
 
 
 def _equal(a, b) -> bool:
