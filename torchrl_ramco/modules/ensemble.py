@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from torchrl_ramco._checks import check_choice, check_float, check_int, check_int_sequence
+from torchrl_ramco.modules._persistence import ConfigPersistence
 from torchrl_ramco.modules._world_model_checks import broadcast_inputs
 from torchrl_ramco.modules.normalizer import Normalizer
 from torchrl_ramco.modules.world_model import _ACTIVATIONS
@@ -25,7 +26,7 @@ from torchrl_ramco.modules.world_model import _ACTIVATIONS
 __all__ = ["GaussianEnsembleWorldModel"]
 
 
-class GaussianEnsembleWorldModel(nn.Module):
+class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
     """``E`` probabilistic MLPs ``s' = s + f_e(s, a)``, ``f_e ~ N(mu_e, sigma_e^2)`` (PETS).
 
     The aleatoric noise is each member's Gaussian, the epistemic spread the disagreement of
@@ -448,7 +449,11 @@ class GaussianEnsembleWorldModel(nn.Module):
     # persistence --------------------------------------------------------------------------
 
     def config(self) -> dict[str, Any]:
-        """Constructor arguments, enough to rebuild the model before ``load_state_dict``."""
+        """Constructor arguments, enough to rebuild the model before ``load_state_dict``.
+
+        :meth:`save` (weights, learned log-variance bounds, elites, normaliser), :meth:`load`
+        and ``repr`` come from :class:`~torchrl_ramco.modules._persistence.ConfigPersistence`.
+        """
         return {
             "observation_dim": self.observation_dim,
             "action_dim": self.action_dim,
@@ -459,21 +464,3 @@ class GaussianEnsembleWorldModel(nn.Module):
             "num_elites": self.num_elites,
             "dtype": self.dtype,
         }
-
-    def save(self, path: str) -> None:
-        """Saves :meth:`config` and the ``state_dict`` (weights, bounds, elites, normaliser)."""
-        torch.save({"config": self.config(), "state_dict": self.state_dict()}, path)
-
-    @classmethod
-    def load(
-        cls, path: str, map_location: torch.device | str | None = None
-    ) -> GaussianEnsembleWorldModel:
-        """Rebuilds a model written by :meth:`save`."""
-        data = torch.load(path, map_location=map_location, weights_only=True)
-        model = cls(**data["config"], device=map_location)
-        model.load_state_dict(data["state_dict"])
-        return model
-
-    def extra_repr(self) -> str:
-        """Constructor arguments shown by ``repr``."""
-        return ", ".join(f"{k}={v!r}" for k, v in self.config().items())

@@ -12,6 +12,7 @@ from torch import Tensor, nn
 from torchrl_ramco._checks import check_int
 from torchrl_ramco.modules import _dropout_bits as bits
 from torchrl_ramco.modules._particle_network import FixedMaskNetwork
+from torchrl_ramco.modules._persistence import ConfigPersistence
 from torchrl_ramco.modules._world_model_checks import (
     NonFinitePredictionError,
     broadcast_inputs,
@@ -34,7 +35,7 @@ _ACTIVATIONS = {
 }
 
 
-class DropoutWorldModel(nn.Module):
+class DropoutWorldModel(ConfigPersistence, nn.Module):
     """MC-dropout MLP dynamics model ``s' = s + f(s, a)`` on normalised deltas (Eq. 1, 4, 5, 9).
 
     The network has three dense layers ``in -> hidden_sizes[0] -> hidden_sizes[1] -> out`` and
@@ -426,7 +427,11 @@ class DropoutWorldModel(nn.Module):
     # persistence ---------------------------------------------------------------------------
 
     def config(self) -> dict[str, Any]:
-        """Constructor arguments, enough to rebuild the model before ``load_state_dict``."""
+        """Constructor arguments, enough to rebuild the model before ``load_state_dict``.
+
+        :meth:`save`, :meth:`load` (``DropoutWorldModel.load(path)``) and ``repr`` come from
+        :class:`~torchrl_ramco.modules._persistence.ConfigPersistence`.
+        """
         return {
             "observation_dim": self.observation_dim,
             "action_dim": self.action_dim,
@@ -436,19 +441,3 @@ class DropoutWorldModel(nn.Module):
             "reward_head": self.reward_head,
             "dtype": self.dtype,
         }
-
-    def save(self, path: str) -> None:
-        """Saves :meth:`config` and the ``state_dict`` (weights and normaliser) to ``path``."""
-        torch.save({"config": self.config(), "state_dict": self.state_dict()}, path)
-
-    @classmethod
-    def load(cls, path: str, map_location: torch.device | str | None = None) -> DropoutWorldModel:
-        """Rebuilds a model written by :meth:`save`."""
-        data = torch.load(path, map_location=map_location, weights_only=True)
-        model = cls(**data["config"], device=map_location)
-        model.load_state_dict(data["state_dict"])
-        return model
-
-    def extra_repr(self) -> str:
-        """Constructor arguments shown by ``repr``."""
-        return ", ".join(f"{k}={v!r}" for k, v in self.config().items())
