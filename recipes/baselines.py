@@ -12,9 +12,9 @@
 world model, planner, logger, trainer, run flags, Hydra's folders) plus the ``algo`` group,
 which selects and overrides those groups with each algorithm's paper defaults, and
 ``total_frames``, the real-step budget. PETS and MBMF are ``RAMCOTrainer`` runs: the
-components are built by the same ``utils.build_components`` as RAMCO's. MBPO is its own loop,
+components are built by the same ``components.build_components`` as RAMCO's. MBPO is its own loop,
 ``MBPOTrainer``, on the same env, warm-up agent (its SAC) and world model (its ensemble), built
-by the same ``utils.build_base``, with its settings in the ``mbpo`` section. Reads as
+by the same ``components.build_base``, with its settings in the ``mbpo`` section. Reads as
 recipes/ramco.py: config check and every component built (nothing written), then the run folder
 and logger, the trainer, the loop, the outputs.
 """
@@ -39,7 +39,7 @@ from torchrl_ramco._registry import Registry
 from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME
 from torchrl_ramco.trainers.mbpo import MBPOTrainer
-from torchrl_ramco_recipes import folders, outputs, utils
+from torchrl_ramco_recipes import components, folders, outputs, utils
 
 log = logging.getLogger("baselines")
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -64,7 +64,7 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
     """``MBPOTrainer``'s arguments (Janner et al. 2019), every value checked, nothing written.
 
     The env, the SAC agent (the ``warmup`` section: ``SACWarmup``) and the ensemble (the
-    ``world_model`` section) come from :func:`utils.build_base`, as every run's; the loop's
+    ``world_model`` section) come from :func:`components.build_base`, as every run's; the loop's
     settings are the ``mbpo`` section (its keys are ``MBPOTrainer`` argument names), the model
     fit ``world_model.fit``, the budget ``total_frames``. The reward of model rollouts is the
     env's known ``reward_fn``, or the model's reward head when the env has none
@@ -85,7 +85,7 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
         minimum=1,
         keys={"total_frames": "total_frames"},
     )
-    generators, env, agent, model = utils.build_base(cfg)
+    generators, env, agent, model = components.build_base(cfg)
     settings = OmegaConf.to_container(cfg.mbpo, resolve=True)
     settings.update(
         total_frames=cfg.total_frames,
@@ -128,12 +128,12 @@ def make_mbpo_trainer(
     """``MBPOTrainer`` of checked :func:`build_mbpo` arguments, logging to ``logger``.
 
     Cheap (no real step, no file); every checkpoint in ``run_dir`` also holds the global RNG
-    states (``utils.capture_global_rng``), as RAMCO's.
+    states (``components.capture_global_rng``), as RAMCO's.
     """
     return MBPOTrainer(
         **arguments,
         logger=logger,
-        extra_state=utils.capture_global_rng,
+        extra_state=components.capture_global_rng,
         checkpoint_path=Path(run_dir) / CHECKPOINT_NAME,
     )
 
@@ -141,8 +141,8 @@ def make_mbpo_trainer(
 #: ``algorithm`` (set by ``conf/algo/<name>.yaml``) -> its loop. PETS and MBMF are RAMCO's loop
 #: with other components (``RAMCOTrainer``); MBPO has its own (``MBPOTrainer``).
 ALGORITHMS: Registry[Loop] = Registry("algorithm")
-ALGORITHMS.register("pets", Loop(utils.build_components, utils.make_trainer))
-ALGORITHMS.register("mbmf", Loop(utils.build_components, utils.make_trainer))
+ALGORITHMS.register("pets", Loop(components.build_components, components.make_trainer))
+ALGORITHMS.register("mbmf", Loop(components.build_components, components.make_trainer))
 ALGORITHMS.register("mbpo", Loop(build_mbpo, make_mbpo_trainer))
 
 
@@ -175,7 +175,7 @@ def main(cfg: DictConfig) -> float:
 
     if state is not None:
         trainer.load_state_dict(state)
-        utils.restore_global_rng(state)
+        components.restore_global_rng(state)
         log.info("resuming %s after %d real steps", run_dir, trainer.real_steps)
     else:
         log.info(

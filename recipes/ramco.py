@@ -7,11 +7,11 @@
     python recipes/ramco.py resume=true                  # continue the latest run of this command
 
 Reads top to bottom: config check, seed, env, warm-up agent, world model, planner, baselines,
-trainer arguments (all built and checked, nothing written: ``utils.build_components``, which
-recipes/baselines.py shares), then the run folder and logger, the trainer, the loop. Every
-stage's factory is in recipes/utils.py (installed as
-``torchrl_ramco_recipes.utils``), its config section in conf/, the run-folder policy in
-recipes/folders.py.
+trainer arguments (all built and checked, nothing written: ``components.build_components``,
+which recipes/baselines.py shares), then the run folder and logger, the trainer, the loop. Every
+stage's factory is in recipes/utils.py (installed as ``torchrl_ramco_recipes.utils``), their
+assembly into a run in recipes/components.py, its config section in conf/, the run-folder
+policy in recipes/folders.py.
 """
 
 from __future__ import annotations
@@ -25,8 +25,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from torchrl_ramco_recipes import folders, outputs, utils
-from torchrl_ramco_recipes.utils import build_components  # shared with recipes/baselines.py
+from torchrl_ramco_recipes import components, folders, outputs, utils
 
 log = logging.getLogger("ramco")
 
@@ -42,7 +41,7 @@ def main(cfg: DictConfig) -> float:
     try:
         cfg, run_dir, state = utils.resolve_resume(cfg, output_dir, list(hydra_cfg.overrides.task))
         utils.check_config(cfg)
-        arguments = build_components(cfg)
+        arguments = components.build_components(cfg)  # shared with recipes/baselines.py
     except utils.ConfigError as err:
         folders.remove_stub(output_dir)
         print(f"error: {err}", file=sys.stderr)
@@ -57,12 +56,12 @@ def main(cfg: DictConfig) -> float:
     logger = utils.make_logger(cfg.logger, run_dir, state)
     if logger is not None and state is None:
         logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
-    trainer = utils.make_trainer(arguments, logger, run_dir)
+    trainer = components.make_trainer(arguments, logger, run_dir)
 
     # Algorithm 1, resumable: checkpoint after the warm-up and after every iteration.
     if state is not None:
         trainer.load_state_dict(state)
-        utils.restore_global_rng(state)
+        components.restore_global_rng(state)
         log.info("resuming %s after iteration %d", run_dir, trainer.iteration)
     else:
         log.info("run folder: %s", run_dir)

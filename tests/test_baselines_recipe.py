@@ -28,7 +28,7 @@ from torchrl_ramco.optimizers import CEM, RandomShooting
 from torchrl_ramco.trainers.mbpo import MBPOTrainer
 from torchrl_ramco.trainers.results import EPISODE_COLUMNS, RESULTS_KEYS
 from torchrl_ramco.warmup.sac import SACWarmup
-from torchrl_ramco_recipes import utils
+from torchrl_ramco_recipes import components, utils
 from torchrl_ramco_recipes.baselines import ALGORITHMS, build_mbpo
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,7 +83,7 @@ def _compose(overrides):
 def _build(overrides):
     cfg = _compose(overrides)
     utils.check_config(cfg)
-    return cfg, utils.build_components(cfg)
+    return cfg, components.build_components(cfg)
 
 
 # ----------------------------------------------------------------------------- runs
@@ -228,7 +228,7 @@ def test_invalid_config_names_the_key(override, key):
     with pytest.raises(utils.ConfigError, match=f"^invalid configuration: .*{key}"):
         utils.check_config(cfg)
         utils.build("algorithm", ALGORITHMS.get, cfg.get("algorithm"))
-        utils.build_components(cfg)
+        components.build_components(cfg)
 
 
 @pytest.mark.parametrize(

@@ -15,7 +15,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from torchrl_ramco.trainers.results import phase_returns, read_episodes_csv
-from torchrl_ramco_recipes import folders, ramco, utils
+from torchrl_ramco_recipes import components, folders, utils
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "ramco.py"
@@ -215,7 +215,7 @@ def test_paper_presets_compose_and_build(preset):
 def _check(cfg):
     """What the recipe does before it writes anything: check_config, then build everything."""
     utils.check_config(cfg)
-    return ramco.build_components(cfg)
+    return components.build_components(cfg)
 
 
 @pytest.mark.parametrize(
@@ -269,7 +269,7 @@ def test_constructor_errors_become_config_errors():
     cfg = _compose(["warmup=sac", "warmup.lr=-1"])
     utils.check_config(cfg)  # not a key the config check knows: the constructor names it
     with pytest.raises(utils.ConfigError, match="warmup.lr must be a float > 0, got -1"):
-        ramco.build_components(cfg)
+        components.build_components(cfg)
 
 
 def test_existing_run_folder_is_not_overwritten(tmp_path):
