@@ -181,7 +181,7 @@ def format_summary(
     else:
         if rows is not None:
             groups = [
-                (f"{name} {phase}" + (f", iteration {i}" if i >= 0 else ", before iteration 0"),
+                (f"{name} {phase}" + (f", iteration {i}" if i >= 0 else " (before the loop)"),
                  [r["return"] for r in g], [r["forward_m"] for r in g])
                 for phase, i, g in training_groups(rows)
             ]  # fmt: skip

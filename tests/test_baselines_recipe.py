@@ -130,9 +130,9 @@ def test_every_algorithm_on_antx_and_the_results_format_of_ramco(tmp_path):
         100,
     )
     rows = episodes(folder)
-    assert [r["phase"] for r in rows] == ["train"] * 5 and {r["algorithm"] for r in rows} == {
-        "mbpo"
-    }
+    # the 40 random steps are MBPO's warm-up (iteration -1)
+    assert [r["phase"] for r in rows] == ["warmup"] * 2 + ["train"] * 3
+    assert {r["algorithm"] for r in rows} == {"mbpo"}
     assert [int(r["real_steps_end"]) for r in rows] == [20, 40, 60, 80, 100]
     assert [int(r["iteration"]) for r in rows] == [-1, -1, 0, 0, 1]
     assert all(math.isfinite(float(r["forward_m"])) for r in rows)
@@ -172,7 +172,7 @@ def test_mbpo_summary_table_plots_and_log(tmp_path):
     folder = tmp_path / "outputs" / "algo=mbpo,experiment=smoke,logger=none"
     assert "MBPO on eidos: 100 real steps, " in proc.stdout
     assert "| controller | return mean | return std | episodes |\n" in proc.stdout
-    for label in ("train, before iteration 0", "train, iteration 0", "train, iteration 1"):
+    for label in ("warmup (before the loop)", "train, iteration 0", "train, iteration 1"):
         assert f"| MBPO {label} |" in proc.stdout
     res = results(folder)
     last = f"| MBPO last 3 episodes | {res['return_mean_last']:.3f} | "

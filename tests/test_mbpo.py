@@ -68,7 +68,8 @@ def test_smoke_eidos_rows_counts_and_summary():
     assert len(trainer.episodes) == 6
     for k, row in enumerate(trainer.episodes):
         assert tuple(row) == EPISODE_COLUMNS
-        assert (row["phase"], row["length"], row["episode"]) == ("train", 10, k)
+        phase = "warmup" if k < 2 else "train"  # the 20 random exploration steps
+        assert (row["phase"], row["length"], row["episode"]) == (phase, 10, k)
         assert row["real_steps_end"] == 10 * (k + 1)
         assert (row["env"], row["seed"]) == ("eidos", 0)
     # exploration ends at 20: refits at loop steps 0 and 20, epochs of 20 steps; a row's

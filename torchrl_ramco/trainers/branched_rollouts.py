@@ -28,6 +28,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_ramco._checks import check_float, check_int
+from torchrl_ramco.trainers.rollout import TRANSITION_KEYS
 from torchrl_ramco.warmup.sac import SACWarmup, load_replay_state_dict, replay_state_dict
 
 __all__ = [
@@ -38,16 +39,6 @@ __all__ = [
     "rollout_length_at",
 ]
 
-#: Keys of a transition that SAC reads; real and model rows are mixed on these.
-TRANSITION_KEYS: tuple = (
-    "observation",
-    "action",
-    ("next", "observation"),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
-    ("next", "truncated"),
-)
 
 #: ``(observation, action, next_observation) -> (..., 1)`` reward or bool termination.
 TransitionFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -186,7 +177,7 @@ class BranchedRollouts:
         self.epoch_length = check_int("epoch_length", epoch_length, minimum=1)
         self.retain_epochs = check_int("retain_epochs", retain_epochs, minimum=1)
         self.real_ratio = check_float("real_ratio", real_ratio, 0.0, 1.0)
-        self.generator = generator if generator is not None else torch.Generator()
+        self.generator = generator if generator is not None else torch.Generator(model.device)
         if generator is None:
             self.generator.seed()
         self.batch_size = agent.batch_size

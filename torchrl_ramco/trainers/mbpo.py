@@ -69,6 +69,7 @@ from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
 from torchrl_ramco._checks import check_float, check_int, check_optional_int
+from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.trainers._helpers import _prefixed, _rewrite_csv
 from torchrl_ramco.trainers.branched_rollouts import (
     TRANSITION_KEYS,
@@ -86,14 +87,13 @@ from torchrl_ramco.trainers.checkpoint import (
 )
 from torchrl_ramco.trainers.episodes import ForwardFn
 from torchrl_ramco.trainers.results import episode_row, results_summary
-from torchrl_ramco.trainers.settings import _check_kwargs
+from torchrl_ramco.trainers.settings import _FIT_RESERVED, _check_kwargs
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
 from torchrl_ramco.warmup.sac import SACWarmup
 
 # TRANSITION_KEYS, TransitionFn and rollout_length_at live in branched_rollouts; re-exported.
 __all__ = ["MBPOTrainer", "TRANSITION_KEYS", "TransitionFn", "rollout_length_at"]
 
-_FIT_RESERVED = ("model", "data", "optimizer", "generator", "progress")
 _LOG = logging.getLogger(__name__)
 
 
@@ -104,7 +104,8 @@ class MBPOTrainer:
     are :attr:`rollouts`, a :class:`~torchrl_ramco.trainers.branched_rollouts.BranchedRollouts`
     built from the rollout arguments below (:attr:`model_buffer`, :meth:`branched_rollouts` and
     :meth:`sample_batch` are its buffer and methods). One row per
-    real episode (phase ``"train"``, the initial exploration's included) goes to
+    real episode (phase ``"warmup"`` while its last step is in the initial random exploration,
+    else ``"train"``) goes to
     :attr:`episodes` in the results format of :mod:`~torchrl_ramco.trainers.results`, its
     ``iteration`` the epoch of the episode's last step (:meth:`epoch_of`; -1 for the initial
     exploration); :meth:`summary` is the run's ``results.json``. Scalars go to ``logger`` at
@@ -234,12 +235,10 @@ class MBPOTrainer:
             raise ValueError(
                 f"agent must be fresh (no frames collected yet), got {agent.frames} frames"
             )
-        for attr in ("observation_dim", "action_dim", "sample_elite_members", "reward_head"):
-            if not hasattr(model, attr):
-                raise ValueError(
-                    f"model must be a GaussianEnsembleWorldModel (it lacks {attr!r}), "
-                    f"got {type(model).__name__}"
-                )
+        if not isinstance(model, GaussianEnsembleWorldModel):
+            raise ValueError(
+                f"model must be a GaussianEnsembleWorldModel, got {type(model).__name__}"
+            )
         obs_dim = env.observation_spec_unbatched["observation"].shape[-1]
         act_dim = env.action_spec_unbatched.shape[-1]
         if (model.observation_dim, model.action_dim) != (obs_dim, act_dim):
@@ -454,9 +453,12 @@ class MBPOTrainer:
         if self.forward_displacement is not None:
             episode = torch.cat(self._episode_data, 0).unsqueeze(0)
             forward = float(self.forward_displacement(episode)[0])
+        epoch = self.epoch_of(self.real_steps - 1)  # of the episode's last step
         row = episode_row(
             algorithm=self.algorithm,
-            phase="train",
+            # The initial random exploration is MBPO's warm-up (as the random episodes that
+            # start PETS and MBMF), so figures shade every algorithm's warm-up alike.
+            phase="warmup" if epoch < 0 else "train",
             episode=len(self.episodes),
             real_steps_end=self.real_steps,
             episode_return=self._episode_return,
@@ -464,7 +466,7 @@ class MBPOTrainer:
             length=self._episode_steps,
             env=self.env_name,
             seed=self.seed,
-            iteration=self.epoch_of(self.real_steps - 1),  # of the episode's last step
+            iteration=epoch,
             forward_m=forward,
         )
         self.episodes.append(row)

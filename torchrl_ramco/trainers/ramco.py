@@ -63,23 +63,13 @@ from torchrl_ramco.trainers.checkpoint import (
 from torchrl_ramco.trainers.episodes import EpisodeLog
 from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtocol, check_protocol
 from torchrl_ramco.trainers.results import mean, results_summary
-from torchrl_ramco.trainers.rollout import controlled_rollouts, valid_steps
+from torchrl_ramco.trainers.rollout import TRANSITION_KEYS, controlled_rollouts, valid_steps
 from torchrl_ramco.trainers.settings import check_settings
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
 from torchrl_ramco.trainers.world_model_validation import multi_step_validation
 
 __all__ = ["RAMCOTrainer", "TRANSITION_KEYS"]
 
-#: Keys of a transition kept in the dataset D (everything the model and the agents read).
-TRANSITION_KEYS: tuple = (
-    "observation",
-    "action",
-    ("next", "observation"),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
-    ("next", "truncated"),
-)
 _LOG = logging.getLogger(__name__)
 
 

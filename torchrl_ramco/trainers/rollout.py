@@ -34,6 +34,7 @@ from torchrl_ramco.trainers.baselines import UniformPolicy
 from torchrl_ramco.trainers.protocols import MPCPolicyProtocol
 
 __all__ = [
+    "TRANSITION_KEYS",
     "VALID_KEY",
     "PlannerPolicy",
     "controlled_rollouts",
@@ -45,6 +46,17 @@ __all__ = [
 
 #: Key of the boolean ``(num_episodes, T)`` entry of padded rollouts: ``True`` at the real
 #: steps of each episode (a prefix of its row), ``False`` at the padding after its end.
+#: Keys of a real transition that the loops keep (their datasets and replay buffers: everything
+#: the models and agents read).
+TRANSITION_KEYS: tuple = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
 VALID_KEY: tuple = ("collector", "mask")
 
 
