@@ -91,7 +91,7 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
         total_frames=cfg.total_frames,
         fit_kwargs=OmegaConf.to_container(cfg.world_model.fit, resolve=True),
         algorithm=cfg.get("algorithm", "mbpo"),
-        env_name=cfg.env.name,
+        env_name=utils.env_label(cfg.env),
         seed=cfg.seed,
     )
     arguments = dict(

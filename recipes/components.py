@@ -26,6 +26,7 @@ from torchrl_ramco.trainers.ramco import RAMCOTrainer
 from torchrl_ramco_recipes.utils import (
     _container,
     build,
+    env_label,
     forward_displacement_fn,
     make_baselines,
     make_env,
@@ -69,7 +70,7 @@ def trainer_arguments(
     keys.update(fit_kwargs="world_model.fit", validation_kwargs="world_model.validation")
     keys.update(baselines="baselines", env_name="env.name", seed="seed")
     keys.update(total_frames="total_frames", algorithm="algorithm")
-    settings.setdefault("env_name", cfg.env.name)  # the labels of the results rows
+    settings.setdefault("env_name", env_label(cfg.env))  # the labels of the results rows
     settings.setdefault("seed", cfg.seed)
     settings = build(
         "trainer", RAMCOTrainer.check_arguments, agent, baselines=baselines, keys=keys, **settings

@@ -378,6 +378,18 @@ def make_baselines(
     return {name: factories[name]() for name in names}
 
 
+def env_label(cfg: DictConfig) -> str:
+    """The env's name in the results rows: its gymnasium id for ``env=gym``, else ``env.name``.
+
+    Examples:
+        >>> env_label(OmegaConf.create({"name": "gym", "id": "Pendulum-v1"}))
+        'Pendulum-v1'
+        >>> env_label(OmegaConf.create({"name": "eidos", "state_dim": 10}))
+        'eidos'
+    """
+    return str(cfg.get("id") or cfg.name)
+
+
 def forward_displacement_fn(env_name: str) -> Any:
     """The per-episode forward displacement of an env with a position (AntX), else None."""
     from torchrl_ramco.trainers.baselines import forward_displacement

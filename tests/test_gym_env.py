@@ -372,7 +372,8 @@ def test_recipe_smoke_known_and_learned_reward(tmp_path):
     assert proc.returncode == 0, f"{proc.stdout}\n{proc.stderr}"
     summaries = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/results.json"))]
     assert len(summaries) == 2
+    # results rows name the gymnasium id, not the config group "gym"
+    assert {res["env"] for res in summaries} == {"Pendulum-v1", "InvertedDoublePendulum-v5"}
     for res in summaries:
-        assert res["env"] == "gym"
         control = phase_returns(res, "control")
         assert len(control) == 1 and math.isfinite(control[0])
