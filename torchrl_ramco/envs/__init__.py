@@ -10,6 +10,7 @@ from torchrl_ramco.envs.registry import ENVS, ORACLE_ENVS
 from torchrl_ramco.envs.rewards import (
     REWARD_FNS,
     TERMINATION_FNS,
+    known_env_fn,
     known_reward_fn,
     known_termination_fn,
 )
@@ -29,6 +30,7 @@ __all__ = [
     "ORACLE_ENVS",
     "REWARD_FNS",
     "TERMINATION_FNS",
+    "known_env_fn",
     "known_reward_fn",
     "known_termination_fn",
     "register_gymnasium_envs",
