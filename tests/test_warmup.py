@@ -302,10 +302,13 @@ def test_registry_holds_every_agent_and_the_base_imports_none():
     for name, cls in [("ppo", PPOWarmup), ("random", RandomWarmup), ("sac", SACWarmup)]:
         assert WARMUP_AGENTS.get(name) is cls and WARMUP_AGENTS.name_of(cls) == name
     # Each agent module registers itself; the base module imports no subclass (docstring
-    # examples aside).
+    # examples aside), neither its module nor the package that imports them all.
     tree = ast.parse(inspect.getsource(base))
     imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
-    assert not [m for m in imported if m.startswith("torchrl_ramco.warmup")], imported
+    forbidden = {"torchrl_ramco.warmup"} | {
+        c.__module__ for c in (PPOWarmup, RandomWarmup, SACWarmup)
+    }
+    assert not [m for m in imported if m in forbidden], imported
 
 
 @pytest.mark.parametrize("name", ["random", "sac", "ppo"])

@@ -9,7 +9,8 @@ Agents are found by name in :data:`WARMUP_AGENTS`; each agent module registers i
 (``@WARMUP_AGENTS.register("sac")``), and ``torchrl_ramco.warmup`` imports every agent module, so
 this module never imports its subclasses. What :class:`~torchrl_ramco.trainers.ramco.
 RAMCOTrainer` needs of an agent is :class:`~torchrl_ramco.trainers.protocols.WarmupAgentProtocol`;
-:class:`WarmupAgent` implements all of it.
+:class:`WarmupAgent` implements all of it. The collector it drives and the RNG scope it acts in
+are :mod:`torchrl_ramco.warmup.collection`'s.
 """
 
 from __future__ import annotations
@@ -18,19 +19,18 @@ import abc
 import contextlib
 import copy
 import inspect
-from collections.abc import Iterator
 from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
 from torchrl_ramco._checks import check_device, check_int, check_int_sequence, check_optional_int
 from torchrl_ramco._registry import Registry
+from torchrl_ramco.warmup.collection import CollectorStream, _global_rng_from, _in_rng_scope
 
 __all__ = ["WARMUP_AGENTS", "WarmupAgent", "make_warmup_agent"]
 
@@ -62,56 +62,14 @@ def _deterministic_policy(net: nn.Module, env: EnvBase, device: torch.device) ->
     return TensorDictModule(head, in_keys=["observation"], out_keys=["action"])
 
 
-#: ids of the generators whose scope (:func:`_global_rng_from`) is open right now.
-_ACTIVE_SCOPES: set[int] = set()
-
-
-@contextlib.contextmanager
-def _global_rng_from(generator: torch.Generator, device: torch.device) -> Iterator[None]:
-    """Run TorchRL code that draws from the global RNG on the agent's ``generator``.
-
-    TorchRL's collectors (random frames), samplers and distributions draw from the global torch
-    RNG. Inside this scope that RNG is forked: its state is *temporarily* replaced by the state of
-    ``generator`` (and, on CUDA, the device RNG by a seed drawn from it); on exit the global state
-    is restored and ``generator`` advanced to where the scope left off. The caller's global
-    stream is never changed, and the agent's randomness is checkpointable through ``generator``.
-
-    Re-entrant: inside an open scope of the same ``generator`` (a loop such as MBPO's that
-    holds the scope around calls that open it themselves) it does nothing, so the draws go on
-    in the one forked stream. While a scope is open, ``generator`` itself is stale (the stream
-    lives in the global RNG): read its state only outside.
-    """
-    if id(generator) in _ACTIVE_SCOPES:
-        yield
-        return
-    _ACTIVE_SCOPES.add(id(generator))
-    try:
-        with _forked_rng(generator, device):
-            yield
-    finally:
-        _ACTIVE_SCOPES.discard(id(generator))
-
-
-@contextlib.contextmanager
-def _forked_rng(generator: torch.Generator, device: torch.device) -> Iterator[None]:
-    cuda = [device] if device.type == "cuda" else []
-    cuda_seed = int(torch.randint(0, 2**62, (), generator=generator)) if cuda else None
-    with torch.random.fork_rng(devices=cuda, device_type="cuda"):
-        torch.set_rng_state(generator.get_state())
-        if cuda_seed is not None:
-            torch.cuda.manual_seed(cuda_seed)
-        try:
-            yield
-        finally:
-            generator.set_state(torch.get_rng_state())
-
-
 class WarmupAgent(abc.ABC):
     """Base class of the random / SAC / PPO warm-up agents (paper sec. 4.2.1).
 
     Subclasses provide the exploration policy used while collecting, the per-batch learning step
-    and the deterministic policy; this class drives the TorchRL collector, keeps counters,
-    episode returns and the RNG, and (de)serialises the common state.
+    and the deterministic policy; this class drives the TorchRL collector (a
+    :class:`~torchrl_ramco.warmup.collection.CollectorStream`, inside the agent's
+    :meth:`rng_scope`), keeps counters, episode returns and the RNG, and (de)serialises the
+    common state.
 
     Args:
         env: the real environment, a TorchRL ``EnvBase`` with an ``"observation"`` key, a
@@ -187,9 +145,8 @@ class WarmupAgent(abc.ABC):
         self.episode_returns: list[float] = []
         self.last_losses: dict[str, float] = {}
         self.last_update_transitions: TensorDictBase | None = None
-        # the persistent collector of ``stream``: (collector, iterator), running returns
-        self._stream: tuple[Collector, Iterator[TensorDictBase]] | None = None
-        self._stream_running: torch.Tensor | None = None
+        # the persistent collector of ``stream``
+        self._stream: CollectorStream | None = None
 
     # ----------------------------------------------------------------- subclass interface
     @property
@@ -281,30 +238,18 @@ class WarmupAgent(abc.ABC):
         bar = tqdm(total=num_frames, desc=f"warm-up {type(self).__name__}", disable=not progress)
         with _global_rng_from(self.generator, self.device):
             for fpb, n_batches in plan:
-                # each collector starts with a reset: no episode return carries over
-                running = torch.zeros(self.n_env, dtype=torch.float64)
-                collector = Collector(
-                    self.env,
-                    self._collector_policy(),
-                    frames_per_batch=fpb,
-                    total_frames=-1,  # endless: a finished Collector would close the shared env
-                    init_random_frames=self._init_random_frames_left(),
-                    policy_device=self.device,
-                    storing_device=self.device,
-                    auto_register_policy_transforms=False,
-                )
+                collector = self._collector_stream(fpb)
                 try:
-                    iterator = iter(collector)
                     for _ in range(n_batches):
-                        batch = next(iterator).reshape(self.n_env, -1)
+                        batch, ended = collector.next_batch()
                         self.frames += batch.numel()
-                        running = self._record_returns(batch, running)
+                        self.episode_returns.extend(ended)
                         self._learn(batch)
                         batches.append(self._env_keys(batch).reshape(-1))
                         bar.update(batch.numel())
                         bar.set_postfix(self.last_losses, refresh=False)
                 finally:
-                    collector.shutdown(close_env=False)
+                    collector.close()
         bar.close()
         return torch.cat(batches, 0)
 
@@ -364,11 +309,10 @@ class WarmupAgent(abc.ABC):
         with self.rng_scope():
             if self._stream is None:
                 self._open_stream()
-            _, iterator = self._stream
             for _ in range(num_frames // self.n_env):
-                batch = next(iterator).reshape(self.n_env, -1)
+                batch, ended = self._stream.next_batch()
                 self.frames += batch.numel()
-                self._stream_running = self._record_returns(batch, self._stream_running)
+                self.episode_returns.extend(ended)
                 if learn:
                     self._learn(batch)
                 else:
@@ -381,18 +325,17 @@ class WarmupAgent(abc.ABC):
     def _open_stream(self) -> None:
         # Inside the scope: the env seed is the next draw of the agent's forked stream.
         self.env.set_seed(int(torch.randint(0, 2**31 - 1, ())))
-        collector = Collector(
+        self._stream = self._collector_stream(self.n_env)
+
+    def _collector_stream(self, frames_per_batch: int) -> CollectorStream:
+        """A collector of the agent's exploration policy; call inside :meth:`rng_scope`."""
+        return CollectorStream(
             self.env,
             self._collector_policy(),
-            frames_per_batch=self.n_env,
-            total_frames=-1,  # endless: a finished Collector would close the shared env
+            frames_per_batch=frames_per_batch,
             init_random_frames=self._init_random_frames_left(),
-            policy_device=self.device,
-            storing_device=self.device,
-            auto_register_policy_transforms=False,
+            device=self.device,
         )
-        self._stream = (collector, iter(collector))
-        self._stream_running = torch.zeros(self.n_env, dtype=torch.float64)
 
     def close_stream(self) -> None:
         """Shut the :meth:`stream` collector down (the env stays open); no-op if none.
@@ -401,9 +344,8 @@ class WarmupAgent(abc.ABC):
         :meth:`stream` call starts a new one. Call it at an episode boundary.
         """
         if self._stream is not None:
-            self._stream[0].shutdown(close_env=False)
+            self._stream.close()
         self._stream = None
-        self._stream_running = None
 
     def _env_keys(self, data: TensorDictBase, *, strict: bool = True) -> TensorDictBase:
         env = self.env
@@ -413,22 +355,6 @@ class WarmupAgent(abc.ABC):
         selected = data.select(*keys, strict=strict)
         selected.names = None  # the collector's "time" dim name would block reshape / cat
         return selected
-
-    def _record_returns(self, batch: TensorDictBase, running: torch.Tensor) -> torch.Tensor:
-        """Append returns of episodes that end in ``batch`` (n_env, T); carry the rest."""
-        reward = batch["next", "reward"].reshape(self.n_env, -1).to("cpu", torch.float64)
-        done = batch["next", "done"].reshape(self.n_env, -1).to("cpu")
-        cum = reward.cumsum(-1) + running[:, None]
-        out = running.clone()
-        for b in range(self.n_env):
-            ends = cum[b][done[b]]
-            if ends.numel():
-                starts = torch.cat([ends.new_zeros(1), ends[:-1]])
-                self.episode_returns.extend((ends - starts).tolist())
-                out[b] = cum[b, -1] - ends[-1]
-            else:
-                out[b] = cum[b, -1]
-        return out
 
     # ----------------------------------------------------------------- checkpointing
     def state_dict(self) -> dict[str, Any]:
@@ -441,7 +367,7 @@ class WarmupAgent(abc.ABC):
             RuntimeError: inside :meth:`rng_scope` (the generator is stale there) or while a
                 :meth:`stream` is open (its running episode is not part of the state).
         """
-        if id(self.generator) in _ACTIVE_SCOPES:
+        if _in_rng_scope(self.generator):
             raise RuntimeError("state_dict() inside rng_scope(): the generator is stale there.")
         if self._stream is not None:
             raise RuntimeError("state_dict() with an open stream: call close_stream() first.")

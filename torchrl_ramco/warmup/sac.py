@@ -22,8 +22,8 @@ from torchrl_ramco.warmup.base import (
     WarmupAgent,
     _check_hidden_sizes,
     _deterministic_policy,
-    _global_rng_from,
 )
+from torchrl_ramco.warmup.collection import _global_rng_from
 
 __all__ = ["SACWarmup", "load_replay_state_dict", "replay_state_dict"]
 
