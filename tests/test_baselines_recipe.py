@@ -87,6 +87,29 @@ def _build(overrides):
 
 
 # ----------------------------------------------------------------------------- runs
+def test_every_algorithm_on_a_gymnasium_env_with_a_learned_reward_and_termination(tmp_path):
+    # env=gym for every model-based algorithm (issue 10 item 6): InvertedDoublePendulum-v5 has
+    # no known reward (the world model learns a reward head) and a known termination rule
+    # (its episodes end early under random actions: padded rollouts, shorter episodes).
+    sweep = tmp_path / "sweep"
+    run(
+        ["-m", "hydra/launcher=basic", f"hydra.sweep.dir={sweep}", "algo=pets,mbmf,mbpo"]
+        + ["env=gym", "env.id=InvertedDoublePendulum-v5", *SMOKE],
+        tmp_path,
+    )
+    for algo in ALL_ALGOS:
+        folder = (
+            sweep / f"algo={algo},env.id=InvertedDoublePendulum-v5,env=gym,{SMOKE[0]},{SMOKE[1]}"
+        )
+        res = results(folder)
+        assert (res["algorithm"], res["env"]) == (algo, "InvertedDoublePendulum-v5")
+        rows = [r for r in episodes(folder) if r["phase"] != "eval"]
+        lengths = [int(r["length"]) for r in rows]
+        assert rows and all(1 <= n for n in lengths) and min(lengths) < 20, lengths
+        assert all(math.isfinite(float(r["return"])) for r in rows)
+        assert res["real_steps"] >= sum(lengths[:-1])
+
+
 def test_every_algorithm_on_antx_and_the_results_format_of_ramco(tmp_path):
     # One process for the AntX sweep (Hydra's basic launcher), one RAMCO smoke run: the files
     # of every algorithm have the same columns and summary keys as RAMCO's.
