@@ -86,6 +86,14 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
         keys={"total_frames": "total_frames"},
     )
     generators, env, agent, model = components.build_base(cfg)
+    # The trivial baseline controllers only (random, zero): greedy_h1 and oracle are a planner,
+    # which MBPO has none of (its `planner` group is not used), so they are left out.
+    trivial = cfg.copy()
+    names = cfg.get("baselines")
+    names = (
+        utils.DEFAULT_BASELINES.get(cfg.env.name, ("random", "zero")) if names is None else names
+    )
+    trivial.baselines = [n for n in names if n not in ("greedy_h1", "oracle")]
     settings = OmegaConf.to_container(cfg.mbpo, resolve=True)
     settings.update(
         total_frames=cfg.total_frames,
@@ -102,8 +110,11 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
         termination_fn=known_env_fn(env, "termination_fn"),  # None: Eidos, AntX never end
         forward_displacement=utils.forward_displacement_fn(cfg.env.name),
         generator=generators["fit"],
-        generators={name: generators[name] for name in ("fit", "warmup")},
+        generators={name: generators[name] for name in ("fit", "warmup", "random")},
         progress=bool(cfg.progress),
+        baselines=utils.make_baselines(trivial, env, agent, generators),
+        baseline_episodes=cfg.trainer.baseline_episodes,
+        max_episode_steps=cfg.trainer.get("max_episode_steps"),
         **settings,
     )
     keys = {k: f"mbpo.{k}" for k in cfg.mbpo}
@@ -117,6 +128,9 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
         agent="warmup",
         env="env.batch_size",
         model="world_model.name",
+        baselines="baselines",
+        baseline_episodes="trainer.baseline_episodes",
+        max_episode_steps="trainer.max_episode_steps",
     )
     utils.build("mbpo", MBPOTrainer, keys=keys, **arguments)
     return arguments

@@ -153,14 +153,15 @@ def test_every_algorithm_on_antx_and_the_results_format_of_ramco(tmp_path):
         100,
     )
     rows = episodes(folder)
-    # the 40 random steps are MBPO's warm-up (iteration -1)
-    assert [r["phase"] for r in rows] == ["warmup"] * 2 + ["train"] * 3
-    assert {r["algorithm"] for r in rows} == {"mbpo"}
-    assert [int(r["real_steps_end"]) for r in rows] == [20, 40, 60, 80, 100]
-    assert [int(r["iteration"]) for r in rows] == [-1, -1, 0, 0, 1]
+    # AntX's trivial baselines first (one episode each, no real training step), then the 40
+    # random steps of MBPO's warm-up (iteration -1) and its training episodes
+    assert [r["phase"] for r in rows] == ["eval"] * 2 + ["warmup"] * 2 + ["train"] * 3
+    assert [r["algorithm"] for r in rows] == ["random", "zero"] + ["mbpo"] * 5
+    assert [int(r["real_steps_end"]) for r in rows] == [0, 0, 20, 40, 60, 80, 100]
+    assert [int(r["iteration"]) for r in rows] == [-1, -1, -1, -1, 0, 0, 1]
     assert all(math.isfinite(float(r["forward_m"])) for r in rows)
     assert res["details"]["model_fits"] == 3 and res["details"]["sac_updates"] == 2 * 60
-    assert res["eval"] == {} and math.isfinite(res["final_return"])
+    assert list(res["eval"]) == ["random", "zero"] and math.isfinite(res["final_return"])
 
 
 def test_sweep_over_algorithms_and_seeds(tmp_path):
@@ -189,8 +190,9 @@ def test_summary_table_and_log_name_the_algorithm(tmp_path):
 
 
 def test_mbpo_summary_table_plots_and_log(tmp_path):
-    # MBPO on Eidos: no planner, no baseline controllers; a row per (phase, epoch) and the
-    # last 3 episodes, the verdict on those; the learning curve and histogram of its episodes.
+    # MBPO on Eidos: no planner, the trivial baseline controllers (random, zero); a row per
+    # (phase, epoch) and the last 3 episodes, the verdict on those vs the best trivial one;
+    # the learning curve and histogram of its episodes.
     proc = run(["algo=mbpo", *SMOKE], tmp_path)
     folder = tmp_path / "outputs" / "algo=mbpo,experiment=smoke,logger=none"
     assert "MBPO on eidos: 100 real steps, " in proc.stdout
@@ -200,8 +202,13 @@ def test_mbpo_summary_table_plots_and_log(tmp_path):
     res = results(folder)
     last = f"| MBPO last 3 episodes | {res['return_mean_last']:.3f} | "
     assert last in proc.stdout
+    assert list(res["eval"]) == ["random", "zero"]
+    best = max(res["eval"], key=lambda n: res["eval"][n]["return_mean"])
+    for name in ("random", "zero"):
+        assert f"| {name} (baseline) | {res['eval'][name]['return_mean']:.3f} | " in proc.stdout
     assert (
-        f"verdict: MBPO (last 3 episodes) {res['return_mean_last']:.1f}; no trivial" in proc.stdout
+        f"verdict: MBPO (last 3 episodes) vs best trivial controller ({best}): "
+        f"{res['return_mean_last']:.1f} vs {res['eval'][best]['return_mean']:.1f}" in proc.stdout
     )
     assert (folder / "learning_curve.png").is_file() and (folder / "return_histogram.png").is_file()
     assert not (folder / "multi_step_error.png").exists()  # MBPO validates no model

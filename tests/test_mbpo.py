@@ -306,3 +306,42 @@ def test_stream_continues_episodes_and_refuses_checkpoints_while_open():
     assert agent.state_dict()["frames"] == 25
     losses = agent.gradient_steps(3)
     assert agent.num_updates == 3 and set(losses) >= {"loss_actor", "loss_qvalue"}
+
+
+def test_baselines_run_first_as_eval_rows_and_not_again_on_resume(tmp_path):
+    from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy
+
+    def build(**kw):
+        env = _eidos()
+        gen = torch.Generator().manual_seed(3)
+        baselines = {"random": UniformPolicy(env.action_spec, gen),
+                     "zero": ZeroPolicy(env.action_spec)}  # fmt: skip
+        return _build(env, total_frames=70, baselines=baselines, baseline_episodes=2,
+                      generators={"random": gen}, **kw)  # fmt: skip
+
+    reference = build()
+    reference.train()
+    rows = reference.episodes
+    assert [r["phase"] for r in rows[:4]] == ["eval"] * 4
+    assert [r["algorithm"] for r in rows] == ["random"] * 2 + ["zero"] * 2 + ["mbpo"] * 7
+    assert [r["real_steps_end"] for r in rows] == [0] * 4 + [10 * k for k in range(1, 8)]
+    assert [r["episode"] for r in rows] == list(range(11))
+    assert reference.real_steps == 70 and len(reference.agent.replay_buffer) == 70
+    summary = reference.summary()
+    assert list(summary["eval"]) == ["random", "zero"] and summary["episodes"] == 7
+
+    _CopyingTrainer.copy_at, _CopyingTrainer.copy_to = 50, tmp_path / "at50.pt"
+    killed = build(checkpoint_path=tmp_path / "ckpt.pt", cls=_CopyingTrainer)
+    killed.train()
+    assert _returns(killed) == _returns(reference)
+    resumed = build(checkpoint_path=tmp_path / "resumed.pt")
+    resumed.load_state_dict(load_checkpoint(tmp_path / "at50.pt"))
+    resumed.train()  # the baselines are not run again
+    assert _returns(resumed) == _returns(reference)
+    assert [r["algorithm"] for r in resumed.episodes] == [r["algorithm"] for r in rows]
+    assert torch.equal(_param_vector(resumed.model), _param_vector(reference.model))
+
+    with pytest.raises(ValueError, match="baselines: names must be non-empty strings"):
+        _build(baselines={"mbpo": ZeroPolicy(_eidos().action_spec)}, baseline_episodes=1)
+    with pytest.raises(ValueError, match="baseline_episodes must be an int >= 0"):
+        _build(baseline_episodes=-1)

@@ -2,7 +2,8 @@
 # MBPO (Janner et al. 2019, "When to Trust Your Model", Alg. 2): SAC trained mostly on short
 # branched rollouts of a probabilistic ensemble (7 members, 5 elites) started from real states.
 # Its own loop (torchrl_ramco/trainers/mbpo.py MBPOTrainer), not RAMCOTrainer: the `trainer`
-# section, `baselines` and the `planner` group are not used. Sources of each value: Janner et
+# section (but baseline_episodes / max_episode_steps, which run the random and zero `baselines`)
+# and the `planner` group are not used. Sources of each value: Janner et
 # al. 2019 appendix C (hyperparameter table) and their code's configs (mbpo/examples/config,
 # mbpo/static), and mbrl-lib's mbpo configs (conf/algorithm/mbpo.yaml, conf/overrides/mbpo_*).
 defaults:

@@ -21,19 +21,22 @@ NaN). The rows these quantities go into are defined in :mod:`~torchrl_ramco.trai
 
 from __future__ import annotations
 
+import logging
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
 
-from torchrl_ramco.trainers.results import episode_row
-from torchrl_ramco.trainers.rollout import episode_lengths, valid_mask
+from torchrl_ramco.trainers.results import episode_row, mean
+from torchrl_ramco.trainers.rollout import controlled_rollouts, episode_lengths, valid_mask
 
 __all__ = [
     "EpisodeLog",
     "ForwardFn",
+    "record_baselines",
     "rollout_forward",
     "rollout_returns",
     "segment_ends",
@@ -43,6 +46,8 @@ __all__ = [
 
 #: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` forward displacement in metres.
 ForwardFn = Callable[[TensorDictBase], torch.Tensor]
+
+_LOG = logging.getLogger(__name__)
 
 
 def rollout_returns(rollouts: TensorDictBase) -> list[float]:
@@ -301,3 +306,64 @@ class EpisodeLog:
                 )
             )
         return self.rows[first:]
+
+
+def record_baselines(
+    log: EpisodeLog,
+    env: EnvBase,
+    baselines: Mapping[str, Callable[[TensorDictBase], TensorDictBase]],
+    num_episodes: int,
+    *,
+    max_steps: int,
+    real_steps: int,
+    clock: Callable[[], float],
+    progress: bool = True,
+    text_logger: logging.Logger | None = None,
+) -> dict[str, tuple[list[dict[str, Any]], float]]:
+    """Run each baseline controller for ``num_episodes`` real episodes into ``log``'s rows.
+
+    The comparison every loop makes before it trains (RAMCO's random/zero/oracle baselines,
+    MBPO's random/zero): :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` of each
+    controller in turn, recorded by :meth:`EpisodeLog.record_rollouts` as ``"eval"`` rows
+    whose ``algorithm`` is the controller's name and whose ``real_steps_end`` is
+    ``real_steps`` (they take no training step and join no data).
+
+    Args:
+        log: the run's episode log.
+        env: the real env.
+        baselines: the controllers by name, each a TensorDict policy or planner.
+        num_episodes: real episodes of each controller (``>= 1``).
+        max_steps: episode length cap.
+        real_steps: real training steps so far.
+        clock: ``() -> run wall seconds`` (the rows' ``wall_s``).
+        progress: show a tqdm bar per controller.
+        text_logger: where each controller's one INFO line goes (the calling loop's module
+            logger); ``None``: this module's.
+
+    Returns:
+        ``{name: (rows, ms)}``: each controller's new rows and its mean ms per real step.
+    """
+    out: dict[str, tuple[list[dict[str, Any]], float]] = {}
+    for name, controller in baselines.items():
+        t0 = clock()
+        rollouts, policy = controlled_rollouts(
+            env,
+            controller,
+            num_episodes,
+            max_steps=max_steps,
+            progress=progress,
+            description=f"baseline {name}",
+        )
+        ms = mean(policy.planning_ms)
+        rows = log.record_rollouts(
+            "eval", rollouts, real_steps=real_steps, t0=t0, t1=clock(), algorithm=name
+        )
+        out[name] = (rows, ms)
+        (text_logger or _LOG).info(
+            "baseline %s: return %.3f over %d episodes, %.1f ms per step",
+            name,
+            mean([row["return"] for row in rows]),
+            len(rows),
+            ms,
+        )
+    return out

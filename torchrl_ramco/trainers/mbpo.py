@@ -35,6 +35,12 @@ the loop (the order of MBPO's code):
 3. one real step with the SAC actor into ``D_env``;
 4. ``updates_per_step`` SAC gradient steps (paper: 20) on mixed minibatches.
 
+Before all this (once, when a run starts, not when it resumes), each of the optional
+``baselines`` controllers (random and zero actions in the recipe) runs ``baseline_episodes``
+real episodes, recorded as ``"eval"`` rows by the same code as RAMCO's baselines
+(:func:`~torchrl_ramco.trainers.episodes.record_baselines`): they take no training step and
+join neither ``D_env`` nor the model's data.
+
 An *epoch* is ``epoch_length`` (1000) real steps of the loop, counted from the end of the initial
 exploration (as MBPO's and mbrl-lib's epochs); the optional ``rollout_schedule``
 ``(min_epoch, max_epoch, min_length, max_length)`` grows the rollout length linearly from
@@ -85,9 +91,9 @@ from torchrl_ramco.trainers.checkpoint import (
     restore_rng_state,
     save_checkpoint,
 )
-from torchrl_ramco.trainers.episodes import ForwardFn
+from torchrl_ramco.trainers.episodes import EpisodeLog, ForwardFn, record_baselines
 from torchrl_ramco.trainers.results import episode_row, results_summary
-from torchrl_ramco.trainers.settings import _FIT_RESERVED, _check_kwargs
+from torchrl_ramco.trainers.settings import _FIT_RESERVED, _check_baseline_names, _check_kwargs
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
 from torchrl_ramco.warmup.sac import SACWarmup
 
@@ -156,6 +162,13 @@ class MBPOTrainer:
         algorithm: the rows' algorithm name.
         env_name: the rows' env name, or ``None``.
         seed: the rows' seed, or ``None``.
+        baselines: ``None`` or controllers by name (names non-empty, not ``algorithm``),
+            each a TensorDict policy (e.g. :class:`~torchrl_ramco.trainers.baselines.
+            UniformPolicy`), run before the initial exploration; their generators belong in
+            ``generators``.
+        baseline_episodes: real episodes of each baseline (``>= 0``; 0 runs none).
+        max_episode_steps: the baseline episodes' step cap; ``None``: ``env.max_steps``
+            (required when baselines run and the env has none).
 
     Examples:
         >>> import torch
@@ -205,6 +218,9 @@ class MBPOTrainer:
         algorithm: str = "mbpo",
         env_name: str | None = None,
         seed: int | None = None,
+        baselines: Mapping[str, Callable[[TensorDictBase], TensorDictBase]] | None = None,
+        baseline_episodes: int = 0,
+        max_episode_steps: int | None = None,
     ) -> None:
         settings = self.check_arguments(
             agent,
@@ -222,6 +238,9 @@ class MBPOTrainer:
             algorithm=algorithm,
             env_name=env_name,
             seed=seed,
+            baselines=baselines,
+            baseline_episodes=baseline_episodes,
+            max_episode_steps=max_episode_steps,
         )
         for name, value in settings.items():
             setattr(self, name, value)
@@ -245,6 +264,13 @@ class MBPOTrainer:
             raise ValueError(
                 f"model has observation_dim={model.observation_dim}, action_dim="
                 f"{model.action_dim}; env has {obs_dim} and {act_dim}"
+            )
+        self.baselines = dict(baselines or {})
+        if self.max_episode_steps is None:
+            self.max_episode_steps = getattr(env, "max_steps", None)
+        if self.baselines and self.baseline_episodes and self.max_episode_steps is None:
+            raise ValueError(
+                "max_episode_steps must be given for the baselines: env has no max_steps"
             )
         # checks reward_fn, termination_fn and generator; owns D_model and its generation
         self.rollouts = BranchedRollouts(
@@ -277,7 +303,13 @@ class MBPOTrainer:
         self.real_steps = 0
         self.model_fits = 0
         self.wall_time = 0.0
-        self.episodes: list[dict[str, Any]] = []
+        self.baselines_done = False  # checkpointed: a resumed run does not rerun them
+        self.episode_log = EpisodeLog(
+            algorithm=self.algorithm,
+            env_name=self.env_name,
+            seed=self.seed,
+            forward_displacement=forward_displacement,
+        )
         self.last_fit: dict[str, float] = {}
         self._episode_return = 0.0
         self._episode_steps = 0
@@ -305,6 +337,9 @@ class MBPOTrainer:
         algorithm: str = "mbpo",
         env_name: str | None = None,
         seed: int | None = None,
+        baselines: Mapping[str, Any] | None = None,
+        baseline_episodes: int = 0,
+        max_episode_steps: int | None = None,
     ) -> dict[str, Any]:
         """The constructor's checks of the loop's settings, on their own (nothing is built).
 
@@ -315,7 +350,8 @@ class MBPOTrainer:
             ValueError: naming the argument.
 
         Returns:
-            The settings by argument name, converted (ints, floats, dicts, tuples).
+            The settings by argument name, converted (ints, floats, dicts, tuples),
+            ``baselines`` excepted (only their names are checked).
         """
         if not isinstance(agent, SACWarmup):
             raise ValueError(f"agent must be a SACWarmup, got {type(agent).__name__}")
@@ -331,6 +367,7 @@ class MBPOTrainer:
             raise ValueError(f"algorithm must be a non-empty string, got {algorithm!r}")
         if env_name is not None and (not isinstance(env_name, str) or not env_name):
             raise ValueError(f"env_name must be None or a non-empty string, got {env_name!r}")
+        _check_baseline_names(baselines, algorithm)
         return {
             "total_frames": check_int("total_frames", total_frames, minimum=1),
             "model_train_freq": model_train_freq,
@@ -348,9 +385,18 @@ class MBPOTrainer:
             "algorithm": algorithm,
             "env_name": env_name,
             "seed": check_optional_int("seed", seed),
+            "baseline_episodes": check_int("baseline_episodes", baseline_episodes, minimum=0),
+            "max_episode_steps": check_optional_int(
+                "max_episode_steps", max_episode_steps, minimum=1
+            ),
         }
 
     # ------------------------------------------------------------------------- properties
+    @property
+    def episodes(self) -> list[dict[str, Any]]:
+        """The results rows of every real episode so far, in order: ``episodes.csv``."""
+        return self.episode_log.rows
+
     @property
     def init_random_frames(self) -> int:
         """Real steps of uniform-random actions before the loop (the agent's setting)."""
@@ -402,6 +448,8 @@ class MBPOTrainer:
     def train(self) -> dict[str, Any]:
         """Run (or continue) the loop to ``total_frames`` real steps; returns :meth:`summary`."""
         self._t0, self._wall0 = time.perf_counter(), self.wall_time
+        if not self.baselines_done:
+            self._baseline()
         self._bar = tqdm(
             total=self.total_frames, initial=self.real_steps, desc="MBPO",
             disable=not self.progress,
@@ -417,6 +465,24 @@ class MBPOTrainer:
             self._bar.close()
             self._bar = None
         return self.summary()
+
+    def _baseline(self) -> None:
+        if self.baseline_episodes:
+            done = record_baselines(
+                self.episode_log,
+                self.env,
+                self.baselines,
+                self.baseline_episodes,
+                max_steps=self.max_episode_steps,
+                real_steps=self.real_steps,
+                clock=self._elapsed,
+                progress=self.progress,
+                text_logger=_LOG,
+            )
+            for name, (rows, _) in done.items():
+                for row in rows:
+                    self._log({f"baseline/{name}/episode_return": row["return"]})
+        self.baselines_done = True
 
     def _run_to_checkpoint(self) -> None:
         """Steps until a due checkpoint meets an episode boundary, or the end."""
@@ -569,6 +635,7 @@ class MBPOTrainer:
                 "model_rows_added": self.rollouts.rows_added,
                 "rollout_length": self.rollouts.length,
                 "wall_time": self.wall_time,
+                "baselines_done": self.baselines_done,
             },
             "episodes": [dict(e) for e in self.episodes],
             "last_fit": dict(self.last_fit),
@@ -588,7 +655,9 @@ class MBPOTrainer:
         self.real_steps = int(counters["real_steps"])
         self.model_fits = int(counters["model_fits"])
         self.wall_time = float(counters["wall_time"])
-        self.episodes = [dict(e) for e in state["episodes"]]
+        # A checkpoint without the flag predates the baselines: none are to run.
+        self.baselines_done = bool(counters.get("baselines_done", True))
+        self.episode_log.rows = [dict(e) for e in state["episodes"]]
         self.last_fit = dict(state["last_fit"])
         self.model.load_state_dict(state["model"])
         self.model_optimizer.load_state_dict(state["model_optimizer"])

@@ -60,7 +60,7 @@ from torchrl_ramco.trainers.checkpoint import (
     restore_rng_state,
     save_checkpoint,
 )
-from torchrl_ramco.trainers.episodes import EpisodeLog
+from torchrl_ramco.trainers.episodes import EpisodeLog, record_baselines
 from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtocol, check_protocol
 from torchrl_ramco.trainers.results import mean, results_summary
 from torchrl_ramco.trainers.rollout import TRANSITION_KEYS, controlled_rollouts, valid_steps
@@ -247,34 +247,20 @@ class RAMCOTrainer:
         return self.total_frames is not None and self.real_steps >= self.total_frames
 
     def _baseline(self) -> None:
-        for name, controller in self.baselines.items():
-            t0 = self._elapsed()
-            rollouts, policy = controlled_rollouts(
-                self.env,
-                controller,
-                self.baseline_episodes,
-                max_steps=self.max_episode_steps,
-                progress=self.progress,
-                description=f"baseline {name}",
-            )
-            ms = self.baseline_ms[name] = mean(policy.planning_ms)
-            rows = self.episode_log.record_rollouts(
-                "eval",
-                rollouts,
-                real_steps=self.real_steps,
-                t0=t0,
-                t1=self._elapsed(),
-                algorithm=name,
-            )
-            returns = [row["return"] for row in rows]
+        done = record_baselines(
+            self.episode_log,
+            self.env,
+            self.baselines,
+            self.baseline_episodes,
+            max_steps=self.max_episode_steps,
+            real_steps=self.real_steps,
+            clock=self._elapsed,
+            progress=self.progress,
+            text_logger=_LOG,
+        )
+        for name, (rows, ms) in done.items():
+            self.baseline_ms[name] = ms
             self._log_returns(f"baseline/{name}/episode_return", rows)
-            _LOG.info(
-                "baseline %s: return %.3f over %d episodes, %.1f ms per step",
-                name,
-                mean(returns),
-                len(returns),
-                ms,
-            )
 
     def _warmup(self) -> None:
         t0 = self._elapsed()

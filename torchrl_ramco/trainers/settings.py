@@ -138,10 +138,15 @@ def check_settings(
     out["validation_kwargs"] = _check_kwargs(
         "validation_kwargs", validation_kwargs, multi_step_validation, _VALIDATION_RESERVED
     )
+    _check_baseline_names(baselines, out["algorithm"])
+    return out
+
+
+def _check_baseline_names(baselines: Mapping[str, Any] | None, algorithm: str) -> None:
+    """Refuse a baseline name that is empty, not a string or the algorithm's own."""
     for name in baselines or {}:
-        if not isinstance(name, str) or not name or name == out["algorithm"]:
+        if not isinstance(name, str) or not name or name == algorithm:
             raise ValueError(
                 f"baselines: names must be non-empty strings other than the algorithm's "
-                f"({out['algorithm']!r}), got {name!r}"
+                f"({algorithm!r}), got {name!r}"
             )
-    return out
