@@ -17,6 +17,7 @@ from torch import Tensor, nn
 from torchrl.objectives.common import LossModule
 
 from torchrl_ramco._checks import check_float
+from torchrl_ramco.objectives.world_model_loss import read_entry, read_transition
 
 __all__ = [
     "PETS_WEIGHT_DECAY",
@@ -234,19 +235,7 @@ class GaussianEnsembleLoss(LossModule):
         """``(mean, logvar, target)``, each ``(E, rows..., output_dim)``, normalised."""
         model = self.world_model
         keys = self.tensor_keys
-        obs = self._read(tensordict, keys.observation, "observation")
-        act = self._read(tensordict, keys.action, "action")
-        next_obs = self._read(tensordict, keys.next_observation, "next_observation")
-        if next_obs.shape != obs.shape:
-            raise ValueError(
-                f"{keys.next_observation!r} has shape {tuple(next_obs.shape)}, "
-                f"{keys.observation!r} has {tuple(obs.shape)}"
-            )
-        if act.shape[:-1] != obs.shape[:-1]:
-            raise ValueError(
-                f"{keys.action!r} has shape {tuple(act.shape)}, incompatible with "
-                f"{keys.observation!r} of shape {tuple(obs.shape)}"
-            )
+        obs, act, next_obs = read_transition(tensordict, keys)
         lead = obs.shape[:-1]
         if lead.numel() == 0:
             raise ValueError("the loss needs a non-empty batch")
@@ -260,7 +249,7 @@ class GaussianEnsembleLoss(LossModule):
         norm = model.normalizer
         target = norm.normalize("delta", next_obs - obs)
         if model.reward_head:
-            reward = self._read(tensordict, keys.reward, "reward").to(dtype)
+            reward = read_entry(tensordict, keys.reward, "reward").to(dtype)
             if reward.shape != (*lead, 1):
                 raise ValueError(
                     f"{keys.reward!r} must have shape {(*lead, 1)}, got {tuple(reward.shape)}"
@@ -272,12 +261,3 @@ class GaussianEnsembleLoss(LossModule):
         else:
             mean, logvar = model.normalized_output(obs, act)
         return mean, logvar, target
-
-    @staticmethod
-    def _read(tensordict: TensorDictBase, key: NestedKey, name: str) -> Tensor:
-        value = tensordict.get(key, None)
-        if value is None:
-            raise ValueError(f"the batch has no {name} entry {key!r} (see set_keys)")
-        if not bool(torch.isfinite(value).all()):
-            raise ValueError(f"the batch's {name} entry {key!r} contains nan or inf")
-        return value

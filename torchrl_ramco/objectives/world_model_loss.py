@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -150,19 +150,7 @@ class DropoutWorldModelLoss(LossModule):
         """
         model = self.world_model
         keys = self.tensor_keys
-        obs = self._read(tensordict, keys.observation, "observation")
-        act = self._read(tensordict, keys.action, "action")
-        next_obs = self._read(tensordict, keys.next_observation, "next_observation")
-        if next_obs.shape != obs.shape:
-            raise ValueError(
-                f"{keys.next_observation!r} has shape {tuple(next_obs.shape)}, "
-                f"{keys.observation!r} has {tuple(obs.shape)}"
-            )
-        if act.shape[:-1] != obs.shape[:-1]:
-            raise ValueError(
-                f"{keys.action!r} has shape {tuple(act.shape)}, incompatible with "
-                f"{keys.observation!r} of shape {tuple(obs.shape)}"
-            )
+        obs, act, next_obs = read_transition(tensordict, keys)
         if obs.shape[:-1].numel() == 0:
             raise ValueError("the loss needs a non-empty batch")
         obs, act, next_obs = (t.to(model.dtype) for t in (obs, act, next_obs))
@@ -176,7 +164,7 @@ class DropoutWorldModelLoss(LossModule):
         )
         out["loss_l2"] = self.lambda_l2 * decay
         if model.reward_head:
-            reward = self._read(tensordict, keys.reward, "reward").to(model.dtype)
+            reward = read_entry(tensordict, keys.reward, "reward").to(model.dtype)
             if reward.shape != (*obs.shape[:-1], 1):
                 raise ValueError(
                     f"{keys.reward!r} must have shape {(*obs.shape[:-1], 1)}, "
@@ -190,11 +178,37 @@ class DropoutWorldModelLoss(LossModule):
         per_row = sq.sum(-1)
         return per_row.sum() if self.reduction == "sum" else per_row.mean()
 
-    @staticmethod
-    def _read(tensordict: TensorDictBase, key: NestedKey, name: str) -> torch.Tensor:
-        value = tensordict.get(key, None)
-        if value is None:
-            raise ValueError(f"the batch has no {name} entry {key!r} (see set_keys)")
-        if not bool(torch.isfinite(value).all()):
-            raise ValueError(f"the batch's {name} entry {key!r} contains nan or inf")
-        return value
+
+def read_entry(tensordict: TensorDictBase, key: NestedKey, name: str) -> torch.Tensor:
+    """The batch's entry ``key`` (``name`` in messages); ``ValueError`` if missing or not finite."""
+    value = tensordict.get(key, None)
+    if value is None:
+        raise ValueError(f"the batch has no {name} entry {key!r} (see set_keys)")
+    if not bool(torch.isfinite(value).all()):
+        raise ValueError(f"the batch's {name} entry {key!r} contains nan or inf")
+    return value
+
+
+def read_transition(
+    tensordict: TensorDictBase, keys: Any
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(observation, action, next_observation)`` of a world-model loss's batch, checked.
+
+    ``keys`` is the loss's ``tensor_keys`` (``observation``, ``action``, ``next_observation``);
+    the next observation must have the observation's shape and the action its leading dims.
+    Shared by the world-model losses of this package.
+    """
+    obs = read_entry(tensordict, keys.observation, "observation")
+    act = read_entry(tensordict, keys.action, "action")
+    next_obs = read_entry(tensordict, keys.next_observation, "next_observation")
+    if next_obs.shape != obs.shape:
+        raise ValueError(
+            f"{keys.next_observation!r} has shape {tuple(next_obs.shape)}, "
+            f"{keys.observation!r} has {tuple(obs.shape)}"
+        )
+    if act.shape[:-1] != obs.shape[:-1]:
+        raise ValueError(
+            f"{keys.action!r} has shape {tuple(act.shape)}, incompatible with "
+            f"{keys.observation!r} of shape {tuple(obs.shape)}"
+        )
+    return obs, act, next_obs
