@@ -15,8 +15,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 
-from torchrl_ramco._checks import check_float
-from torchrl_ramco.modules.planners.imagination import discount_weights
+from torchrl_ramco.modules.planners.imagination import flat_candidate_actions
 
 if TYPE_CHECKING:
     from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -89,16 +88,7 @@ class DropoutParticleRollout:
 
     def returns(self, actions: Tensor, discount: float) -> Tensor:
         """Discounted particle returns ``(*batch, N, M)`` of ``actions (*batch, N, H, A)``."""
-        check_float("discount", discount, 0.0, 1.0, low_open=True)
-        lead = len(self.batch_shape)
-        if tuple(actions.shape[:lead]) != tuple(self.batch_shape) or actions.ndim != lead + 3:
-            raise ValueError(
-                f"actions must have shape (*{tuple(self.batch_shape)}, N, H, A), got "
-                f"{tuple(actions.shape)}"
-            )
-        b = self.observation.shape[0]
-        acts = actions.reshape(b, *actions.shape[lead:])
-        weights = discount_weights(acts.shape[2], discount, acts)
+        acts, weights = flat_candidate_actions(actions, self.batch_shape, discount)
         env, masks = self.env, self.masks
         if masks is not None and env.num_samples == 1:
             returns = self._fixed_mask_returns(acts, weights, masks)

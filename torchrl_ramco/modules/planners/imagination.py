@@ -26,13 +26,22 @@ them stays in the env.
 
 from __future__ import annotations
 
+import math
 from typing import Protocol, runtime_checkable
 
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
-__all__ = ["ExpectedStepEnv", "ParticleEnv", "ParticleRollout", "discount_weights"]
+from torchrl_ramco._checks import check_float
+
+__all__ = [
+    "ExpectedStepEnv",
+    "ParticleEnv",
+    "ParticleRollout",
+    "discount_weights",
+    "flat_candidate_actions",
+]
 
 
 class ParticleRollout(Protocol):
@@ -102,3 +111,30 @@ def discount_weights(horizon: int, discount: float, like: Tensor) -> Tensor:
     """``discount ** t`` for ``t = 0..H-1``, shape ``(H,)``, on ``like``'s dtype and device."""
     t = torch.arange(horizon, dtype=like.dtype, device=like.device)
     return torch.as_tensor(discount, dtype=like.dtype, device=like.device) ** t
+
+
+def flat_candidate_actions(
+    actions: Tensor, batch_shape: torch.Size | tuple[int, ...], discount: float
+) -> tuple[Tensor, Tensor]:
+    """The checked arguments of :meth:`ParticleRollout.returns`, for its implementers.
+
+    Args:
+        actions: ``(*batch_shape, N, H, A)`` candidate action sequences.
+        batch_shape: the rollout's start-state batch shape.
+        discount: in ``(0, 1]``.
+
+    Returns:
+        ``(actions (b, N, H, A), weights (H,))`` with ``b = prod(batch_shape)`` and
+        ``weights = discount ** t`` (:func:`discount_weights`).
+
+    Raises:
+        ValueError: on a bad ``discount`` or shape.
+    """
+    check_float("discount", discount, 0.0, 1.0, low_open=True)
+    lead = len(batch_shape)
+    if tuple(actions.shape[:lead]) != tuple(batch_shape) or actions.ndim != lead + 3:
+        raise ValueError(
+            f"actions must have shape (*{tuple(batch_shape)}, N, H, A), got {tuple(actions.shape)}"
+        )
+    acts = actions.reshape(math.prod(batch_shape), *actions.shape[lead:])
+    return acts, discount_weights(acts.shape[2], discount, acts)
