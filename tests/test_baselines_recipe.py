@@ -6,9 +6,7 @@ values (PETS: Chua et al. 2018; MBMF: Nagabandi et al. 2018; MBPO: Janner et al.
 """
 
 import csv
-import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -18,6 +16,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from recipe_runs import episodes, recipe_env, results, run_recipe
 
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -43,31 +42,8 @@ MBPO_DETAILS = ("model_fits", "rollout_batches", "model_rows_added", "model_buff
                 "rollout_length", "sac_updates", "last_fit", "last_losses")  # fmt: skip
 
 
-def _env():
-    return {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-
-
 def run(args, cwd, recipe=RECIPE, timeout=300, check=True):
-    proc = subprocess.run(
-        [sys.executable, str(recipe), *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=_env(),
-    )
-    if check and proc.returncode != 0:
-        raise AssertionError(f"recipe failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
-    return proc
-
-
-def results(folder):
-    return json.loads((Path(folder) / "results.json").read_text())
-
-
-def episodes(folder):
-    with open(Path(folder) / "episodes.csv", newline="") as handle:
-        return list(csv.DictReader(handle))
+    return run_recipe(recipe, args, cwd, timeout, check)
 
 
 def header(folder):
@@ -406,7 +382,7 @@ def _resume_after_sigkill(tmp_path, common, real_steps):
     proc = subprocess.Popen(
         [sys.executable, str(RECIPE), *common],
         cwd=tmp_path,
-        env=_env(),
+        env=recipe_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

@@ -1,9 +1,7 @@
 """The Hydra recipe as users run it: subprocesses of ``python recipes/ramco.py ...``."""
 
-import csv
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -13,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from recipe_runs import episodes, recipe_env, results, run_recipe
 
 from torchrl_ramco.trainers.results import phase_returns, read_episodes_csv
 from torchrl_ramco_recipes import components, folders, utils
@@ -35,37 +34,8 @@ WARMUP_OVERRIDES = {
 }
 
 
-def _env():
-    # One thread per process: several recipe processes share a small CPU here.
-    return {
-        **os.environ,
-        "OMP_NUM_THREADS": "1",
-        "OPENBLAS_NUM_THREADS": "1",
-        "WANDB_MODE": "offline",
-    }
-
-
 def run(args, cwd, timeout=300, check=True):
-    proc = subprocess.run(
-        [sys.executable, str(RECIPE), *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=_env(),
-    )
-    if check and proc.returncode != 0:
-        raise AssertionError(f"recipe failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
-    return proc
-
-
-def results(folder):
-    return json.loads((Path(folder) / "results.json").read_text())
-
-
-def episodes(folder):
-    with open(Path(folder) / "episodes.csv", newline="") as handle:
-        return list(csv.DictReader(handle))
+    return run_recipe(RECIPE, args, cwd, timeout, check)
 
 
 def _without_wall(rows):
@@ -166,7 +136,7 @@ def test_joblib_multirun_and_sweep_collection(tmp_path):
         capture_output=True,
         text=True,
         timeout=120,
-        env=_env(),
+        env=recipe_env(),
         check=True,
     )
     rows = json.loads((sweep / "sweep_results.json").read_text())
@@ -374,7 +344,7 @@ def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
 
     cmd = [sys.executable, str(RECIPE), *common]
     proc = subprocess.Popen(
-        cmd, cwd=tmp_path, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        cmd, cwd=tmp_path, env=recipe_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     checkpoint = killed_dir / "checkpoint.pt"
     deadline = time.monotonic() + 240
