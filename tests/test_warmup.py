@@ -18,6 +18,13 @@ TINY = {
         "utd_ratio": 0.25,
     },
     "ppo": {"hidden_sizes": [16], "frames_per_batch": 40, "num_epochs": 2, "minibatch_size": 20},
+    "ddpg": {
+        "hidden_sizes": [16],
+        "batch_size": 16,
+        "init_random_frames": 40,
+        "frames_per_batch": 40,
+        "utd_ratio": 0.25,
+    },
 }
 KEYS = [
     "observation",
@@ -49,7 +56,7 @@ def params(a):
     return torch.cat([p.detach().flatten().clone() for p in a.loss_module.parameters()])
 
 
-@pytest.mark.parametrize("name", ["random", "sac", "ppo"])
+@pytest.mark.parametrize("name", ["random", "sac", "ppo", "ddpg"])
 @pytest.mark.parametrize(
     "make_env", [pendulum, eidos, lambda: eidos((2,))], ids=["pend", "eidos", "eidos2"]
 )
@@ -90,7 +97,7 @@ def test_episode_returns_with_remainder_collector():
     assert a.episode_returns == pytest.approx([float(r) for r in expected], rel=1e-9)
 
 
-@pytest.mark.parametrize("name", ["sac", "ppo"])
+@pytest.mark.parametrize("name", ["sac", "ppo", "ddpg"])
 def test_deterministic_policy_in_spec_and_repeatable(name):
     env = eidos()
     a = agent(name, env)
@@ -118,14 +125,18 @@ def test_random_policy_is_uniform_and_flagged():
     assert a.update(None) == {"real_frames": 0.0}
 
 
-@pytest.mark.parametrize("name", ["sac", "ppo"])
+@pytest.mark.parametrize("name", ["sac", "ppo", "ddpg"])
 def test_losses_finite_and_parameters_updated(name):
     a = agent(name)
     before = params(a)
     policy_before = a.policy(pendulum().reset())["action"]
     a.collect(120, progress=False)
     assert a.last_losses and all(torch.isfinite(torch.tensor(v)) for v in a.last_losses.values())
-    expected = {"sac": {"loss_actor", "loss_qvalue", "loss_alpha"}, "ppo": {"loss_objective"}}
+    expected = {
+        "sac": {"loss_actor", "loss_qvalue", "loss_alpha"},
+        "ppo": {"loss_objective"},
+        "ddpg": {"loss_actor", "loss_value"},
+    }
     assert expected[name] <= set(a.last_losses)
     assert not torch.equal(params(a), before)
     assert a.num_updates > 0
@@ -164,7 +175,7 @@ def test_ppo_update_uses_own_rollouts_only_when_allowed():
         b.update(planner_data, num_updates=3)
 
 
-@pytest.mark.parametrize("name", ["random", "sac", "ppo"])
+@pytest.mark.parametrize("name", ["random", "sac", "ppo", "ddpg"])
 def test_state_dict_round_trip_continues_identically(name):
     a = agent(name, eidos())
     a.collect(80, progress=False)
@@ -188,7 +199,7 @@ def test_state_dict_round_trip_continues_identically(name):
         assert torch.equal(params(a), params(b))
 
 
-@pytest.mark.parametrize("name", ["random", "sac", "ppo"])
+@pytest.mark.parametrize("name", ["random", "sac", "ppo", "ddpg"])
 def test_same_seed_same_data_and_global_rng_untouched(name):
     env = eidos()  # (EidosEnv's constructor itself draws from the global RNG)
     state = torch.get_rng_state()
@@ -208,7 +219,9 @@ def test_unknown_and_invalid_hyperparameters():
         make_warmup_agent("sac", pendulum(), learning_rate=1e-3)
     with pytest.raises(TypeError, match="utd_ratio"):
         make_warmup_agent("ppo", pendulum(), utd_ratio=1.0)
-    with pytest.raises(ValueError, match="unknown warm-up agent 'td3': valid choices are 'ppo', "):
+    with pytest.raises(
+        ValueError, match="unknown warm-up agent 'td3': valid choices are 'ddpg', 'ppo', "
+    ):
         make_warmup_agent("td3", pendulum())
     with pytest.raises(ValueError, match="lr"):
         make_warmup_agent("sac", pendulum(), lr=-1.0)
@@ -296,22 +309,23 @@ def test_registry_holds_every_agent_and_the_base_imports_none():
     import ast
     import inspect
 
-    from torchrl_ramco.warmup import PPOWarmup, RandomWarmup, SACWarmup, base
+    from torchrl_ramco.warmup import DDPGWarmup, PPOWarmup, RandomWarmup, SACWarmup, base
 
-    assert WARMUP_AGENTS.names() == ("ppo", "random", "sac")
-    for name, cls in [("ppo", PPOWarmup), ("random", RandomWarmup), ("sac", SACWarmup)]:
+    assert WARMUP_AGENTS.names() == ("ddpg", "ppo", "random", "sac")
+    agents = [("ddpg", DDPGWarmup), ("ppo", PPOWarmup), ("random", RandomWarmup)]
+    for name, cls in [*agents, ("sac", SACWarmup)]:
         assert WARMUP_AGENTS.get(name) is cls and WARMUP_AGENTS.name_of(cls) == name
     # Each agent module registers itself; the base module imports no subclass (docstring
     # examples aside), neither its module nor the package that imports them all.
     tree = ast.parse(inspect.getsource(base))
     imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     forbidden = {"torchrl_ramco.warmup"} | {
-        c.__module__ for c in (PPOWarmup, RandomWarmup, SACWarmup)
+        c.__module__ for c in (DDPGWarmup, PPOWarmup, RandomWarmup, SACWarmup)
     }
     assert not [m for m in imported if m in forbidden], imported
 
 
-@pytest.mark.parametrize("name", ["random", "sac", "ppo"])
+@pytest.mark.parametrize("name", ["random", "sac", "ppo", "ddpg"])
 def test_every_agent_implements_the_trainer_protocol(name):
     a = agent(name, eidos())
     assert isinstance(a, WarmupAgentProtocol)
@@ -329,8 +343,41 @@ def test_every_agent_implements_the_trainer_protocol(name):
         ("ppo", {"num_epochs": True}, "num_epochs must be an int >= 1, got True"),
         ("ppo", {"hidden_sizes": [16, 0]}, "hidden_sizes must be a sequence of ints >= 1"),
         ("random", {"device": "banana"}, "device 'banana' is not usable here"),
+        ("ddpg", {"sigma_end": 0.5}, r"sigma_end must be a float in \[0, 0.1\], got 0.5"),
+        ("ddpg", {"lr_critic": 0}, "lr_critic must be a float > 0, got 0"),
     ],
 )
 def test_invalid_hyperparameters_name_the_argument(name, kwargs, match):
     with pytest.raises(ValueError, match=match):
         agent(name, eidos((2,)), **kwargs)
+
+
+@pytest.mark.parametrize("name", ["sac", "ppo", "ddpg"])
+def test_streamed_steps_learn_as_collector_batches(name):
+    """One step at a time (the model-free loop) learns on the schedule of whole batches.
+
+    The agents count frames, not collector batches: streaming 80 single steps takes the same
+    number of gradient steps as collecting 80 frames in batches of 40, and ends with as many
+    frames still to learn from (none).
+    """
+    batched, streamed = agent(name, eidos()), agent(name, eidos())
+    batched.collect(80, progress=False)
+    streamed.stream(80)
+    assert streamed.num_updates == batched.num_updates > 0
+    streamed.stream(20)  # half a batch: kept, not learned from yet
+    assert streamed.num_updates == batched.num_updates
+    streamed.stream(20)
+    assert streamed.num_updates > batched.num_updates
+    streamed.close_stream()
+
+
+def test_ppo_stream_cut_marks_the_last_kept_step_done():
+    """A stream closed mid-episode ends PPO's pending batch there (GAE does not run on)."""
+    a = agent("ppo", eidos())
+    data = a.stream(10)
+    a.close_stream()
+    pending = a.state_dict()["pending"]
+    assert pending.shape == (1, 10)
+    assert bool(pending["next", "done"][0, -1]) and bool(pending["next", "truncated"][0, -1])
+    assert not bool(pending["next", "done"][0, :-1].any())
+    assert not bool(data["next", "done"].any())  # the caller's data are left as they were

@@ -63,20 +63,17 @@ from __future__ import annotations
 import logging
 import math
 import os
-import time
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
-from tqdm.auto import tqdm
 
 from torchrl_ramco._checks import check_float, check_int, check_optional_int
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
-from torchrl_ramco.trainers._helpers import _prefixed, _rewrite_csv
+from torchrl_ramco.trainers._helpers import _prefixed
 from torchrl_ramco.trainers.branched_rollouts import (
     TRANSITION_KEYS,
     BranchedRollouts,
@@ -84,16 +81,10 @@ from torchrl_ramco.trainers.branched_rollouts import (
     check_schedule,
     rollout_length_at,
 )
-from torchrl_ramco.trainers.checkpoint import (
-    capture_object_rngs,
-    capture_rng_state,
-    restore_object_rngs,
-    restore_rng_state,
-    save_checkpoint,
-)
-from torchrl_ramco.trainers.episodes import EpisodeLog, ForwardFn, record_baselines
-from torchrl_ramco.trainers.results import episode_row, results_summary
+from torchrl_ramco.trainers.episodes import ForwardFn
+from torchrl_ramco.trainers.results import results_summary
 from torchrl_ramco.trainers.settings import _FIT_RESERVED, _check_baseline_names, _check_kwargs
+from torchrl_ramco.trainers.streamed import StreamedLoop
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
 from torchrl_ramco.warmup.sac import SACWarmup
 
@@ -103,7 +94,7 @@ __all__ = ["MBPOTrainer", "TRANSITION_KEYS", "TransitionFn", "rollout_length_at"
 _LOG = logging.getLogger(__name__)
 
 
-class MBPOTrainer:
+class MBPOTrainer(StreamedLoop):
     """The MBPO loop (Janner et al. 2019, Alg. 2) on an ensemble and this package's SAC.
 
     See the module docstring for the loop, the rollouts and the checkpoint rule. The model data
@@ -189,6 +180,8 @@ class MBPOTrainer:
         (40, 4, 80)
     """
 
+    description = "MBPO"
+
     def __init__(
         self,
         env: EnvBase,
@@ -244,16 +237,26 @@ class MBPOTrainer:
         )
         for name, value in settings.items():
             setattr(self, name, value)
-        if not isinstance(env, EnvBase):
-            raise ValueError(f"env must be a torchrl EnvBase, got {type(env).__name__}")
-        if tuple(env.batch_size) != ():
-            raise ValueError(f"env must be unbatched (batch_size ()), got {tuple(env.batch_size)}")
-        if agent.env is not env:
-            raise ValueError("agent must act on env (build the SACWarmup on the same env object)")
-        if agent.frames or len(agent.replay_buffer):
-            raise ValueError(
-                f"agent must be fresh (no frames collected yet), got {agent.frames} frames"
-            )
+        if len(agent.replay_buffer):
+            raise ValueError(f"agent must be fresh, got {len(agent.replay_buffer)} stored rows")
+        self._init_loop(
+            env,
+            agent,
+            total_frames=self.total_frames,
+            algorithm=self.algorithm,
+            env_name=self.env_name,
+            seed=self.seed,
+            generators=generators,
+            logger=logger,
+            extra_state=extra_state,
+            checkpoint_path=checkpoint_path,
+            progress=progress,
+            forward_displacement=forward_displacement,
+            baselines=baselines,
+            baseline_episodes=self.baseline_episodes,
+            max_episode_steps=self.max_episode_steps,
+            text_logger=_LOG,
+        )
         if not isinstance(model, GaussianEnsembleWorldModel):
             raise ValueError(
                 f"model must be a GaussianEnsembleWorldModel, got {type(model).__name__}"
@@ -264,13 +267,6 @@ class MBPOTrainer:
             raise ValueError(
                 f"model has observation_dim={model.observation_dim}, action_dim="
                 f"{model.action_dim}; env has {obs_dim} and {act_dim}"
-            )
-        self.baselines = dict(baselines or {})
-        if self.max_episode_steps is None:
-            self.max_episode_steps = getattr(env, "max_steps", None)
-        if self.baselines and self.baseline_episodes and self.max_episode_steps is None:
-            raise ValueError(
-                "max_episode_steps must be given for the baselines: env has no max_steps"
             )
         # checks reward_fn, termination_fn and generator; owns D_model and its generation
         self.rollouts = BranchedRollouts(
@@ -286,38 +282,16 @@ class MBPOTrainer:
             real_ratio=self.real_ratio,
             generator=generator,
         )
-        self.env, self.model, self.agent = env, model, agent
+        self.model = model
         self.generator = self.rollouts.generator
-        self.generators = dict(generators or {})
         self.generators.setdefault("mbpo", self.generator)
-        self.logger, self.progress = logger, progress
-        self.extra_state = extra_state
-        self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
-        self.forward_displacement = forward_displacement
         self.batch_size = agent.batch_size
         self.model_optimizer = torch.optim.Adam(
             model.parameters(), lr=float(self.fit_kwargs.get("lr", 1e-3))
         )
         self.device = agent.device
-
-        self.real_steps = 0
         self.model_fits = 0
-        self.wall_time = 0.0
-        self.baselines_done = False  # checkpointed: a resumed run does not rerun them
-        self.episode_log = EpisodeLog(
-            algorithm=self.algorithm,
-            env_name=self.env_name,
-            seed=self.seed,
-            forward_displacement=forward_displacement,
-        )
         self.last_fit: dict[str, float] = {}
-        self._episode_return = 0.0
-        self._episode_steps = 0
-        self._episode_data: list[TensorDictBase] = []
-        self._checkpoint_due = False
-        self._t0: float | None = None
-        self._wall0 = 0.0
-        self._bar: Any = None
 
     @staticmethod
     def check_arguments(
@@ -393,11 +367,6 @@ class MBPOTrainer:
 
     # ------------------------------------------------------------------------- properties
     @property
-    def episodes(self) -> list[dict[str, Any]]:
-        """The results rows of every real episode so far, in order: ``episodes.csv``."""
-        return self.episode_log.rows
-
-    @property
     def init_random_frames(self) -> int:
         """Real steps of uniform-random actions before the loop (the agent's setting)."""
         return self.agent.init_random_frames
@@ -445,52 +414,6 @@ class MBPOTrainer:
         return self.rollouts.termination_fn
 
     # ----------------------------------------------------------------------------- the loop
-    def train(self) -> dict[str, Any]:
-        """Run (or continue) the loop to ``total_frames`` real steps; returns :meth:`summary`."""
-        self._t0, self._wall0 = time.perf_counter(), self.wall_time
-        if not self.baselines_done:
-            self._baseline()
-        self._bar = tqdm(
-            total=self.total_frames, initial=self.real_steps, desc="MBPO",
-            disable=not self.progress,
-        )  # fmt: skip
-        try:
-            while True:
-                with self.agent.rng_scope():
-                    self._run_to_checkpoint()
-                self.save()
-                if self.real_steps >= self.total_frames:
-                    break
-        finally:
-            self._bar.close()
-            self._bar = None
-        return self.summary()
-
-    def _baseline(self) -> None:
-        if self.baseline_episodes:
-            done = record_baselines(
-                self.episode_log,
-                self.env,
-                self.baselines,
-                self.baseline_episodes,
-                max_steps=self.max_episode_steps,
-                real_steps=self.real_steps,
-                clock=self._elapsed,
-                progress=self.progress,
-                text_logger=_LOG,
-            )
-            for name, (rows, _) in done.items():
-                for row in rows:
-                    self._log({f"baseline/{name}/episode_return": row["return"]})
-        self.baselines_done = True
-
-    def _run_to_checkpoint(self) -> None:
-        """Steps until a due checkpoint meets an episode boundary, or the end."""
-        while self.real_steps < self.total_frames:
-            if self._checkpoint_due and self._episode_steps == 0:
-                return
-            self._step()
-
     def _step(self) -> None:
         k = self.real_steps - self.init_random_frames
         if k >= 0:
@@ -500,46 +423,16 @@ class MBPOTrainer:
             if k % self.rollout_freq == 0:
                 self.rollouts.set_epoch(k // self.epoch_length)
                 self.branched_rollouts(self.rollout_freq * self.model_rollouts_per_step)
-        data = self.agent.stream(1, learn=False)
-        self.real_steps += 1
-        self._record(data)
+        self._real_step(learn=False)
         if self.real_steps > self.init_random_frames and self.updates_per_step:
             self.agent.gradient_steps(self.updates_per_step, sample=self.sample_batch)
-        if self._bar is not None:
-            self._bar.update(1)
 
-    def _record(self, data: TensorDictBase) -> None:
-        self._episode_return += float(data["next", "reward"].sum())
-        self._episode_steps += 1
-        if self.forward_displacement is not None:
-            self._episode_data.append(data.select(*TRANSITION_KEYS))
-        if not bool(data["next", "done"].any()):
-            return
-        forward = None
-        if self.forward_displacement is not None:
-            episode = torch.cat(self._episode_data, 0).unsqueeze(0)
-            forward = float(self.forward_displacement(episode)[0])
-        epoch = self.epoch_of(self.real_steps - 1)  # of the episode's last step
-        row = episode_row(
-            algorithm=self.algorithm,
-            # The initial random exploration is MBPO's warm-up (as the random episodes that
-            # start PETS and MBMF), so figures shade every algorithm's warm-up alike.
-            phase="warmup" if epoch < 0 else "train",
-            episode=len(self.episodes),
-            real_steps_end=self.real_steps,
-            episode_return=self._episode_return,
-            wall_s=self._elapsed(),
-            length=self._episode_steps,
-            env=self.env_name,
-            seed=self.seed,
-            iteration=epoch,
-            forward_m=forward,
-        )
-        self.episodes.append(row)
-        self._log({"train/episode_return": row["return"], "train/episode_length": row["length"]})
-        if self._bar is not None:
-            self._bar.set_postfix(ret=f"{row['return']:.3g}", refresh=False)
-        self._episode_return, self._episode_steps, self._episode_data = 0.0, 0, []
+    def _phase_of(self, step: int) -> tuple[str, int]:
+        """``("warmup", -1)`` in the initial exploration, else ``("train", epoch)``."""
+        epoch = self.epoch_of(step)
+        # The initial random exploration is MBPO's warm-up (as the random episodes that start
+        # PETS and MBMF), so figures shade every algorithm's warm-up alike.
+        return ("warmup" if epoch < 0 else "train"), epoch
 
     def _fit_model(self) -> None:
         rb = self.agent.replay_buffer
@@ -619,45 +512,25 @@ class MBPOTrainer:
         )
 
     # --------------------------------------------------------------------------- checkpoint
-    def state_dict(self) -> dict[str, Any]:
-        """Everything needed to continue the run exactly (see the module docstring).
-
-        Closes the agent's collector first (the running episode, if any, is abandoned: call it
-        between episodes, as :meth:`train` does).
-        """
-        self._end_episode_stream()
-        self.wall_time = self._elapsed()
+    def _loop_counters(self) -> dict[str, Any]:
         return {
-            "counters": {
-                "real_steps": self.real_steps,
-                "model_fits": self.model_fits,
-                "rollout_batches": self.rollouts.batches,
-                "model_rows_added": self.rollouts.rows_added,
-                "rollout_length": self.rollouts.length,
-                "wall_time": self.wall_time,
-                "baselines_done": self.baselines_done,
-            },
-            "episodes": [dict(e) for e in self.episodes],
+            "model_fits": self.model_fits,
+            "rollout_batches": self.rollouts.batches,
+            "model_rows_added": self.rollouts.rows_added,
+            "rollout_length": self.rollouts.length,
+        }
+
+    def _loop_state(self) -> dict[str, Any]:
+        return {
             "last_fit": dict(self.last_fit),
             "model": self.model.state_dict(),
             "model_optimizer": self.model_optimizer.state_dict(),
             "model_buffer": self.rollouts.buffer_state_dict(),
-            "agent": self.agent.state_dict(),
-            "rng": capture_rng_state(self.generators, include_global=False),
-            "env_rng": capture_object_rngs(self.env),
-            "logger": self.logger.state_dict() if self.logger is not None else None,
-            "extra": None if self.extra_state is None else self.extra_state(),
         }
 
-    def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore a :meth:`state_dict` into a trainer built the same way."""
+    def _load_loop_state(self, state: Mapping[str, Any]) -> None:
         counters = state["counters"]
-        self.real_steps = int(counters["real_steps"])
         self.model_fits = int(counters["model_fits"])
-        self.wall_time = float(counters["wall_time"])
-        # A checkpoint without the flag predates the baselines: none are to run.
-        self.baselines_done = bool(counters.get("baselines_done", True))
-        self.episode_log.rows = [dict(e) for e in state["episodes"]]
         self.last_fit = dict(state["last_fit"])
         self.model.load_state_dict(state["model"])
         self.model_optimizer.load_state_dict(state["model_optimizer"])
@@ -667,40 +540,3 @@ class MBPOTrainer:
             batches=counters["rollout_batches"],
             rows_added=counters["model_rows_added"],
         )
-        self.agent.load_state_dict(state["agent"])
-        restore_rng_state(state["rng"], self.generators)
-        restore_object_rngs(self.env, state["env_rng"])
-        self._checkpoint_due = False
-        self._episode_return, self._episode_steps, self._episode_data = 0.0, 0, []
-        if self.logger is not None and state.get("logger") is not None:
-            self.logger.load_state_dict(state["logger"])
-            _rewrite_csv(self.logger)
-
-    def save(self) -> Path | None:
-        """Close the agent's collector and write the checkpoint atomically.
-
-        Without ``checkpoint_path`` only the collector is closed (so that a run's data do not
-        depend on whether it writes checkpoints).
-        """
-        if self.checkpoint_path is None:
-            self._end_episode_stream()
-            return None
-        return save_checkpoint(self.checkpoint_path, self.state_dict())
-
-    def _end_episode_stream(self) -> None:
-        """Close the agent's collector; a running episode is abandoned (no row)."""
-        self.agent.close_stream()
-        self._checkpoint_due = False
-        self._episode_return, self._episode_steps, self._episode_data = 0.0, 0, []
-
-    # ------------------------------------------------------------------------------ helpers
-    def _elapsed(self) -> float:
-        if self._t0 is None:
-            return self.wall_time
-        return self._wall0 + time.perf_counter() - self._t0
-
-    def _log(self, metrics: Mapping[str, float]) -> None:
-        if self.logger is None:
-            return
-        for name, value in metrics.items():
-            self.logger.log_scalar(name, float(value), step=int(self.real_steps))

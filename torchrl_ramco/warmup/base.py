@@ -104,6 +104,9 @@ class WarmupAgent(abc.ABC):
 
     #: Whether :attr:`policy` is a real policy (False: random; the planner ignores it, Eq. 12).
     has_policy: bool = True
+    #: Frames of uniform-random actions the agent takes before its policy acts (0: none; the
+    #: off-policy agents' ``init_random_frames``); a loop labels those episodes its warm-up.
+    init_random_frames: int = 0
 
     def __init__(
         self,
@@ -167,6 +170,17 @@ class WarmupAgent(abc.ABC):
 
     def _store(self, batch: TensorDictBase) -> None:  # noqa: B027 - optional hook
         """Keep one collected batch ``(n_env, T)`` without learning (``stream(learn=False)``)."""
+
+    def _end_collect(self) -> None:  # noqa: B027 - optional hook
+        """Learn from frames still pending at the end of a :meth:`collect` call.
+
+        An agent that learns every ``frames_per_batch`` frames and was given fewer since its
+        last step learns from them here, as TorchRL learns from a collector's last, partial
+        batch. Called inside the agent's RNG scope.
+        """
+
+    def _stream_closed(self) -> None:  # noqa: B027 - optional hook
+        """The :meth:`stream` collector was closed: the running episode is cut here."""
 
     @abc.abstractmethod
     def update(
@@ -250,6 +264,7 @@ class WarmupAgent(abc.ABC):
                         bar.set_postfix(self.last_losses, refresh=False)
                 finally:
                     collector.close()
+            self._end_collect()
         bar.close()
         return torch.cat(batches, 0)
 
@@ -345,6 +360,7 @@ class WarmupAgent(abc.ABC):
         """
         if self._stream is not None:
             self._stream.close()
+            self._stream_closed()
         self._stream = None
 
     def _env_keys(self, data: TensorDictBase, *, strict: bool = True) -> TensorDictBase:
@@ -443,7 +459,7 @@ def make_warmup_agent(
         >>> make_warmup_agent("td3", env)
         Traceback (most recent call last):
         ...
-        ValueError: unknown warm-up agent 'td3': valid choices are 'ppo', 'random', 'sac'
+        ValueError: unknown warm-up agent 'td3': valid choices are 'ddpg', 'ppo', 'random', 'sac'
     """
     cls = WARMUP_AGENTS.get(name)
     params = inspect.signature(cls.__init__).parameters

@@ -16,7 +16,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from torchrl_ramco._checks import check_float, check_int
+from torchrl_ramco._checks import check_float, check_int, check_optional_int
 from torchrl_ramco.warmup.base import (
     WARMUP_AGENTS,
     WarmupAgent,
@@ -58,7 +58,11 @@ class PPOWarmup(WarmupAgent):
     Args:
         env: the real environment (``"observation"``, ``Bounded`` ``"action"``).
         hidden_sizes: hidden layer widths of the actor and of the critic (tanh).
-        lr: Adam learning rate.
+        lr: Adam learning rate (Adam ``eps`` 1e-5, as ``ppo_mujoco.py``).
+        lr_anneal_frames: ``None``, or the frames over whose on-policy batches the learning
+            rate decays linearly to 0 (``ppo_mujoco.py``'s ``anneal_lr`` over the run:
+            ``lr * (1 - k / K)`` at gradient step ``k`` of ``K = (lr_anneal_frames //
+            frames_per_batch) * num_epochs * ceil(frames_per_batch / minibatch_size)``).
         frames_per_batch: on-policy batch (the "horizon" of PPO).
         num_epochs: epochs over each batch.
         minibatch_size: minibatch size.
@@ -67,7 +71,7 @@ class PPOWarmup(WarmupAgent):
         lmbda: GAE lambda.
         entropy_coeff: entropy bonus weight.
         critic_coeff: value-loss weight.
-        max_grad_norm: gradient-norm clipping of each step.
+        max_grad_norm: gradient-norm clipping of each step; ``None``: none.
         update_frames: real frames of its own that :meth:`update` collects and trains on.
         device: device of the networks and returned data.
         generator: CPU generator of the agent's randomness.
@@ -90,6 +94,7 @@ class PPOWarmup(WarmupAgent):
         *,
         hidden_sizes: Sequence[int] = (64, 64),
         lr: float = 3e-4,
+        lr_anneal_frames: int | None = None,
         frames_per_batch: int = 2048,
         num_epochs: int = 10,
         minibatch_size: int = 64,
@@ -98,7 +103,7 @@ class PPOWarmup(WarmupAgent):
         lmbda: float = 0.95,
         entropy_coeff: float = 0.0,
         critic_coeff: float = 0.5,
-        max_grad_norm: float = 0.5,
+        max_grad_norm: float | None = 0.5,
         update_frames: int = 0,
         device: torch.device | str | None = None,
         generator: torch.Generator | None = None,
@@ -108,15 +113,28 @@ class PPOWarmup(WarmupAgent):
             env, frames_per_batch=frames_per_batch, device=device, generator=generator, seed=seed
         )
         hidden_sizes = _check_hidden_sizes(hidden_sizes)
-        lr = check_float("lr", lr, 0.0, low_open=True)
+        self.lr = check_float("lr", lr, 0.0, low_open=True)
         self.num_epochs = check_int("num_epochs", num_epochs, minimum=1)
         minibatch_size = check_int("minibatch_size", minibatch_size, minimum=1)
+        lr_anneal_frames = check_optional_int("lr_anneal_frames", lr_anneal_frames, minimum=1)
+        # ppo_mujoco.py's schedule: linear to 0 over every gradient step of the run's batches
+        self.anneal_updates = (
+            None
+            if lr_anneal_frames is None
+            else max(1, lr_anneal_frames // self.frames_per_batch)
+            * self.num_epochs
+            * -(-self.frames_per_batch // minibatch_size)
+        )
         clip_epsilon = check_float("clip_epsilon", clip_epsilon, 0.0, low_open=True)
         gamma = check_float("gamma", gamma, 0.0, 1.0)
         lmbda = check_float("lmbda", lmbda, 0.0, 1.0)
         entropy_coeff = check_float("entropy_coeff", entropy_coeff, 0.0)
         critic_coeff = check_float("critic_coeff", critic_coeff, 0.0, low_open=True)
-        self.max_grad_norm = check_float("max_grad_norm", max_grad_norm, 0.0, low_open=True)
+        self.max_grad_norm = (
+            None
+            if max_grad_norm is None
+            else check_float("max_grad_norm", max_grad_norm, 0.0, low_open=True)
+        )
         self.update_frames = check_int("update_frames", update_frames, minimum=0)
         if self.update_frames % self.n_env:
             raise ValueError(
@@ -124,6 +142,9 @@ class PPOWarmup(WarmupAgent):
                 f"({self.n_env})."
             )
         self.num_updates = 0
+        # collected batches (n_env, T) not learned from yet: the on-policy batch being filled
+        self._pending: list[TensorDictBase] = []
+        self._pending_frames = 0
 
         spec = env.action_spec_unbatched.to(self.device)
         obs_dim = env.observation_spec_unbatched["observation"].shape[-1]
@@ -160,7 +181,7 @@ class PPOWarmup(WarmupAgent):
             loss_critic_type="l2",
             normalize_advantage=True,
         )
-        self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=lr, eps=1e-5)
+        self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=self.lr, eps=1e-5)
         self._minibatches = TensorDictReplayBuffer(
             storage=LazyTensorStorage(frames_per_batch, device=self.device),
             sampler=SamplerWithoutReplacement(),
@@ -177,7 +198,43 @@ class PPOWarmup(WarmupAgent):
         return self.actor
 
     def _learn(self, batch: TensorDictBase) -> None:
-        """``num_epochs`` PPO epochs on one on-policy batch ``(n_env, T)``."""
+        """Keep a collected batch ``(n_env, T)``; learn once ``frames_per_batch`` are in.
+
+        The on-policy batch is counted in frames, so the agent learns the same from one
+        collector batch of ``frames_per_batch`` (:meth:`collect`) as from that many single
+        steps (:meth:`stream`, the model-free loop).
+        """
+        if self._pending_frames + batch.numel() > self.frames_per_batch:
+            self._learn_pending()  # never mix more than one on-policy batch
+        self._pending.append(batch)
+        self._pending_frames += batch.numel()
+        if self._pending_frames >= self.frames_per_batch:
+            self._learn_pending()
+
+    def _end_collect(self) -> None:
+        if self._pending:
+            self._learn_pending()
+
+    def _stream_closed(self) -> None:
+        """Cut the on-policy batch where the stream stopped: its last step ends an episode.
+
+        The next stream starts with a reset, so the last kept step is marked ``done`` (and
+        ``truncated``): GAE then bootstraps from that step's next value and does not run on
+        into the next episode. At an episode's end (where the loops close the stream) the
+        flags are set already.
+        """
+        if not self._pending:
+            return
+        last = self._pending[-1].clone()  # the caller's data share the tensors
+        for key in ("done", "truncated"):
+            if ("next", key) in last.keys(True):
+                last["next", key][..., -1, :] = True
+        self._pending[-1] = last
+
+    def _learn_pending(self) -> None:
+        """``num_epochs`` PPO epochs on the kept on-policy batch ``(n_env, T)``."""
+        batch = torch.cat(self._pending, dim=-1) if len(self._pending) > 1 else self._pending[0]
+        self._pending, self._pending_frames = [], 0
         sums = dict.fromkeys(_LOSS_KEYS, 0.0)
         n = 0
         for _ in range(self.num_epochs):
@@ -191,7 +248,12 @@ class PPOWarmup(WarmupAgent):
                 loss = sum(loss_td[key] for key in _LOSS_KEYS)
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                nn.utils.clip_grad_norm_(self.loss_module.parameters(), self.max_grad_norm)
+                if self.max_grad_norm is not None:
+                    nn.utils.clip_grad_norm_(self.loss_module.parameters(), self.max_grad_norm)
+                if self.anneal_updates is not None:
+                    fraction = max(0.0, 1.0 - (self.num_updates + n) / self.anneal_updates)
+                    for group in self.optimizer.param_groups:
+                        group["lr"] = self.lr * fraction
                 self.optimizer.step()
                 for key in _LOSS_KEYS:
                     sums[key] += float(loss_td[key].detach())
@@ -238,9 +300,15 @@ class PPOWarmup(WarmupAgent):
             "loss_module": self.loss_module.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "num_updates": self.num_updates,
+            # The part of the on-policy batch collected so far (a checkpoint between episodes
+            # falls inside a batch of frames_per_batch frames).
+            "pending": torch.cat(self._pending, dim=-1).clone() if self._pending else None,
         }
 
     def _load_extra_state_dict(self, state: dict[str, Any]) -> None:
         self.loss_module.load_state_dict(state["loss_module"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.num_updates = int(state["num_updates"])
+        pending = state.get("pending")
+        self._pending = [] if pending is None else [pending.to(self.device)]
+        self._pending_frames = 0 if pending is None else pending.numel()
