@@ -1,8 +1,11 @@
-"""The paper's model-based baselines, one per run, on RAMCO's envs, logger, seeds and run folders.
+"""The paper's baselines, one per run, on RAMCO's envs, logger, seeds and run folders.
 
     python recipes/baselines.py algo=pets env=antx         # PETS (Chua et al. 2018)
     python recipes/baselines.py algo=mbmf                   # MBMF's model-based part
     python recipes/baselines.py algo=mbpo env=antx         # MBPO (Janner et al. 2019)
+    python recipes/baselines.py algo=sac env=antx total_frames=80000 seed=0  # model-free
+    python recipes/baselines.py algo=ppo algo.lr=1e-3 model_free.eval_every=5000
+    python recipes/baselines.py -m algo=sac,ppo,ddpg seed=0,1,2  # hydra/launcher=slurm: a cluster
     python recipes/baselines.py algo=pets planner/risk_measure=gaussian_cvar  # RAMCO's CVaR
     python recipes/baselines.py algo=pets experiment=quick  # CPU-sized (algo_experiment/)
     python recipes/baselines.py -m algo=pets,mbmf,mbpo seed=0,1,2
@@ -14,7 +17,9 @@ which selects and overrides those groups with each algorithm's paper defaults, a
 ``total_frames``, the real-step budget. PETS and MBMF are ``RAMCOTrainer`` runs: the
 components are built by the same ``components.build_components`` as RAMCO's. MBPO is its own loop,
 ``MBPOTrainer``, on the same env, warm-up agent (its SAC) and world model (its ensemble), built
-by the same ``components.build_base``, with its settings in the ``mbpo`` section. Reads as
+by the same ``components.build_base``, with its settings in the ``mbpo`` section. SAC, PPO and
+DDPG are ``ModelFreeTrainer`` runs of the package's agent of that name (the class RAMCO's
+warm-up uses), its arguments the ``algo`` section, the loop's the ``model_free`` section. Reads as
 recipes/ramco.py: config check and every component built (nothing written), then the run folder
 and logger, the trainer, the loop, the outputs.
 """
@@ -39,7 +44,9 @@ from torchrl_ramco._registry import Registry
 from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME
 from torchrl_ramco.trainers.mbpo import MBPOTrainer
+from torchrl_ramco.trainers.model_free import ModelFreeTrainer
 from torchrl_ramco_recipes import components, folders, outputs, utils
+from torchrl_ramco_recipes.utils import _container
 
 log = logging.getLogger("baselines")
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -60,6 +67,36 @@ class Loop:
     make_trainer: Callable[[dict[str, Any], Logger | None, Path], Any]
 
 
+def trivial_baselines(
+    cfg: DictConfig, env: Any, agent: Any, generators: dict[str, Any]
+) -> dict[str, Any]:
+    """The run's baseline controllers of no skill (random, zero) for a loop without a planner.
+
+    ``greedy_h1`` and ``oracle`` are a planner on the true dynamics, which MBPO and the
+    model-free baselines have none of (their ``planner`` group is not used): they are left out
+    of ``baselines`` (``null``: the env's defaults).
+    """
+    trivial = cfg.copy()
+    names = cfg.get("baselines")
+    names = (
+        utils.DEFAULT_BASELINES.get(cfg.env.name, ("random", "zero")) if names is None else names
+    )
+    trivial.baselines = [n for n in names if n not in ("greedy_h1", "oracle")]
+    return utils.make_baselines(trivial, env, agent, generators)
+
+
+def check_total_frames(cfg: DictConfig) -> None:
+    """``total_frames`` (the real-step budget) is an int >= 1, or a ConfigError naming it."""
+    utils.build(
+        "total_frames",
+        check_int,
+        "total_frames",
+        cfg.get("total_frames"),
+        minimum=1,
+        keys={"total_frames": "total_frames"},
+    )
+
+
 def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
     """``MBPOTrainer``'s arguments (Janner et al. 2019), every value checked, nothing written.
 
@@ -76,24 +113,8 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
     bad value before the run folder exists; a ``ValueError`` names the config key
     (``mbpo.real_ratio must be a float in [0, 1], got 2``).
     """
-    total_frames = cfg.get("total_frames")  # first: D_env's capacity interpolates it
-    utils.build(
-        "total_frames",
-        check_int,
-        "total_frames",
-        total_frames,
-        minimum=1,
-        keys={"total_frames": "total_frames"},
-    )
+    check_total_frames(cfg)  # first: D_env's capacity interpolates it
     generators, env, agent, model = components.build_base(cfg)
-    # The trivial baseline controllers only (random, zero): greedy_h1 and oracle are a planner,
-    # which MBPO has none of (its `planner` group is not used), so they are left out.
-    trivial = cfg.copy()
-    names = cfg.get("baselines")
-    names = (
-        utils.DEFAULT_BASELINES.get(cfg.env.name, ("random", "zero")) if names is None else names
-    )
-    trivial.baselines = [n for n in names if n not in ("greedy_h1", "oracle")]
     settings = OmegaConf.to_container(cfg.mbpo, resolve=True)
     settings.update(
         total_frames=cfg.total_frames,
@@ -112,7 +133,7 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
         generator=generators["fit"],
         generators={name: generators[name] for name in ("fit", "warmup", "random")},
         progress=bool(cfg.progress),
-        baselines=utils.make_baselines(trivial, env, agent, generators),
+        baselines=trivial_baselines(cfg, env, agent, generators),
         baseline_episodes=cfg.trainer.baseline_episodes,
         max_episode_steps=cfg.trainer.get("max_episode_steps"),
         **settings,
@@ -152,12 +173,76 @@ def make_mbpo_trainer(
     )
 
 
+def build_model_free(cfg: DictConfig) -> dict[str, Any]:
+    """``ModelFreeTrainer``'s arguments (SAC, PPO, DDPG), every value checked, nothing written.
+
+    The learner is the package's agent of that name (``WARMUP_AGENTS[cfg.algorithm]``: the
+    same class as RAMCO's warm-up agent) with the ``algo`` section as its arguments (TorchRL's
+    SOTA values, ``conf/algo/<algo>.yaml``), built on the env by
+    :func:`components.build_env_and_agent` as every run's; the loop's settings are the
+    ``model_free`` section, the budget ``total_frames``; the evaluations run on a second env
+    of the same section (same world: Eidos' ``world_seed``). A bad value raises a
+    ``ConfigError`` naming its key (``algo.lr must be a float > 0, got -1.0``).
+    """
+    check_total_frames(cfg)  # first: the replay buffer's capacity interpolates it
+    section = OmegaConf.create({"name": cfg.algorithm, **_container(cfg.algo)})
+    generators, env, agent = components.build_env_and_agent(cfg, section, agent_key="algo")
+    settings = _container(cfg.model_free)
+    eval_env = None
+    if settings.get("eval_every") is not None:
+        eval_env = utils.build("env", utils.make_env, cfg.env, cfg.device)
+    arguments = dict(
+        env=env,
+        agent=agent,
+        total_frames=cfg.total_frames,
+        eval_env=eval_env,
+        forward_displacement=utils.forward_displacement_fn(cfg.env.name),
+        generators={name: generators[name] for name in ("warmup", "random")},
+        progress=bool(cfg.progress),
+        algorithm=cfg.algorithm,
+        env_name=utils.env_label(cfg.env),
+        seed=cfg.seed,
+        baselines=trivial_baselines(cfg, env, agent, generators),
+        baseline_episodes=cfg.trainer.baseline_episodes,
+        max_episode_steps=cfg.trainer.get("max_episode_steps"),
+        **settings,
+    )
+    keys = {k: f"model_free.{k}" for k in cfg.model_free}
+    keys.update(
+        total_frames="total_frames",
+        algorithm="algorithm",
+        env_name="env.name",
+        seed="seed",
+        agent="algo",
+        env="env.batch_size",
+        baselines="baselines",
+        baseline_episodes="trainer.baseline_episodes",
+        max_episode_steps="trainer.max_episode_steps",
+    )
+    utils.build("model_free", ModelFreeTrainer, keys=keys, **arguments)
+    return arguments
+
+
+def make_model_free_trainer(
+    arguments: dict[str, Any], logger: Logger | None, run_dir: Path
+) -> ModelFreeTrainer:
+    """``ModelFreeTrainer`` of checked :func:`build_model_free` arguments (cheap, no file)."""
+    return ModelFreeTrainer(
+        **arguments,
+        logger=logger,
+        extra_state=components.capture_global_rng,
+        checkpoint_path=Path(run_dir) / CHECKPOINT_NAME,
+    )
+
+
 #: ``algorithm`` (set by ``conf/algo/<name>.yaml``) -> its loop. PETS and MBMF are RAMCO's loop
 #: with other components (``RAMCOTrainer``); MBPO has its own (``MBPOTrainer``).
 ALGORITHMS: Registry[Loop] = Registry("algorithm")
 ALGORITHMS.register("pets", Loop(components.build_components, components.make_trainer))
 ALGORITHMS.register("mbmf", Loop(components.build_components, components.make_trainer))
 ALGORITHMS.register("mbpo", Loop(build_mbpo, make_mbpo_trainer))
+for _name in ("sac", "ppo", "ddpg"):
+    ALGORITHMS.register(_name, Loop(build_model_free, make_model_free_trainer))
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="baselines")

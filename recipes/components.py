@@ -1,12 +1,13 @@
 """How a run is assembled from the factories of :mod:`utils`: the ``RAMCOTrainer`` run, the base.
 
-:func:`build_base` seeds the process once and builds what every run shares (env, warm-up agent,
-world model); :func:`build_components` adds the model env, planner and baselines and returns the
+:func:`build_env_and_agent` seeds the process once and builds what every run shares (the env and
+a learning agent: RAMCO's warm-up agent, MBPO's SAC, a model-free baseline's learner);
+:func:`build_base` adds the world model; :func:`build_components` adds the model env, planner and baselines and returns the
 checked arguments of a ``RAMCOTrainer`` run (RAMCO, PETS, MBMF; :func:`trainer_arguments`);
 :func:`make_trainer` builds it, checkpointing the process-global RNG states
 (:func:`capture_global_rng`, :func:`restore_global_rng`) with it. Nothing here takes a real step
-or writes a file. ``recipes/ramco.py`` and ``recipes/baselines.py`` (MBPO: :func:`build_base`
-only) share it; each config section's own ``make_*`` factory is in :mod:`utils`.
+or writes a file. ``recipes/ramco.py`` and ``recipes/baselines.py`` (MBPO: :func:`build_base`,
+the model-free baselines: :func:`build_env_and_agent`) share it; each config section's own ``make_*`` factory is in :mod:`utils`.
 """
 
 from __future__ import annotations
@@ -105,12 +106,17 @@ class BaseComponents(NamedTuple):
     world_model: torch.nn.Module
 
 
-def build_base(cfg: DictConfig) -> BaseComponents:
-    """Seed, then the env, the warm-up agent and the world model, each checked (no real step).
+def build_env_and_agent(
+    cfg: DictConfig, agent_cfg: DictConfig | None = None, agent_key: str = "warmup"
+) -> tuple[dict[str, torch.Generator], EnvBase, Any]:
+    """Seed, then the env and a learning agent, each checked (no real step).
 
-    The part every run shares: RAMCO, PETS and MBMF (:func:`build_components` adds the model
-    env, planner and baselines) and MBPO (``recipes/baselines.py``: its SAC is the ``warmup``
-    agent, its ensemble the ``world_model``).
+    Args:
+        cfg: the run's config.
+        agent_cfg: the agent's section (``name`` and the agent's arguments); ``None``:
+            ``cfg.warmup`` (RAMCO's warm-up agent, MBPO's SAC).
+        agent_key: the config key of that section, for error messages (``algo`` for the
+            model-free baselines, whose learner is ``algo``).
     """
     # Seed once, here; every component samples from its own generator (all checkpointed).
     if cfg.num_threads is not None:
@@ -123,16 +129,28 @@ def build_base(cfg: DictConfig) -> BaseComponents:
     # Real environment (shapes of everything below come from its specs).
     env = build("env", make_env, cfg.env, cfg.device)
 
-    # Warm-up agent: collects D, then warm-starts the planner (Eq. 12) and keeps learning.
+    # The agent: RAMCO's warm-up agent (collects D, then warm-starts the planner, Eq. 12, and
+    # keeps learning), MBPO's SAC, or a model-free baseline's learner.
     agent = build(
-        "warmup",
+        agent_key,
         make_warmup_agent,
-        cfg.warmup,
+        cfg.warmup if agent_cfg is None else agent_cfg,
         env,
         cfg.device,
         generators["warmup"],
         cfg.seed,
     )
+    return generators, env, agent
+
+
+def build_base(cfg: DictConfig) -> BaseComponents:
+    """Seed, then the env, the warm-up agent and the world model, each checked (no real step).
+
+    The part every model-based run shares: RAMCO, PETS and MBMF (:func:`build_components` adds
+    the model env, planner and baselines) and MBPO (``recipes/baselines.py``: its SAC is the
+    ``warmup`` agent, its ensemble the ``world_model``).
+    """
+    generators, env, agent = build_env_and_agent(cfg)
 
     # World model (WORLD_MODELS[world_model.name]).
     world_model = build("world_model", make_world_model, cfg.world_model, env, cfg.device)

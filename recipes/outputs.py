@@ -43,6 +43,24 @@ def warmup_steps(rows: Sequence[Mapping[str, Any]]) -> int | None:
     return max(ends) if ends else None
 
 
+def evaluation_means(results: Mapping[str, Any]) -> dict[int, float]:
+    """``{real steps: mean return}`` of the algorithm's own evaluations (``eval`` rows).
+
+    Examples:
+        >>> r = {"algorithm": "sac", "eval": {"random": {"returns": [0.0], "real_steps_end":
+        ...      [0]}, "sac": {"returns": [1.0, 3.0, 5.0], "real_steps_end": [10, 10, 20]}}}
+        >>> evaluation_means(r)
+        {10: 2.0, 20: 5.0}
+    """
+    own = results["eval"].get(results["algorithm"])
+    if own is None:
+        return {}
+    by_step: dict[int, list[float]] = {}
+    for step, ret in zip(own["real_steps_end"], own["returns"]):
+        by_step.setdefault(int(step), []).append(ret)
+    return {step: mean(values) for step, values in by_step.items()}
+
+
 def main_phase(phases: Sequence[str]) -> str | None:
     """The phase of the loop's own episodes: ``control`` (MPC) if any, else the last one's."""
     if "control" in phases:
@@ -76,7 +94,8 @@ def write_outputs(trainer: Any, cfg: DictConfig, run_dir: Path) -> dict[str, Any
         )
     rows = list(trainer.episodes)
     training = [e for e in rows if e["phase"] != "eval"]
-    title = f"{results['algorithm'].upper()} on {cfg.env.name}"
+    own = results["algorithm"]
+    title = f"{own.upper()} on {cfg.env.name}"
     if "warmup" in results["details"]:
         title += f", {results['details']['warmup']} warm-up"
     plot_learning_curve(
@@ -84,9 +103,10 @@ def write_outputs(trainer: Any, cfg: DictConfig, run_dir: Path) -> dict[str, Any
         [e["return"] for e in training],
         run_dir / "learning_curve.png",
         warmup_steps=warmup_steps(rows),
-        baselines={name: b["return_mean"] for name, b in results["eval"].items()},
+        baselines={n: b["return_mean"] for n, b in results["eval"].items() if n != own},
         title=title,
         phases=[e["phase"] for e in training],
+        evaluations=evaluation_means(results),
     )
     phase = main_phase(results["phases"])
     returns = phase_returns(results, phase) if phase is not None else []
@@ -150,6 +170,8 @@ def format_summary(
     # (label, mean, std or None, episodes or None, forward m, ms per action)
     table: list[tuple[str, float, float | None, int | None, float, float]] = []
     for baseline, b in baselines.items():
+        if baseline == results["algorithm"]:
+            continue  # the algorithm's own evaluations: after its training rows
         n = b["episodes"]
         table.append(
             (
@@ -181,18 +203,17 @@ def format_summary(
     else:
         if rows is not None:
             groups = [
-                (f"{name} {phase}" + (f", iteration {i}" if i >= 0 else " (before the loop)"),
-                 [r["return"] for r in g], [r["forward_m"] for r in g])
+                (phase, i, [r["return"] for r in g], [r["forward_m"] for r in g])
                 for phase, i, g in training_groups(rows)
-            ]  # fmt: skip
+            ]
         else:
             phases = list(dict.fromkeys(results["phases"]))
             groups = [
-                (f"{name} {phase}",
+                (phase, None,
                  [r for r, p in zip(results["returns"], results["phases"]) if p == phase], [])
                 for phase in phases
             ]  # fmt: skip
-        for label, returns, forward in groups:
+        for label, returns, forward in _binned(name, groups):
             n = len(returns)
             table.append((label, mean(returns), std(returns) if n > 1 else None, n,
                           mean([f for f in forward if not math.isnan(f)]), nan))  # fmt: skip
@@ -208,6 +229,13 @@ def format_summary(
                     nan,
                 )
             )
+    evaluations = evaluation_means(results)
+    if evaluations:
+        last = max(evaluations)
+        own = baselines[results["algorithm"]]
+        values = [r for r, s in zip(own["returns"], own["real_steps_end"]) if s == last]
+        table.append((f"{name} evaluation at {last} steps (deterministic)", mean(values),
+                      std(values) if len(values) > 1 else None, len(values), nan, nan))  # fmt: skip
     forward = any(not math.isnan(r[4]) for r in table)
     timed = any(not math.isnan(r[5]) for r in table)
     head, rule = "| controller | return mean | return std | episodes |", "|---|--:|--:|--:|"
@@ -234,6 +262,40 @@ def format_summary(
         first += f", {details['fallbacks']} planner fallbacks"
     lines = [first, head, rule, *(row(*r) for r in table), verdict(results)]
     return "\n".join(lines)
+
+
+#: Rows of training groups the summary table shows at most (longer runs: consecutive bins).
+MAX_GROUP_ROWS = 12
+
+
+def _binned(
+    name: str, groups: Sequence[tuple[str, int | None, list[float], list[float]]]
+) -> list[tuple[str, list[float], list[float]]]:
+    """Labelled summary rows of ``(phase, iteration, returns, forward)`` training groups.
+
+    At most :data:`MAX_GROUP_ROWS` rows per phase: a model-free run of 8e4 steps has 55
+    batches of 1000 frames, which read better as 12 rows of about 5 consecutive batches
+    (``SAC train, iterations 0-4``).
+    """
+
+    def label(phase: str, first: int | None, last: int | None) -> str:
+        if first is None:
+            return f"{name} {phase}"
+        if first < 0:
+            return f"{name} {phase} (before the loop)"
+        its = f"iteration {first}" if first == last else f"iterations {first}-{last}"
+        return f"{name} {phase}, {its}"
+
+    out = []
+    for phase in dict.fromkeys(g[0] for g in groups):
+        mine = [g for g in groups if g[0] == phase]
+        size = max(1, math.ceil(len(mine) / MAX_GROUP_ROWS))
+        for k in range(0, len(mine), size):
+            chunk = mine[k : k + size]
+            returns = [r for g in chunk for r in g[2]]
+            out.append((label(phase, chunk[0][1], chunk[-1][1]), returns,
+                        [f for g in chunk for f in g[3]]))  # fmt: skip
+    return out
 
 
 def verdict(results: Mapping[str, Any]) -> str:

@@ -105,6 +105,7 @@ def plot_learning_curve(
     baselines: Mapping[str, float] | None = None,
     title: str = "RAMCO learning curve",
     phases: Sequence[str] | None = None,
+    evaluations: Mapping[float, float] | None = None,
 ) -> Path:
     """Real episode return against real environment steps (as the paper's Fig. 8, 10-12).
 
@@ -121,6 +122,9 @@ def plot_learning_curve(
             ``"update"``: PPO's own update rollouts, ``"train"``, or any name); each phase gets
             its own marker, colour and legend entry, on a thin line through all episodes in
             order.
+        evaluations: ``{real steps: mean return}`` of the algorithm's own deterministic
+            evaluations (episodes that take no training step): a black line with square
+            markers.
 
     Returns:
         The written path.
@@ -157,6 +161,10 @@ def plot_learning_curve(
                 label=label,
                 zorder=2,
             )
+    if evaluations:
+        at = sorted(evaluations)
+        ax.plot(at, [evaluations[s] for s in at], color="k", marker="s", markersize=4,
+                linewidth=1.2, label="evaluation (deterministic policy)", zorder=3)  # fmt: skip
     styles = ("--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
     for k, (name, value) in enumerate((baselines or {}).items()):
         if not math.isnan(value):
