@@ -2,12 +2,13 @@
 
 :func:`build_env_and_agent` seeds the process once and builds what every run shares (the env and
 a learning agent: RAMCO's warm-up agent, MBPO's SAC, a model-free baseline's learner);
-:func:`build_base` adds the world model; :func:`build_components` adds the model env, planner and baselines and returns the
-checked arguments of a ``RAMCOTrainer`` run (RAMCO, PETS, MBMF; :func:`trainer_arguments`);
-:func:`make_trainer` builds it, checkpointing the process-global RNG states
-(:func:`capture_global_rng`, :func:`restore_global_rng`) with it. Nothing here takes a real step
-or writes a file. ``recipes/ramco.py`` and ``recipes/baselines.py`` (MBPO: :func:`build_base`,
-the model-free baselines: :func:`build_env_and_agent`) share it; each config section's own ``make_*`` factory is in :mod:`utils`.
+:func:`build_base` adds the world model; :func:`build_components` adds the model env, planner
+and baselines and returns the checked arguments of a ``RAMCOTrainer`` run (RAMCO, PETS, MBMF;
+:func:`trainer_arguments`); :func:`make_trainer` builds it, checkpointing the process-global RNG
+states (:func:`capture_global_rng`, :func:`restore_global_rng`) with it. Nothing here takes a
+real step or writes a file. ``recipes/ramco.py`` and ``recipes/baselines.py`` (MBPO:
+:func:`build_base`, the model-free baselines: :func:`build_env_and_agent`) share it; each
+config section's own ``make_*`` factory is in :mod:`utils`.
 """
 
 from __future__ import annotations
