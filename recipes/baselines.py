@@ -67,6 +67,19 @@ class Loop:
     make_trainer: Callable[[dict[str, Any], Logger | None, Path], Any]
 
 
+#: Config keys of the arguments every streamed loop (MBPO, model-free) takes from the recipe.
+STREAMED_KEYS = {
+    "total_frames": "total_frames",
+    "algorithm": "algorithm",
+    "env_name": "env.name",
+    "seed": "seed",
+    "env": "env.batch_size",
+    "baselines": "baselines",
+    "baseline_episodes": "trainer.baseline_episodes",
+    "max_episode_steps": "trainer.max_episode_steps",
+}
+
+
 def trivial_baselines(
     cfg: DictConfig, env: Any, agent: Any, generators: dict[str, Any]
 ) -> dict[str, Any]:
@@ -140,19 +153,8 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
     )
     keys = {k: f"mbpo.{k}" for k in cfg.mbpo}
     keys.update({k: f"world_model.fit.{k}" for k in cfg.world_model.fit})
-    keys.update(
-        fit_kwargs="world_model.fit",
-        total_frames="total_frames",
-        algorithm="algorithm",
-        env_name="env.name",
-        seed="seed",
-        agent="warmup",
-        env="env.batch_size",
-        model="world_model.name",
-        baselines="baselines",
-        baseline_episodes="trainer.baseline_episodes",
-        max_episode_steps="trainer.max_episode_steps",
-    )
+    keys.update(STREAMED_KEYS, fit_kwargs="world_model.fit", agent="warmup")
+    keys.update(model="world_model.name")
     utils.build("mbpo", MBPOTrainer, keys=keys, **arguments)
     return arguments
 
@@ -208,17 +210,7 @@ def build_model_free(cfg: DictConfig) -> dict[str, Any]:
         **settings,
     )
     keys = {k: f"model_free.{k}" for k in cfg.model_free}
-    keys.update(
-        total_frames="total_frames",
-        algorithm="algorithm",
-        env_name="env.name",
-        seed="seed",
-        agent="algo",
-        env="env.batch_size",
-        baselines="baselines",
-        baseline_episodes="trainer.baseline_episodes",
-        max_episode_steps="trainer.max_episode_steps",
-    )
+    keys.update(STREAMED_KEYS, agent="algo")
     utils.build("model_free", ModelFreeTrainer, keys=keys, **arguments)
     return arguments
 

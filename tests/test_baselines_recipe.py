@@ -7,16 +7,13 @@ values (PETS: Chua et al. 2018; MBMF: Nagabandi et al. 2018; MBPO: Janner et al.
 
 import csv
 import math
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from recipe_runs import episodes, recipe_env, results, run_recipe
+from recipe_runs import episodes, equal, results, resume_after_sigkill, run_recipe
 
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -197,7 +194,7 @@ def test_mbpo_summary_table_plots_and_log(tmp_path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["algo=nope"], "algo: unknown option 'nope': valid choices are 'mbmf', 'mbpo', 'pets'"),
+        (["algo=nope"], "algo: unknown option 'nope': valid choices are 'ddpg', 'mbmf', 'mbpo'"),
         (["algo=mbpo", "mbpo.real_ratio=2"], "mbpo.real_ratio must be a float in [0, 1], got 2"),
         (["algo=mbpo", "total_frames=0"], "total_frames must be an int >= 1, got 0"),
         (["-m", "algo=pets,nope"], "algo: unknown option 'nope'"),
@@ -220,7 +217,7 @@ def test_bad_value_exits_2_before_any_work(tmp_path, args, message):
     [
         (
             "algorithm=foo",
-            "algorithm: unknown algorithm 'foo': valid choices are 'pets', 'mbmf', 'mbpo'",
+            "algorithm: unknown algorithm 'foo': valid choices are 'pets', 'mbmf', 'mbpo', 'sac'",
         ),
         ("world_model.name=gp", "world_model.name: unknown world model 'gp'"),
         ("world_model.ensemble_size=0", "world_model.ensemble_size must be an int >= 1"),
@@ -365,47 +362,6 @@ def test_mbpo_presets_compose_and_build(env, experiment):
 
 
 # ------------------------------------------------------------------------------ resume
-def _resume_after_sigkill(tmp_path, common, real_steps):
-    """Run ``common`` twice, the second killed after its first checkpoint, then resumed.
-
-    The uninterrupted run must end after ``real_steps``; the killed one is continued with
-    ``resume=true`` and must give the same results: returns, phases and every episode row but
-    its wall time. Returns ``(full_dir, killed_dir, killed_counters)``, the counters those of
-    the checkpoint the kill left.
-    """
-    name = ",".join(sorted(common))
-    run(common, tmp_path)
-    full_dir, killed_dir = tmp_path / "outputs" / name, tmp_path / "outputs" / f"{name},run=2"
-    full = results(full_dir)
-    assert full["real_steps"] == real_steps
-
-    proc = subprocess.Popen(
-        [sys.executable, str(RECIPE), *common],
-        cwd=tmp_path,
-        env=recipe_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    checkpoint = killed_dir / "checkpoint.pt"
-    deadline = time.monotonic() + 240
-    while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert not (killed_dir / "results.json").exists(), "run finished before the kill"
-    killed = torch.load(checkpoint, weights_only=False)["counters"]
-    assert killed["real_steps"] < real_steps
-
-    run([*common, "resume=true"], tmp_path)
-    resumed = results(killed_dir)
-    assert resumed["returns"] == full["returns"] and resumed["phases"] == full["phases"]
-    without_wall = [{k: v for k, v in r.items() if k != "wall_s"} for r in episodes(killed_dir)]
-    assert without_wall == [
-        {k: v for k, v in r.items() if k != "wall_s"} for r in episodes(full_dir)
-    ]
-    return full_dir, killed_dir, killed
-
-
 @pytest.mark.parametrize("algo", ALGOS)
 def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path, algo):
     # PETS and MBMF (RAMCOTrainer), as RAMCO's test: 200 warm-up steps, then 3 iterations of
@@ -413,7 +369,7 @@ def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path, algo):
     # checkpoint.
     common = [f"algo={algo}", "experiment=smoke", "total_frames=260"]
     common += ["trainer.num_iterations=null", "logger=csv", "world_model.fit.epochs=2"]
-    full_dir, killed_dir, killed = _resume_after_sigkill(tmp_path, common, 260)
+    full_dir, killed_dir, killed = resume_after_sigkill(RECIPE, tmp_path, common, 260)
     assert killed["iteration"] < 3
     s_full = torch.load(full_dir / "checkpoint.pt", weights_only=False)
     s_resumed = torch.load(killed_dir / "checkpoint.pt", weights_only=False)
@@ -422,7 +378,7 @@ def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path, algo):
     )
     # The model (the ensemble's weights, elites and normaliser; MBMF's MLP) ends where the
     # uninterrupted one ends.
-    assert _equal(s_full["world_model"], s_resumed["world_model"])
+    assert equal(s_full["world_model"], s_resumed["world_model"])
     log = (killed_dir / "baselines.log").read_text()
     assert f"resuming {killed_dir} after " in log
 
@@ -431,7 +387,7 @@ def test_mbpo_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
     # MBPO's smoke run (100 real steps, checkpoints at 60, 80 and 100), killed after its first
     # checkpoint.
     common = ["algo=mbpo", "experiment=smoke", "logger=csv"]
-    full_dir, killed_dir, killed = _resume_after_sigkill(tmp_path, common, 100)
+    full_dir, killed_dir, killed = resume_after_sigkill(RECIPE, tmp_path, common, 100)
     full, resumed = results(full_dir), results(killed_dir)
     for res in (full, resumed):  # a timing, not a result
         res["details"]["last_fit"].pop("samples_per_second")
@@ -440,21 +396,8 @@ def test_mbpo_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
     s_resumed = torch.load(killed_dir / "checkpoint.pt", weights_only=False)
     # D_env, D_model, the ensemble and SAC's networks end where the uninterrupted run's end.
     for part in ("model", "model_optimizer"):
-        assert _equal(s_full[part], s_resumed[part]), part
-    assert _equal(s_full["model_buffer"]["_storage"], s_resumed["model_buffer"]["_storage"])
-    assert _equal(s_full["agent"], s_resumed["agent"])
+        assert equal(s_full[part], s_resumed[part]), part
+    assert equal(s_full["model_buffer"]["_storage"], s_resumed["model_buffer"]["_storage"])
+    assert equal(s_full["agent"], s_resumed["agent"])
     log = (killed_dir / "baselines.log").read_text()
     assert f"resuming {killed_dir} after {killed['real_steps']} real steps" in log
-
-
-def _equal(a, b) -> bool:
-    """Nested dicts / lists / tensors / tensordicts / scalars equal, tensors bit for bit."""
-    if isinstance(a, dict):
-        return isinstance(b, dict) and a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
-    if isinstance(a, torch.Tensor):
-        return isinstance(b, torch.Tensor) and a.shape == b.shape and torch.equal(a, b)
-    if hasattr(a, "batch_size") and hasattr(a, "keys"):  # a tensordict
-        return a.batch_size == b.batch_size and _equal(a.to_dict(), b.to_dict())
-    return a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b))
