@@ -31,6 +31,13 @@ WARMUP_OVERRIDES = {
         "warmup.utd_ratio=0.25",
     ],
     "ppo": ["warmup.frames_per_batch=100", "warmup.minibatch_size=50", "warmup.update_frames=20"],
+    "ddpg": [
+        "warmup.init_random_frames=100",
+        "warmup.frames_per_batch=100",
+        "warmup.batch_size=32",
+        "warmup.hidden_sizes=[32,32]",
+        "warmup.utd_ratio=0.25",
+    ],
 }
 
 
@@ -43,7 +50,7 @@ def _without_wall(rows):
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
 
 
-@pytest.mark.parametrize("warmup", ["random", "sac", "ppo"])
+@pytest.mark.parametrize("warmup", ["random", "sac", "ppo", "ddpg"])
 def test_every_env_with_every_warmup(tmp_path, warmup):
     sweep = tmp_path / "sweep"
     run(

@@ -1,5 +1,6 @@
 # SLURM cluster through Hydra's submitit launcher: python recipes/ramco.py -m hydra/launcher=slurm
-# planner.alpha=0.05,0.25,1.0 hydra.launcher.partition=<yours>. Every job is one RAMCO run.
+# planner.alpha=0.05,0.25,1.0 hydra.launcher.partition=<yours>, or python recipes/baselines.py -m
+# hydra/launcher=slurm algo=sac,ppo,ddpg seed=0,1,2. Every job is one run (RAMCO or a baseline).
 defaults:
   - submitit_slurm
 timeout_min: 240
