@@ -41,8 +41,8 @@ def _train_returns(tmp_path, args, budget):
 def test_off_policy_learner_balances_pendulum(tmp_path, algo, budget):
     """SAC within 10,000 real steps, DDPG within 15,000: last 5 episodes >= -400.
 
-    Measured (seed 0, 2 shared cores): SAC last 5 -76 after 10,000 steps (221 s); DDPG see
-    ``docs/baselines.md``.
+    Measured (seed 0, 2 idle cores): SAC last 5 -76 after 10,000 steps (190 s), DDPG -103
+    after 15,000 (276 s).
     """
     returns, seconds = _train_returns(tmp_path, [f"algo={algo}", "algo.init_random_frames=1000"],
                                       budget)  # fmt: skip
@@ -57,7 +57,7 @@ def test_ppo_improves_on_pendulum(tmp_path):
 
     TorchRL's ppo_mujoco.py settings unchanged (batches of 2048, 10 epochs of 64, lr 3e-4
     annealed, gamma 0.99, no observation normalisation). Measured (seed 0): first 10
-    -1572, last 10 -1164 (+408), 155 s; PPO is far from solving Pendulum at this budget (its
+    -1572, last 10 -1164 (+408), 137 s; PPO is far from solving Pendulum at this budget (its
     best batches average about -1020), as the paper's PPO is far from solving AntX and Eidos
     at 8e4 steps.
     """

@@ -47,15 +47,10 @@ exploration (as MBPO's and mbrl-lib's epochs); the optional ``rollout_schedule``
 ``min_length`` at ``min_epoch`` to ``max_length`` at ``max_epoch`` (MBPO's configs, e.g.
 ``(20, 100, 1, 15)`` on Hopper), and ``D_model`` is resized with it, keeping its newest rows.
 
-**Checkpoints** are written atomically (:func:`~torchrl_ramco.trainers.checkpoint.
-save_checkpoint`) after each model refit and at the end. The envs keep their physical state
-out of reach (no get/set state), so a checkpoint is taken only *between* episodes: the one due
-at a refit waits for the running episode to end, then the agent's collector is closed and the
-state saved. Whether a checkpoint is written or not, the loop closes the collector at these
-points (the next step reopens it: the env is reseeded from the agent's generator and reset),
-so a run's data never depend on its ``checkpoint_path``, and a run rebuilt from a checkpoint
-continues exactly as the uninterrupted one. ``total_frames`` ends the run even mid-episode:
-that last unfinished episode has no row.
+**Checkpoints** are due after each model refit and written at the next episode's end and at
+the end of the run, by the rule of :class:`~torchrl_ramco.trainers.streamed.StreamedLoop`, the
+one-step-at-a-time loop this trainer shares with the model-free baselines (a run rebuilt from a
+checkpoint continues exactly as the uninterrupted one).
 """
 
 from __future__ import annotations

@@ -149,14 +149,12 @@ class PPOWarmup(WarmupAgent):
         spec = env.action_spec_unbatched.to(self.device)
         obs_dim = env.observation_spec_unbatched["observation"].shape[-1]
         act_dim = spec.shape[-1]
-        with torch.random.fork_rng(devices=[]):
+        with self.rng_scope():
             # Initialisation draws from the agent's generator, not the caller's global RNG.
-            torch.set_rng_state(self.generator.get_state())
             policy_mlp = MLP(obs_dim, act_dim, num_cells=hidden_sizes, activation_class=nn.Tanh)
             _orthogonal_(policy_mlp, 1.0)
             value_mlp = MLP(obs_dim, 1, num_cells=hidden_sizes, activation_class=nn.Tanh)
             _orthogonal_(value_mlp, 0.01)
-            self.generator.set_state(torch.get_rng_state())
         actor_net = nn.Sequential(
             policy_mlp, AddStateIndependentNormalScale(act_dim, scale_lb=1e-8)
         )

@@ -121,16 +121,14 @@ class SACWarmup(OffPolicyAgent):
         spec = env.action_spec_unbatched.to(self.device)
         obs_dim = env.observation_spec_unbatched["observation"].shape[-1]
         act_dim = spec.shape[-1]
-        with torch.random.fork_rng(devices=[]):
+        with self.rng_scope():
             # Initialisation draws from the agent's generator, not the caller's global RNG.
-            torch.set_rng_state(self.generator.get_state())
             actor_net = nn.Sequential(
                 MLP(obs_dim, 2 * act_dim, num_cells=hidden_sizes, activation_class=nn.ReLU),
                 NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=0.1),
             ).to(self.device)
             q_net = MLP(obs_dim + act_dim, 1, num_cells=hidden_sizes, activation_class=nn.ReLU)
             q_net = q_net.to(self.device)
-            self.generator.set_state(torch.get_rng_state())
         self.actor = ProbabilisticActor(
             TensorDictModule(actor_net, in_keys=["observation"], out_keys=["loc", "scale"]),
             in_keys=["loc", "scale"],
