@@ -24,7 +24,6 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
-from torch import nn
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
@@ -33,33 +32,6 @@ from torchrl_ramco._registry import Registry
 from torchrl_ramco.warmup.collection import CollectorStream, _global_rng_from, _in_rng_scope
 
 __all__ = ["WARMUP_AGENTS", "WarmupAgent", "make_warmup_agent"]
-
-
-class _TanhMedianHead(nn.Module):
-    """Deterministic action of a ``TanhNormal`` policy: ``low + (high - low) (tanh(loc) + 1) / 2``.
-
-    ``tanh`` is monotone, so this is the *median* of the TanhNormal whose ``loc`` the wrapped
-    network outputs (its mode has no closed form). Shares parameters with the stochastic actor.
-    """
-
-    def __init__(self, net: nn.Module, low: torch.Tensor, high: torch.Tensor) -> None:
-        super().__init__()
-        self.net = net
-        self.register_buffer("low", low.clone())
-        self.register_buffer("high", high.clone())
-
-    @torch.no_grad()
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        # No graph: the planner (MPCPlannerBase has no no_grad) calls this at every step.
-        loc, _ = self.net(observation)
-        return self.low + (self.high - self.low) * (torch.tanh(loc) + 1) / 2
-
-
-def _deterministic_policy(net: nn.Module, env: EnvBase, device: torch.device) -> TensorDictModule:
-    """``observation -> action`` module taking the TanhNormal median of ``net``'s ``loc``."""
-    space = env.action_spec_unbatched.space
-    head = _TanhMedianHead(net, space.low.to(device), space.high.to(device))
-    return TensorDictModule(head, in_keys=["observation"], out_keys=["action"])
 
 
 class WarmupAgent(abc.ABC):

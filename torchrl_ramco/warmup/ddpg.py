@@ -20,32 +20,9 @@ from torchrl_ramco._checks import check_float, check_int
 from torchrl_ramco.warmup.base import WARMUP_AGENTS, _check_hidden_sizes
 from torchrl_ramco.warmup.collection import _global_rng_from
 from torchrl_ramco.warmup.off_policy import OffPolicyAgent
+from torchrl_ramco.warmup.policy_heads import _NoGrad, _ToBox
 
 __all__ = ["DDPGWarmup"]
-
-
-class _ToBox(nn.Module):
-    """``low + (high - low) (tanh(x) + 1) / 2``: the actor's output squashed into the box."""
-
-    def __init__(self, low: torch.Tensor, high: torch.Tensor) -> None:
-        super().__init__()
-        self.register_buffer("low", low.clone())
-        self.register_buffer("high", high.clone())
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.low + (self.high - self.low) * (torch.tanh(x) + 1) / 2
-
-
-class _NoGrad(nn.Module):
-    """Runs the wrapped network without a graph (the planner calls the policy every step)."""
-
-    def __init__(self, net: nn.Module) -> None:
-        super().__init__()
-        self.net = net
-
-    @torch.no_grad()
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        return self.net(observation)
 
 
 @WARMUP_AGENTS.register("ddpg")

@@ -17,12 +17,8 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from torchrl_ramco._checks import check_float, check_int, check_optional_int
-from torchrl_ramco.warmup.base import (
-    WARMUP_AGENTS,
-    WarmupAgent,
-    _check_hidden_sizes,
-    _deterministic_policy,
-)
+from torchrl_ramco.warmup.base import WARMUP_AGENTS, WarmupAgent, _check_hidden_sizes
+from torchrl_ramco.warmup.policy_heads import _deterministic_policy
 
 __all__ = ["PPOWarmup"]
 

@@ -13,7 +13,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from torchrl_ramco._checks import check_float
-from torchrl_ramco.warmup.base import WARMUP_AGENTS, _check_hidden_sizes, _deterministic_policy
+from torchrl_ramco.warmup.base import WARMUP_AGENTS, _check_hidden_sizes
 from torchrl_ramco.warmup.collection import _global_rng_from
 
 # The replay helpers moved to off_policy (shared with DDPG); re-exported where they were.
@@ -22,6 +22,7 @@ from torchrl_ramco.warmup.off_policy import (
     load_replay_state_dict,
     replay_state_dict,
 )
+from torchrl_ramco.warmup.policy_heads import _deterministic_policy
 
 __all__ = ["SACWarmup", "load_replay_state_dict", "replay_state_dict"]
 
