@@ -77,7 +77,6 @@ from torchrl_ramco.trainers.branched_rollouts import (
     rollout_length_at,
 )
 from torchrl_ramco.trainers.episodes import ForwardFn
-from torchrl_ramco.trainers.results import results_summary
 from torchrl_ramco.trainers.settings import _FIT_RESERVED, _check_baseline_names, _check_kwargs
 from torchrl_ramco.trainers.streamed import StreamedLoop
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
@@ -496,15 +495,7 @@ class MBPOTrainer(StreamedLoop):
             "last_fit": dict(self.last_fit),
             "last_losses": dict(self.agent.last_losses),
         }
-        return results_summary(
-            self.episodes,
-            algorithm=self.algorithm,
-            env=self.env_name,
-            seed=self.seed,
-            real_steps=self.real_steps,
-            wall_s=self._elapsed(),
-            details=details,
-        )
+        return self._results(details)
 
     # --------------------------------------------------------------------------- checkpoint
     def _loop_counters(self) -> dict[str, Any]:

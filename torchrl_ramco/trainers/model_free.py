@@ -43,7 +43,7 @@ from torchrl.record.loggers import Logger
 from torchrl_ramco._checks import check_int, check_optional_int
 from torchrl_ramco.trainers._helpers import _prefixed
 from torchrl_ramco.trainers.episodes import ForwardFn
-from torchrl_ramco.trainers.results import mean, results_summary
+from torchrl_ramco.trainers.results import mean
 from torchrl_ramco.trainers.rollout import controlled_rollouts
 from torchrl_ramco.trainers.settings import _check_baseline_names
 from torchrl_ramco.trainers.streamed import StreamedLoop
@@ -305,15 +305,7 @@ class ModelFreeTrainer(StreamedLoop):
             "eval_return_last": mean(last) if own else math.nan,
             "last_losses": dict(self.agent.last_losses),
         }
-        return results_summary(
-            self.episodes,
-            algorithm=self.algorithm,
-            env=self.env_name,
-            seed=self.seed,
-            real_steps=self.real_steps,
-            wall_s=self._elapsed(),
-            details=details,
-        )
+        return self._results(details)
 
     # --------------------------------------------------------------------------- checkpoint
     def _loop_counters(self) -> dict[str, Any]:

@@ -46,7 +46,7 @@ from torchrl_ramco.trainers.checkpoint import (
     save_checkpoint,
 )
 from torchrl_ramco.trainers.episodes import EpisodeLog, ForwardFn, record_baselines
-from torchrl_ramco.trainers.results import episode_row
+from torchrl_ramco.trainers.results import episode_row, results_summary
 from torchrl_ramco.trainers.rollout import TRANSITION_KEYS
 
 __all__ = ["StreamedLoop"]
@@ -149,6 +149,18 @@ class StreamedLoop:
     def summary(self) -> dict[str, Any]:
         """The run's ``results.json``."""
         raise NotImplementedError
+
+    def _results(self, details: Mapping[str, Any]) -> dict[str, Any]:
+        """:func:`~torchrl_ramco.trainers.results.results_summary` of the run with ``details``."""
+        return results_summary(
+            self.episodes,
+            algorithm=self.algorithm,
+            env=self.env_name,
+            seed=self.seed,
+            real_steps=self.real_steps,
+            wall_s=self._elapsed(),
+            details=details,
+        )
 
     def _loop_counters(self) -> dict[str, Any]:
         """The loop's own counters, saved with the common ones under ``"counters"``."""
