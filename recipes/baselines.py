@@ -85,16 +85,16 @@ def trivial_baselines(
 ) -> dict[str, Any]:
     """The run's baseline controllers of no skill (random, zero) for a loop without a planner.
 
-    ``greedy_h1`` and ``oracle`` are a planner on the true dynamics, which MBPO and the
-    model-free baselines have none of (their ``planner`` group is not used): they are left out
-    of ``baselines`` (``null``: the env's defaults).
+    ``greedy_h1``, ``oracle`` and ``untrained`` are a planner (on the true dynamics, on the
+    untrained model), which MBPO and the model-free baselines have none of (their ``planner``
+    group is not used): they are left out of ``baselines`` (``null``: the env's defaults).
     """
     trivial = cfg.copy()
     names = cfg.get("baselines")
     names = (
         utils.DEFAULT_BASELINES.get(cfg.env.name, ("random", "zero")) if names is None else names
     )
-    trivial.baselines = [n for n in names if n not in ("greedy_h1", "oracle")]
+    trivial.baselines = [n for n in names if n not in ("greedy_h1", "oracle", "untrained")]
     return utils.make_baselines(trivial, env, agent, generators)
 
 

@@ -182,8 +182,9 @@ def build_components(cfg: DictConfig) -> dict[str, Any]:
     planner = build("planner", make_planner, cfg.planner, model_env, agent, generators["planner"])
 
     # Baselines RAMCO must beat: random and zero actions, the same planner on the true dynamics
-    # (oracle) and greedy on it (horizon 1). Run before the warm-up, not added to D.
-    baselines = make_baselines(cfg, env, agent, generators)
+    # (oracle), greedy on it (horizon 1) and on the untrained model (what the learned model must
+    # add). Run before the warm-up, not added to D.
+    baselines = make_baselines(cfg, env, agent, generators, world_model)
 
     # The loop's settings (trainer section, model fit / validation), checked like the rest.
     return trainer_arguments(cfg, env, world_model, planner, agent, baselines, generators)

@@ -24,6 +24,31 @@ from torchrl_ramco.trainers.results import mean, phase_returns, std, write_episo
 
 #: Controllers of no skill: the verdict compares the algorithm with the best of them.
 TRIVIAL_BASELINES = ("random", "zero", "greedy_h1")
+#: How the summary table names a baseline controller (others: ``<name> (baseline)``).
+BASELINE_LABELS = {"untrained": "planner on the untrained model (baseline)"}
+# The risk measure's class (its ``_target_``) -> its name in conf/planner/risk_measure/.
+_RISK_NAMES = {"GaussianCVaR": "gaussian_cvar", "EmpiricalCVaR": "empirical_cvar", "Mean": "mean"}
+
+
+def run_label(cfg: DictConfig) -> str:
+    """A readable env label for titles and figure legends (``details["env_label"]``).
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> run_label(OmegaConf.create({"env": {"name": "eidos", "state_dim": 100}}))
+        'Eidos-100'
+        >>> run_label(OmegaConf.create({"env": {"name": "antx"}}))
+        'AntX'
+        >>> run_label(OmegaConf.create({"env": {"name": "gym", "id": "Hopper-v5"}}))
+        'Hopper-v5'
+    """
+    env = cfg.env
+    if env.name == "eidos":
+        label = f"Eidos-{int(env.get('state_dim', 10))}"
+        if env.get("hazard_penalty") and env.get("hazard_dims"):
+            label += " hazard"
+        return label
+    return {"antx": "AntX"}.get(str(env.name), str(env.get("id") or env.name))
 
 
 def warmup_steps(rows: Sequence[Mapping[str, Any]]) -> int | None:
@@ -86,18 +111,25 @@ def write_outputs(trainer: Any, cfg: DictConfig, run_dir: Path) -> dict[str, Any
     ``multi_step_error.png``.
     """
     results = trainer.summary()
+    details = results["details"]
+    details["env_label"] = run_label(cfg)
     if isinstance(trainer, RAMCOTrainer):
-        results["details"].update(
+        risk = cfg.planner.get("risk_measure") or {}
+        target = str(risk.get("_target_", "")).rsplit(".", 1)[-1] if risk else ""
+        details.update(
             warmup=str(cfg.warmup.name),
             alpha=float(cfg.planner.alpha),
             planning_horizon=int(cfg.planner.planning_horizon),
+            world_model=str(cfg.world_model.name),
+            risk_measure=_RISK_NAMES.get(target, target),
         )
     rows = list(trainer.episodes)
     training = [e for e in rows if e["phase"] != "eval"]
     own = results["algorithm"]
-    title = f"{own.upper()} on {cfg.env.name}"
-    if "warmup" in results["details"]:
-        title += f", {results['details']['warmup']} warm-up"
+    title = f"{own.upper()} on {details['env_label']}"
+    if "warmup" in details:
+        title += f", {details['warmup']} warm-up, alpha {details['alpha']:g}"
+    title += f", seed {cfg.seed}"
     plot_learning_curve(
         [e["real_steps_end"] for e in training],
         [e["return"] for e in training],
@@ -175,7 +207,7 @@ def format_summary(
         n = b["episodes"]
         table.append(
             (
-                f"{baseline} (baseline)",
+                BASELINE_LABELS.get(baseline, f"{baseline} (baseline)"),
                 b["return_mean"],
                 b["return_std"] if n > 1 else None,
                 n,
@@ -325,4 +357,11 @@ def verdict(results: Mapping[str, Any]) -> str:
         )
     if "oracle" in baselines:
         line += f"; planner on the true dynamics (oracle): {baselines['oracle']['return_mean']:.1f}"
+    if "untrained" in baselines:
+        untrained = baselines["untrained"]["return_mean"]
+        adds = "adds" if last > untrained else "adds NOTHING measurable"
+        line += (
+            f"; the same planner on the untrained model: {untrained:.1f}, so the learned model "
+            f"{adds} ({last - untrained:+.1f})"
+        )
     return line

@@ -12,6 +12,7 @@ global RNG states) is :mod:`components`.
 
 from __future__ import annotations
 
+import copy
 import re
 import warnings
 from collections.abc import Callable, Mapping
@@ -39,16 +40,28 @@ T = TypeVar("T")
 #: Logger backends and the keys each takes besides ``backend`` (None: any, passed to wandb.init).
 LOGGERS: dict[str, tuple[str, ...] | None] = {"csv": ("exp_name",), "wandb": None, "none": ()}
 # Appended names keep the seeds of the earlier ones.
-GENERATORS = ("fit", "planner", "model_env", "warmup", "random", "greedy_h1", "oracle")
+GENERATORS = (
+    "fit",
+    "planner",
+    "model_env",
+    "warmup",
+    "random",
+    "greedy_h1",
+    "oracle",
+    "untrained",
+    "untrained_model_env",
+)
 #: Baseline controllers by name: built by make_baselines, run before the warm-up, not in D.
-#: greedy_h1 and oracle are the run's planner (horizon 1 / as configured) on the env's oracle.
-BASELINES = ("random", "zero", "greedy_h1", "oracle")
+#: greedy_h1 and oracle are the run's planner (horizon 1 / as configured) on the env's oracle;
+#: untrained is the run's planner on a copy of its world model before any fitting (what the
+#: planner reaches with the env's reward function alone: the yardstick of the learned model).
+BASELINES = ("random", "zero", "greedy_h1", "oracle", "untrained")
 #: ``baselines: null``: these, per env. AntX's oracle steps MuJoCo for every candidate, horizon
 #: step and CMA-ES step (one particle; 0.6-0.8 ms each on one thread: 3.5-6 s per real step at
 #: the default planner, measured 6.2 s on a loaded machine), so its planner baselines are opt-in.
 #: Other envs (yours, registered in ``ENVS``): random and zero.
 DEFAULT_BASELINES = {
-    "eidos": ("random", "zero", "greedy_h1", "oracle"),
+    "eidos": ("random", "zero", "greedy_h1", "oracle", "untrained"),
     "antx": ("random", "zero"),
 }
 RUN_CONFIG = "ramco_config.yaml"  # the config a run started with, for resume=<run folder>
@@ -337,7 +350,11 @@ def make_oracle_env(env_name: str, env: EnvBase) -> EnvBase:
 
 
 def make_baselines(
-    cfg: DictConfig, env: EnvBase, agent: Any, generators: dict[str, torch.Generator]
+    cfg: DictConfig,
+    env: EnvBase,
+    agent: Any,
+    generators: dict[str, torch.Generator],
+    world_model: torch.nn.Module | None = None,
 ) -> dict[str, Any]:
     """The baseline controllers named by ``cfg.baselines`` (``null``: the env's defaults).
 
@@ -345,13 +362,20 @@ def make_baselines(
     (so they follow every planner change), on the env's oracle model env, each with its own
     generator; ``greedy_h1`` with ``planning_horizon=1``. Both plan with one particle: the
     oracle's dynamics are deterministic, so ``M`` particles would be ``M`` identical copies (the
-    same scores for ``M`` times the cost).
+    same scores for ``M`` times the cost). ``untrained`` is the same planner, with all its
+    particles, on a model env of a deep copy of ``world_model`` as built (initial weights,
+    normaliser unfitted: no data): it needs ``world_model`` and is left out of the env's
+    defaults without one. The copy draws no random number, so adding it changes no other draw.
     """
     from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy
 
     env_name = cfg.env.name
     default = cfg.get("baselines") is None
     names = list(DEFAULT_BASELINES.get(env_name, ("random", "zero")) if default else cfg.baselines)
+    if world_model is None and "untrained" in names:
+        if not default:
+            raise ConfigError("baselines: 'untrained' needs the run's world model (none here)")
+        names.remove("untrained")
     on_oracle = ("greedy_h1", "oracle")
     oracle_env = None
     if any(n in on_oracle for n in names):
@@ -369,11 +393,31 @@ def make_baselines(
             f"baselines.{name}", make_planner, planner_cfg, oracle_env, agent, generators[name]
         )
 
+    def planner_on_untrained() -> Any:
+        model = copy.deepcopy(world_model)
+        model_env = build(
+            "baselines.untrained",
+            make_model_env,
+            cfg.world_model,
+            env,
+            model,
+            generators["untrained_model_env"],
+        )
+        return build(
+            "baselines.untrained",
+            make_planner,
+            cfg.planner,
+            model_env,
+            agent,
+            generators["untrained"],
+        )
+
     factories = {
         "random": lambda: UniformPolicy(env.action_spec, generators["random"]),
         "zero": lambda: build("baselines.zero", ZeroPolicy, env.action_spec),
         "greedy_h1": lambda: planner_on_oracle("greedy_h1", {"planning_horizon": 1}),
         "oracle": lambda: planner_on_oracle("oracle", {}),
+        "untrained": planner_on_untrained,
     }
     return {name: factories[name]() for name in names}
 

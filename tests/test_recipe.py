@@ -77,7 +77,9 @@ def test_every_env_with_every_warmup(tmp_path, warmup):
         assert math.isfinite(res["eval"]["random"]["return_mean"])
         # The env's default baselines, one smoke episode each; Eidos has no position.
         antx = res["env"] == "antx"
-        names = ["random", "zero"] if antx else ["random", "zero", "greedy_h1", "oracle"]
+        names = (
+            ["random", "zero"] if antx else ["random", "zero", "greedy_h1", "oracle", "untrained"]
+        )
         assert list(res["eval"]) == names and res["seed"] == 0
         assert res["algorithm"] == "ramco" and res["details"]["warmup"] == warmup
         rows = episodes(folder)
@@ -103,10 +105,20 @@ def test_default_folder_and_summary_table(tmp_path):
     folder = tmp_path / "outputs" / "experiment=smoke,logger=wandb"
     for name in ("random", "zero", "greedy_h1", "oracle"):
         assert f"| {name} (baseline) |" in proc.stdout
+    # The demo says what it shows: the same planner on the untrained model is a row, and the
+    # verdict says what the learned model adds over it.
+    assert "| planner on the untrained model (baseline) |" in proc.stdout
     assert "| RAMCO iteration 0 |" in proc.stdout
     res = results(folder)
     best = max(("random", "zero", "greedy_h1"), key=lambda n: res["eval"][n]["return_mean"])
     assert f"verdict: RAMCO (last iteration) vs best trivial controller ({best}): " in proc.stdout
+    untrained = res["eval"]["untrained"]["return_mean"]
+    last = res["details"]["iterations"][-1]["return_mean"]
+    assert f"the same planner on the untrained model: {untrained:.1f}" in proc.stdout
+    assert f"({last - untrained:+.1f})" in proc.stdout
+    assert res["details"]["env_label"] == "Eidos-10"
+    assert res["details"]["world_model"] == "dropout"
+    assert res["details"]["risk_measure"] == "gaussian_cvar"
     assert (folder / "results.json").is_file()
     assert list((folder / "wandb").glob("offline-run-*"))  # wandb stayed offline
     # ramco.log holds the run's log lines, with time and source (the console has them plain).
@@ -285,7 +297,7 @@ def test_invalid_config_leaves_no_stub_folder(tmp_path):
 def test_unknown_names_exit_2_with_the_valid_names(tmp_path):
     proc = run(["baselines=[random,banana]", "hydra.run.dir=run"], tmp_path, check=False)
     assert proc.returncode == 2, proc.stderr
-    assert "['random', 'zero', 'greedy_h1', 'oracle']" in proc.stderr
+    assert "['random', 'zero', 'greedy_h1', 'oracle', 'untrained']" in proc.stderr
     assert "Traceback" not in proc.stderr
     proc = run(["env.name=ant"], tmp_path, check=False)
     assert proc.returncode == 2, proc.stderr
@@ -573,3 +585,30 @@ def test_env_names_come_from_the_registry():
         ENVS.get("Eidos")  # no quiet fall-through to AntX
     with pytest.raises(utils.ConfigError, match="env.name: unknown env 'Eidos'"):
         utils.make_env(_compose(["env.name=Eidos"]).env, "cpu")
+
+
+def test_untrained_baseline_is_the_planner_on_a_copy_of_the_initial_model():
+    """``untrained``: the run's planner on a deep copy of its world model as built (no data)."""
+    from omegaconf import OmegaConf
+
+    from torchrl_ramco_recipes import components, utils
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=["env.hidden_dim=16", "world_model.hidden_sizes=[8]"])
+    generators, env, agent, world_model = components.build_base(cfg)
+    baselines = utils.make_baselines(cfg, env, agent, generators, world_model)
+    assert list(baselines) == ["random", "zero", "greedy_h1", "oracle", "untrained"]
+    model = baselines["untrained"].env.world_model
+    assert model is not world_model
+    for a, b in zip(model.parameters(), world_model.parameters()):
+        assert torch.equal(a, b)
+    with torch.no_grad():
+        next(world_model.parameters()).add_(1.0)  # fitting the run's model leaves the copy
+    assert not torch.equal(next(model.parameters()), next(world_model.parameters()))
+    # Without a world model (MBPO's and the model-free loops' baselines) it is left out of the
+    # defaults and refused when named.
+    assert "untrained" not in utils.make_baselines(cfg, env, agent, generators)
+    OmegaConf.set_struct(cfg, False)
+    cfg.baselines = ["random", "untrained"]
+    with pytest.raises(utils.ConfigError, match="'untrained' needs the run's world model"):
+        utils.make_baselines(cfg, env, agent, generators)

@@ -1,0 +1,477 @@
+"""One command per figure of the paper: launch its runs, skip the finished ones, draw it.
+
+    python recipes/reproduce.py figure=10 scale=quick          # Eidos-10 learning curves, 2 cores
+    python recipes/reproduce.py figure=alpha scale=quick       # the risk study (beyond the paper)
+    python recipes/reproduce.py figure=8 scale=paper launcher=slurm hydra.launcher.partition=gpu
+    python recipes/reproduce.py figure=10 scale=quick dry_run=true   # the plan and the commands
+
+``figure`` is one of :data:`FIGURE_NAMES` (the paper's Figs 5-12, ``alpha``, ``ablation``),
+``scale`` one of :data:`SCALES`: ``smoke`` (seconds; the fast tests run it), ``quick`` (each figure
+within 2 hours on 2 CPU cores, the Eidos-10 ones within 1 hour) and ``paper`` (the paper's
+budgets; the compute estimate is printed first). Every run is a job of a Hydra multirun of
+``recipes/ramco.py``, ``recipes/baselines.py`` or ``recipes/model_study.py`` (the joblib launcher
+here, ``launcher=slurm`` for the submitit SLURM launcher, ``launcher=submitit_local`` for the same
+code path on this machine), in ``<root>/<scale>/<group>/<overrides>``. A job whose folder holds a
+``results.json`` is finished and is not launched again; every other job is launched with
+``resume=true``, so an interrupted one continues from its last checkpoint. Then the figure is
+drawn from the run folders (``torchrl_ramco.figures.FIGURES``, which reads only ``results.json``
+and ``episodes.csv``; ``recipes/figures.py`` draws the same from any folders) into
+``<root>/<scale>/figures/``: ``fig<figure>.png``, ``.csv`` and ``.md``.
+
+Arguments (``key=value``): ``figure``, ``scale``, ``root`` (default ``reproduce``),
+``launcher`` (``local``, ``submitit_local``, ``slurm``), ``jobs`` (parallel local jobs, default 2),
+``dry_run`` (print the plan and the commands only), ``draw`` (``false``: runs only); any other
+``hydra.*`` or config override is passed to every job (e.g. ``world_model.dtype=float64``, which
+then also names a separate set of run folders).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+REPO = Path(__file__).resolve().parent.parent
+SCALES = ("smoke", "quick", "paper")
+FIGURE_NAMES = ("5", "6", "7", "8", "9", "10", "11", "12", "alpha", "ablation")
+#: Overrides that never name a run folder (Hydra's ``exclude_keys`` in conf/common.yaml).
+_UNNAMED = ("resume", "overwrite", "progress")
+
+
+class UsageError(ValueError):
+    """A bad argument of this command (exit status 2)."""
+
+
+@dataclass(frozen=True)
+class RunGroup:
+    """One multirun: a recipe, the overrides every job shares and the swept ones.
+
+    Attributes:
+        name: the group's folder under ``<root>/<scale>/`` (shared by every figure that needs
+            the same runs, e.g. Fig. 9 reads Fig. 8's).
+        recipe: ``ramco``, ``baselines`` or ``model_study`` (``recipes/<recipe>.py``).
+        fixed: ``key=value`` overrides of every job.
+        sweep: ``key=v1,v2,...`` overrides whose product are the jobs.
+        seconds_per_step: the CPU seconds per real step assumed by the compute estimate when no
+            finished run of the group has measured it (a rough prior, printed as such).
+    """
+
+    name: str
+    recipe: str
+    fixed: tuple[str, ...] = ()
+    sweep: tuple[str, ...] = ()
+    seconds_per_step: float = 0.1
+    steps_per_run: int = 0
+
+    def jobs(self) -> list[tuple[str, ...]]:
+        """Every job's named overrides (fixed, then one value of each swept key), in order."""
+        axes = []
+        for item in self.sweep:
+            key, values = item.split("=", 1)
+            axes.append([f"{key}={v}" for v in _split_values(values)])
+        return [(*self.fixed, *combo) for combo in itertools.product(*axes)]
+
+
+def _split_values(values: str) -> list[str]:
+    """``a,b,[c,d]`` -> ``["a", "b", "[c,d]"]`` (commas inside brackets are kept)."""
+    out, depth, current = [], 0, ""
+    for char in values:
+        depth += char in "[{("
+        depth -= char in "]})"
+        if char == "," and depth == 0:
+            out.append(current)
+            current = ""
+        else:
+            current += char
+    out.append(current)
+    return out
+
+
+# ------------------------------------------------------------------------------------- scales
+#: Seeds per scale (the paper averages three trials; the alpha study asks for five).
+SEEDS = {"smoke": "0,1", "quick": "0,1,2", "paper": "0,1,2"}
+ALPHA_SEEDS = {"smoke": "0,1", "quick": "0,1,2,3,4", "paper": "0,1,2,3,4"}
+#: Real steps of every algorithm of a learning-curve figure (paper: 8e4).
+TOTAL = {"smoke": 200, "quick": 2000, "paper": 80000}
+#: The paper's preset of each env (conf/experiment/paper_*.yaml).
+PAPER_PRESET = {"antx": "paper_antx", "eidos": "paper_eidos10", "eidos100": "paper_eidos100",
+                "eidos1000": "paper_eidos1000"}  # fmt: skip
+CURVE_ENVS = {"8": "antx", "9": "antx", "10": "eidos", "11": "eidos100", "12": "eidos1000"}
+MODEL_BASED = "pets,mbmf,mbpo"
+
+
+def _ramco_budget(scale: str) -> tuple[str, ...]:
+    """RAMCO at ``scale``: ``quick``: 1000 warm-up steps + 5 iterations of C = 2 (2000 steps)."""
+    if scale == "smoke":
+        return ("experiment=smoke",)
+    if scale == "quick":
+        return ("trainer.warmup_frames=1000", "trainer.num_iterations=5")
+    return ()
+
+
+def curve_groups(env: str, scale: str) -> list[RunGroup]:
+    """Figs 8, 10-12 (and 9): RAMCO with three warm-ups and the six baselines on ``env``."""
+    seeds, total = SEEDS[scale], TOTAL[scale]
+    ramco = [f"env={env}", *_ramco_budget(scale)]
+    if scale == "paper":
+        ramco = [f"experiment={PAPER_PRESET[env]}"]
+    preset = {"smoke": "experiment=smoke", "quick": "experiment=quick", "paper": None}[scale]
+    base = [f"env={env}", f"total_frames={total}"] + ([preset] if preset else [])
+    # PPO's TorchRL batch (2048) is more than the quick budget: 500 there (RAMCO's warm-up PPO).
+    ppo = ["algo.frames_per_batch=500"] if scale == "quick" else []
+    prior = 3.0 if env == "antx" else 0.5
+    return [
+        RunGroup(f"{env}_ramco", "ramco", tuple(ramco), ("warmup=random,sac,ppo", f"seed={seeds}"),
+                 seconds_per_step=prior, steps_per_run=total),
+        RunGroup(f"{env}_model_based", "baselines", tuple(base),
+                 (f"algo={MODEL_BASED}", f"seed={seeds}"), seconds_per_step=prior,
+                 steps_per_run=total),
+        RunGroup(f"{env}_off_policy", "baselines", tuple(base), ("algo=sac,ddpg", f"seed={seeds}"),
+                 seconds_per_step=0.05, steps_per_run=total),
+        RunGroup(f"{env}_ppo", "baselines", (*base, "algo=ppo", *ppo), (f"seed={seeds}",),
+                 seconds_per_step=0.01, steps_per_run=total),
+    ]  # fmt: skip
+
+
+#: Envs of Figs 5-7: the paper's two and four gymnasium MuJoCo tasks (``-v5``, installed).
+MODEL_ENVS = (
+    ("antx", ("env=antx",)),
+    ("eidos", ("env=eidos",)),
+    ("halfcheetah", ("env=gym", "env.id=HalfCheetah-v5")),
+    ("hopper", ("env=gym", "env.id=Hopper-v5")),
+    ("walker2d", ("env=gym", "env.id=Walker2d-v5")),
+    ("idp", ("env=gym", "env.id=InvertedDoublePendulum-v5")),
+)
+
+
+def model_groups(scale: str, warmups: str) -> list[RunGroup]:
+    """Figs 5-7: the model study of each env (``recipes/model_study.py``) for ``warmups``."""
+    preset = {"smoke": ("model_study_experiment=smoke",),
+              "quick": ("model_study_experiment=quick",), "paper": ()}[scale]  # fmt: skip
+    return [
+        RunGroup(f"model_{name}", "model_study", (*env, *preset),
+                 (f"warmup={warmups}", f"seed={SEEDS[scale]}"), seconds_per_step=0.02,
+                 steps_per_run={"smoke": 200, "quick": 5000, "paper": 100000}[scale])
+        for name, env in MODEL_ENVS
+    ]  # fmt: skip
+
+
+ALPHAS = "0.05,0.2,0.5,1.0"
+
+
+def alpha_groups(scale: str) -> list[RunGroup]:
+    """The alpha study: alpha x 5 seeds x >= 20 controlled episodes on AntX, Eidos-10, hazard.
+
+    ``quick``: 1000 warm-up steps, 10 iterations of C = 2 (20 controlled episodes), a planner of
+    100 candidates x 3 CMA-ES steps (200 x 5 by default), 20 random episodes per run for the
+    5th percentile that defines a catastrophe.
+    """
+    if scale == "smoke":
+        budget = ("experiment=smoke", "trainer.baseline_episodes=3")
+    elif scale == "quick":
+        budget = ("trainer.warmup_frames=1000", "trainer.num_iterations=10",
+                  "trainer.baseline_episodes=20", "planner.num_candidates=100",
+                  "planner.optim_steps=3")  # fmt: skip
+    else:
+        budget = ("trainer.num_iterations=10", "trainer.baseline_episodes=20")
+    envs = (("antx", "env=antx", 1.0), ("eidos", "env=eidos", 0.1),
+            ("eidos_hazard", "env=eidos_hazard", 0.1))  # fmt: skip
+    out = []
+    for name, env, prior in envs:
+        fixed = [env, *budget, "baselines=[random,zero]"]
+        if scale == "paper":
+            preset = PAPER_PRESET.get(env.split("=")[1], "paper_eidos10")
+            fixed = [f"experiment={preset}", env, *budget, "baselines=[random,zero]"]
+        out.append(RunGroup(f"alpha_{name}", "ramco", tuple(fixed),
+                            (f"planner.alpha={ALPHAS}", f"seed={ALPHA_SEEDS[scale]}"),
+                            seconds_per_step=prior, steps_per_run=3000))  # fmt: skip
+    return out
+
+
+def ablation_groups(scale: str) -> list[RunGroup]:
+    """Ablations on Eidos-10 and AntX: what the model and what the objective contribute.
+
+    Every run also measures the same planner on the untrained model (``untrained`` baseline,
+    ablation a); ``planner.planning_horizon=1`` (b); the fitted model (c) as the grid
+    {dropout, ensemble} x {mean, Gaussian CVaR}.
+    """
+    budget = {"smoke": ("experiment=smoke",), "quick": _ramco_budget("quick"), "paper": ()}[scale]
+    out = []
+    for name, baselines, prior in (("eidos", "[random,zero,greedy_h1,oracle,untrained]", 0.3),
+                                   ("antx", "[random,zero,untrained]", 2.0)):  # fmt: skip
+        fixed = (f"env={name}", *budget, f"baselines={baselines}")
+        if scale == "paper":
+            fixed = (f"experiment={PAPER_PRESET[name]}", *fixed)
+        out.append(RunGroup(f"ablation_{name}_grid", "ramco", fixed,
+                            ("world_model=dropout,ensemble",
+                             "planner/risk_measure=mean,gaussian_cvar", f"seed={SEEDS[scale]}"),
+                            seconds_per_step=prior, steps_per_run=TOTAL[scale]))  # fmt: skip
+        out.append(RunGroup(f"ablation_{name}_h1", "ramco", (*fixed, "planner.planning_horizon=1"),
+                            (f"seed={SEEDS[scale]}",), seconds_per_step=prior / 3,
+                            steps_per_run=TOTAL[scale]))  # fmt: skip
+    return out
+
+
+def plan(figure: str, scale: str) -> list[RunGroup]:
+    """The run groups a figure needs at a scale."""
+    if figure not in FIGURE_NAMES:
+        raise UsageError(f"figure={figure!r}: valid choices are {', '.join(FIGURE_NAMES)}")
+    if scale not in SCALES:
+        raise UsageError(f"scale={scale!r}: valid choices are {', '.join(SCALES)}")
+    if figure in CURVE_ENVS:
+        return curve_groups(CURVE_ENVS[figure], scale)
+    if figure == "5":
+        return model_groups(scale, "random,sac,ppo")
+    if figure in ("6", "7"):
+        return model_groups(scale, "random")
+    if figure == "alpha":
+        return alpha_groups(scale)
+    return ablation_groups(scale)
+
+
+# ------------------------------------------------------------------------------ run folders
+def named(overrides: Iterable[str]) -> frozenset[str]:
+    """The overrides that name a job's folder (those of :data:`_UNNAMED` and ``hydra.*`` do not)."""
+    out = set()
+    for item in overrides:
+        key = str(item).split("=", 1)[0].lstrip("+~")
+        if key not in _UNNAMED and not key.startswith("hydra"):
+            out.add(str(item))
+    return frozenset(out)
+
+
+def scan(sweep_dir: Path) -> dict[frozenset[str], tuple[Path, bool]]:
+    """The job folders under a group's sweep folder: ``{named overrides: (folder, finished)}``.
+
+    A job is finished when its folder holds ``results.json`` (written only at a run's end).
+    """
+    out: dict[frozenset[str], tuple[Path, bool]] = {}
+    if not sweep_dir.is_dir():
+        return out
+    for path in sorted(sweep_dir.glob("*/.hydra/overrides.yaml")):
+        folder = path.parent.parent
+        key = named(OmegaConf.to_container(OmegaConf.load(path)))
+        finished = (folder / "results.json").is_file()
+        if key not in out or finished:
+            out[key] = (folder, finished)
+    return out
+
+
+@dataclass
+class GroupState:
+    """Where a group stands: its finished run folders and its pending jobs."""
+
+    group: RunGroup
+    sweep_dir: Path
+    finished: list[Path]
+    pending: list[tuple[str, ...]]
+    started: list[Path]  # pending jobs with a folder (interrupted): resumed
+
+
+def group_state(group: RunGroup, root: Path, scale: str, extra: Sequence[str]) -> GroupState:
+    """Finished and pending jobs of ``group`` (``extra``: user overrides every job gets)."""
+    sweep_dir = root / scale / group.name
+    found = scan(sweep_dir)
+    finished, pending, started = [], [], []
+    for job in group.jobs():
+        key = named((*job, *extra))
+        folder, done = found.get(key, (None, False))
+        if done:
+            finished.append(folder)
+        else:
+            pending.append(job)
+            if folder is not None:
+                started.append(folder)
+    return GroupState(group, sweep_dir, finished, pending, started)
+
+
+def launch_commands(
+    state: GroupState, launcher: str, jobs: int, extra: Sequence[str]
+) -> list[list[str]]:
+    """The multirun command lines of a group's pending jobs (none when all are finished).
+
+    All jobs pending: the group's own sweep, one multirun. Some finished: one multirun per
+    combination of the non-seed values that still has pending seeds, over those seeds.
+    """
+    group = state.group
+    if not state.pending:
+        return []
+    script = str(REPO / "recipes" / f"{group.recipe}.py")
+    common = [
+        f"hydra.sweep.dir={state.sweep_dir}",
+        f"hydra/launcher={launcher}",
+        "resume=true",
+        "progress=false",
+    ]
+    if launcher == "local":
+        common.append(f"hydra.launcher.n_jobs={jobs}")
+    if len(state.pending) == len(group.jobs()):
+        return [[sys.executable, script, "-m", *group.fixed, *group.sweep, *common, *extra]]
+    by_rest: dict[tuple[str, ...], list[str]] = {}
+    for job in state.pending:
+        rest = tuple(o for o in job if not o.startswith("seed="))
+        seed = [o.split("=", 1)[1] for o in job if o.startswith("seed=")]
+        by_rest.setdefault(rest, []).extend(seed)
+    commands = []
+    for rest, seeds in by_rest.items():
+        sweep = [f"seed={','.join(seeds)}"] if seeds else []
+        commands.append([sys.executable, script, "-m", *rest, *sweep, *common, *extra])
+    return commands
+
+
+# ------------------------------------------------------------------------------- estimates
+def measured_seconds_per_step(folders: Iterable[Path]) -> float | None:
+    """Wall seconds per real step over finished runs (``results.json``), or ``None``."""
+    wall, steps = 0.0, 0
+    for folder in folders:
+        result = json.loads((folder / "results.json").read_text())
+        wall += float(result["wall_s"])
+        steps += int(result["real_steps"])
+    return wall / steps if steps else None
+
+
+def estimate(states: Sequence[GroupState], scale: str, root: Path) -> list[dict]:
+    """CPU-hour estimate of every group's pending jobs.
+
+    Seconds per real step: measured on this group's finished runs, else on the same group's
+    finished ``quick`` runs (a lower bound at ``paper`` scale: bigger nets and planners), else
+    the group's prior. Real steps per job: the group's ``steps_per_run``.
+    """
+    rows = []
+    for state in states:
+        group = state.group
+        rate = measured_seconds_per_step(state.finished)
+        source = "measured"
+        if rate is None and scale == "paper":
+            quick = group_state(group, root, "quick", ())
+            rate, source = measured_seconds_per_step(quick.finished), "quick runs (lower bound)"
+        if rate is None:
+            rate, source = group.seconds_per_step, "prior"
+        hours = len(state.pending) * group.steps_per_run * rate / 3600
+        rows.append({"group": group.name, "jobs": len(group.jobs()),
+                     "finished": len(state.finished), "pending": len(state.pending),
+                     "s_per_step": rate, "source": source, "cpu_hours": hours})  # fmt: skip
+    return rows
+
+
+def format_estimate(rows: Sequence[dict], jobs: int) -> str:
+    """The estimate as a table, with the wall time at ``jobs`` parallel jobs."""
+    lines = ["| group | jobs | finished | pending | s / real step | from | CPU hours |",
+             "|---|--:|--:|--:|--:|---|--:|"]  # fmt: skip
+    for r in rows:
+        lines.append(f"| {r['group']} | {r['jobs']} | {r['finished']} | {r['pending']} | "
+                     f"{r['s_per_step']:.3g} | {r['source']} | {r['cpu_hours']:.2f} |")  # fmt: skip
+    total = sum(r["cpu_hours"] for r in rows)
+    lines.append(f"\ntotal: {total:.2f} CPU hours, about {total / max(jobs, 1):.2f} h of wall "
+                 f"time at {jobs} parallel jobs")  # fmt: skip
+    return "\n".join(lines)
+
+
+# -------------------------------------------------------------------------------------- main
+def parse(argv: Sequence[str]) -> tuple[dict[str, str], list[str]]:
+    """``key=value`` arguments: this command's own, and the overrides passed to every job."""
+    own = {"figure": None, "scale": "quick", "root": "reproduce", "launcher": "local",
+           "jobs": "2", "dry_run": "false", "draw": "true"}  # fmt: skip
+    extra = []
+    for arg in argv:
+        if "=" not in arg:
+            raise UsageError(f"{arg!r}: arguments are key=value (figure=10 scale=quick)")
+        key, value = arg.split("=", 1)
+        if key in own:
+            own[key] = value
+        else:
+            extra.append(arg)
+    if own["figure"] is None:
+        raise UsageError(f"figure=... is required: one of {', '.join(FIGURE_NAMES)}")
+    if own["launcher"] not in ("local", "submitit_local", "slurm"):
+        raise UsageError(f"launcher={own['launcher']!r}: local, submitit_local or slurm")
+    if not own["jobs"].isdigit() or int(own["jobs"]) < 1:
+        raise UsageError(f"jobs={own['jobs']!r}: a positive integer")
+    for key in ("dry_run", "draw"):
+        if own[key] not in ("true", "false"):
+            raise UsageError(f"{key}={own[key]!r}: true or false")
+    return own, extra
+
+
+def run(argv: Sequence[str]) -> int:
+    """The command; returns the exit status."""
+    try:
+        own, extra = parse(argv)
+        groups = plan(own["figure"], own["scale"])
+    except UsageError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    figure, scale, root = own["figure"], own["scale"], Path(own["root"]).resolve()
+    jobs, dry = int(own["jobs"]), own["dry_run"] == "true"
+    states = [group_state(g, root, scale, extra) for g in groups]
+    print(f"figure {figure} at scale {scale}: {sum(len(g.jobs()) for g in groups)} runs in "
+          f"{root / scale}")  # fmt: skip
+    print(format_estimate(estimate(states, scale, root), jobs))
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
+    failed = []
+    for state in states:
+        commands = launch_commands(state, own["launcher"], jobs, extra)
+        if not commands:
+            print(f"{state.group.name}: all {len(state.finished)} runs finished, none launched")
+            continue
+        resumed = f", {len(state.started)} resumed" if state.started else ""
+        print(f"{state.group.name}: {len(state.pending)} runs to launch{resumed}")
+        for command in commands:
+            print("  " + shlex.join(command[1:]))
+            if dry:
+                continue
+            t0 = time.perf_counter()
+            code = subprocess.call(command, cwd=REPO, env=env)
+            print(f"  -> exit {code} after {time.perf_counter() - t0:.0f} s")
+            if code != 0:
+                failed.append(state.group.name)
+    if dry:
+        return 0
+    if failed:
+        print(f"error: runs of {sorted(set(failed))} failed; rerun the same command to resume "
+              "them (finished runs are kept)", file=sys.stderr)  # fmt: skip
+        return 1
+    if own["draw"] == "false":
+        return 0
+    return draw(figure, scale, root, [group_state(g, root, scale, extra) for g in groups])
+
+
+def draw(figure: str, scale: str, root: Path, states: Sequence[GroupState]) -> int:
+    """Draws the figure from the finished runs of its groups into ``<root>/<scale>/figures``."""
+    from torchrl_ramco.figures import FIGURES, figure_function
+
+    folders = [f for s in states for f in s.finished]
+    missing = sum(len(s.pending) for s in states)
+    if missing:
+        print(f"error: {missing} runs are not finished; not drawing", file=sys.stderr)
+        return 1
+    out_dir = root / scale / "figures"
+    title = {"8": "AntX", "9": "AntX", "10": "Eidos-10", "11": "Eidos-100",
+             "12": "Eidos-1000"}.get(figure)  # fmt: skip
+    options = {"stem": f"fig{figure}"}
+    if title:
+        options["title"] = f"Fig. {figure}: {title}, {scale} scale"
+    paths = figure_function(FIGURES[figure])(folders, out_dir, **options)
+    md = Path(paths["md"]).read_text()
+    print(md)
+    for kind, path in paths.items():
+        print(f"{kind}: {path}")
+    return 0
+
+
+def main() -> None:
+    """Entry point: ``python recipes/reproduce.py figure=F scale=S [key=value ...]``."""
+    sys.exit(run(sys.argv[1:]))
+
+
+if __name__ == "__main__":
+    main()
