@@ -11,6 +11,14 @@ iterations of a group together, unlike runs never merged), and writes ``sweep_re
 ``sweep_results.json`` and ``sweep_results.png`` into the folder.
 The variance is the spread of the real returns after the warm-up, the quantity a risk-averse
 alpha should shrink (paper Fig. 9).
+
+Superseded by ``python recipes/figures.py <sweep folder> --figure alpha --out DIR``
+(:func:`torchrl_ramco.figures.risk.draw_alpha_study`): this table pools the episodes of every
+seed into one population, so its variance mixes the spread between seeds with the spread
+within a run and a single lucky seed reads as low variance, and it gives no interval. The
+alpha study reports the mean, the std over seeds of the per-seed means, CVaR_0.1 and the
+fraction of catastrophic episodes, each with a two-stage (seeds, then episodes) bootstrap 95 %
+CI. This collector stays for its quick look at any sweep's overrides.
 """
 
 from __future__ import annotations
@@ -126,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     plot(rows, args.sweep_dir / "sweep_results.png")
     print(table)
     print(f"written: {args.sweep_dir / 'sweep_results.md'}, .json, .png")
+    print("seeds pooled; for the std over seeds, CVaR and bootstrap CIs: "
+          f"python recipes/figures.py {args.sweep_dir} --figure alpha --out <dir>")  # fmt: skip
     return 0
 
 

@@ -101,3 +101,73 @@ def test_saved_files_get_the_default_permissions(tmp_path):
     finally:
         os.umask(umask)
     assert path.stat().st_mode & 0o777 == 0o644
+
+
+# ------------------------------------------------------------------ what the plots show
+@pytest.fixture
+def drawn(monkeypatch):
+    """The figures the plot functions build, kept instead of written."""
+    import torchrl_ramco.plots as plots
+
+    figures = []
+
+    def keep(fig, path, **kwargs):
+        figures.append(fig)
+        return path
+
+    monkeypatch.setattr(plots, "save_figure", keep)
+    return figures
+
+
+def test_learning_curve_draws_each_phase_apart(drawn, tmp_path):
+    # A PPO warm-up's RAMCO run: planner episodes (~100) and PPO update episodes (~-75)
+    # interleaved; no line may join the two (it zigzagged between them before).
+    steps, returns, phases = [100, 200], [1.0, 2.0], ["warmup", "warmup"]
+    for k in range(4):
+        steps += [300 + 300 * k, 400 + 300 * k, 500 + 300 * k]
+        returns += [100.0, 101.0, -75.0]
+        phases += ["control", "control", "update"]
+    plot_learning_curve(
+        steps,
+        returns,
+        tmp_path / "c.png",
+        phases=phases,
+        warmup_steps=200,
+        baselines={"random": 0.0},
+    )
+    (ax,) = drawn[0].axes
+    by_phase = dict(zip(steps, phases))
+    lines = [
+        line for line in ax.lines if len(line.get_xdata()) > 1 and line.get_label() != "random"
+    ]
+    assert len(lines) == 3
+    for line in lines:  # every data line runs through the episodes of one phase only
+        assert len({by_phase[x] for x in line.get_xdata()}) == 1, line.get_label()
+    labels = {line.get_label() for line in lines}
+    assert labels == {"warm-up agent", "MPC (planner)", "PPO update (own rollouts)"}
+    ticks = ax.xaxis.get_major_locator().tick_values(0, 1400)
+    assert all(float(t).is_integer() for t in ticks)
+
+
+def test_return_histogram_counts_get_integer_ticks(drawn, tmp_path):
+    plot_return_histogram([1.0, 2.0, 2.5], tmp_path / "h.png", title="alpha 0.05, seed 3")
+    (ax,) = drawn[0].axes
+    assert ax.get_title() == "alpha 0.05, seed 3"
+    drawn[0].canvas.draw()
+    assert all(float(t).is_integer() for t in ax.get_yticks())
+
+
+def test_multi_step_error_names_its_units_and_iteration(drawn, tmp_path):
+    from torchrl_ramco.plots import plot_multi_step_error
+    from torchrl_ramco.trainers.world_model_validation import ValidationTable
+
+    table = ValidationTable([1, 5, 10], [0.1, 0.4, 0.8], [0.2, 0.9, 1.5], [40, 32, 20], 5, 29)
+    plot_multi_step_error(table, tmp_path / "m.png", iteration=3, title="RAMCO on AntX, seed 1")
+    plot_multi_step_error({"a": table}, tmp_path / "r.png", normalized=False)
+    (z,), (raw,) = drawn[0].axes, drawn[1].axes
+    assert "summed over 29 dims, z-scored" in z.get_ylabel()
+    assert "summed over 29 dims, raw units" in raw.get_ylabel()
+    assert z.get_title().startswith("RAMCO on AntX, seed 1, iteration 3")
+    assert raw.get_title().startswith("Multi-step model error\n")
+    with pytest.raises(ValueError, match="iteration"):
+        plot_multi_step_error(table, tmp_path / "x.png", iteration=-1)

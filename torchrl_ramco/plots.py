@@ -27,6 +27,7 @@ from torchrl_ramco._io import atomic_write
 if TYPE_CHECKING:
     import torch
     from matplotlib.axes import Axes
+    from matplotlib.axis import Axis
     from matplotlib.figure import Figure
     from tensordict import TensorDictBase
 
@@ -88,6 +89,13 @@ def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: float = 120) -> Pa
     return path
 
 
+def _integer_ticks(axis: Axis) -> None:
+    # Counts (episodes, steps) get integer ticks only: no "2.5 episodes".
+    from matplotlib.ticker import MaxNLocator
+
+    axis.set_major_locator(MaxNLocator(integer=True))
+
+
 def _figure(width: float, height: float) -> tuple[Figure, Axes]:
     # A bare Figure renders with the canvas of the saved format; pyplot's state is never used.
     from matplotlib.figure import Figure
@@ -120,8 +128,8 @@ def plot_learning_curve(
         title: figure title.
         phases: ``(num_episodes,)`` the phase of each episode (``"warmup"``, ``"control"``,
             ``"update"``: PPO's own update rollouts, ``"train"``, or any name); each phase gets
-            its own marker, colour and legend entry, on a thin line through all episodes in
-            order.
+            its own line (through its own episodes only, in order), marker, colour and legend
+            entry.
         evaluations: ``{real steps: mean return}`` of the algorithm's own deterministic
             evaluations (episodes that take no training step): a black line with square
             markers.
@@ -148,15 +156,17 @@ def plot_learning_curve(
     if phases is None:
         ax.plot(steps, returns, marker="o", markersize=3, linewidth=1.2, label="episode return")
     else:
-        ax.plot(steps, returns, color="0.6", linewidth=0.8, zorder=1)
+        # One line per phase, never one through all: a PPO warm-up's own update episodes sit
+        # between the planner's, and a shared line zigzags between the two policies' returns.
         for k, phase in enumerate(dict.fromkeys(phases)):
             label, marker, color = _PHASE_STYLE.get(phase, (phase, "o", f"C{4 + k}"))
             idx = [i for i, p in enumerate(phases) if p == phase]
-            ax.scatter(
+            ax.plot(
                 [steps[i] for i in idx],
                 [returns[i] for i in idx],
                 marker=marker,
-                s=16,
+                markersize=4,
+                linewidth=0.9,
                 color=color,
                 label=label,
                 zorder=2,
@@ -173,8 +183,9 @@ def plot_learning_curve(
             )
     ax.set_xlabel("real environment steps")
     ax.set_ylabel("episode return")
+    _integer_ticks(ax.xaxis)
     ax.set_title(title)
-    ax.legend(loc="best")
+    ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
     return save_figure(fig, path)
 
@@ -215,6 +226,7 @@ def plot_return_histogram(
         ax.legend(loc="best")
     ax.set_xlabel("episode return")
     ax.set_ylabel("episodes")
+    _integer_ticks(ax.yaxis)
     ax.set_title(title)
     return save_figure(fig, path)
 
@@ -224,8 +236,15 @@ def plot_multi_step_error(
     path: str | os.PathLike,
     *,
     normalized: bool = True,
+    iteration: int | None = None,
+    title: str | None = None,
 ) -> Path:
     """The multi-step model error against the horizon, like paper Fig. 7.
+
+    The y axis names its units: the error of Eq. 7 is a squared norm *summed* over the
+    table's ``observation_dim`` state dims, on z-scored observations (``normalized``) or in
+    the observation's raw units, so a 29-dim AntX error is not comparable to a 10-dim Eidos
+    one without dividing by the dims.
 
     Args:
         table: one :class:`~torchrl_ramco.trainers.world_model_validation.ValidationTable`, or
@@ -233,6 +252,9 @@ def plot_multi_step_error(
             comparison), one line each.
         path: output image file (``.png``, ``.pdf``, ...).
         normalized: plot the normalised error (default) or the raw one.
+        iteration: the loop iteration whose model was validated (named in the title).
+        title: the title's start (e.g. the run: algorithm, env, alpha, seed); default
+            ``"Multi-step model error"``.
 
     Returns:
         The written path.
@@ -241,11 +263,13 @@ def plot_multi_step_error(
         >>> import tempfile
         >>> from torchrl_ramco.trainers.world_model_validation import ValidationTable
         >>> t = ValidationTable([1, 5], [0.1, 0.4], [0.2, 0.9], [40, 32], 5, 3)
-        >>> plot_multi_step_error(t, f"{tempfile.mkdtemp()}/multi.png").is_file()
+        >>> plot_multi_step_error(t, f"{tempfile.mkdtemp()}/multi.png", iteration=2).is_file()
         True
     """
     tables = dict(table) if isinstance(table, Mapping) else {"model": table}
-    fig, ax = _figure(4.5, 3.2)
+    if iteration is not None:
+        check_int("iteration", iteration, minimum=0)
+    fig, ax = _figure(5.2, 3.6)
     for label, t in tables.items():
         values = t.mse_normalized if normalized else t.mse_raw
         ax.plot(t.horizons, values, marker="o", label=label)
@@ -253,12 +277,21 @@ def plot_multi_step_error(
     ax.set_yscale("log")
     first = next(iter(tables.values()))
     ax.set_xticks(first.horizons, [str(h) for h in first.horizons])
+    from matplotlib.ticker import NullLocator
+
+    ax.xaxis.set_minor_locator(NullLocator())  # the horizons are the ticks
     ax.set_xlabel("prediction horizon $T_{val}$ (steps)")
-    units = "normalised" if normalized else "raw"
-    ax.set_ylabel(f"multi-step MSE, Eq. 7 ({units})")
+    dims = "/".join(str(d) for d in dict.fromkeys(t.observation_dim for t in tables.values()))
+    units = "z-scored" if normalized else "raw units"
+    ax.set_ylabel(f"multi-step MSE (Eq. 7)\nsummed over {dims} dims, {units}", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
+    samples = "/".join(str(k) for k in dict.fromkeys(t.num_samples for t in tables.values()))
+    text = title or "Multi-step model error"
+    if iteration is not None:
+        text += f", iteration {iteration}"
+    ax.set_title(f"{text}\n(K={samples} model samples per prediction)", fontsize=9)
     if len(tables) > 1:
-        ax.legend()
+        ax.legend(fontsize=8)
     return save_figure(fig, path)
 
 
