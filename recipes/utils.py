@@ -442,6 +442,18 @@ def forward_displacement_fn(env_name: str) -> Any:
     return {"antx": forward_displacement}.get(env_name)
 
 
+def hazard_steps_fn(env: EnvBase) -> Any:
+    """The per-episode hazard count of an env with a hazard region, else None.
+
+    ``env.hazard_steps`` (``(*episodes, T)`` rollouts ``-> (*episodes,)``) where the env has a
+    hazard (a hazard Eidos: ``env=eidos_hazard``, or ``env.hazard_dims`` > 0), the
+    ``hazard_steps`` column of ``episodes.csv``; ``None`` (an empty column) otherwise.
+    """
+    if getattr(env, "hazard", None) is None:
+        return None
+    return env.hazard_steps
+
+
 # --------------------------------------------------------------------------------- helpers
 def has_reward_fn(env: EnvBase) -> bool:
     """Whether ``env.reward_fn`` computes the reward from observations (``known_env_fn``)."""

@@ -12,6 +12,7 @@ from torchrl_ramco.trainers.results import (
     EPISODE_COLUMNS,
     PHASES,
     RESULTS_KEYS,
+    complete_rows,
     episode_row,
     phase_returns,
     read_episodes_csv,
@@ -21,6 +22,7 @@ from torchrl_ramco.trainers.results import (
 
 
 def _row(k, phase="control", algorithm="ramco", ret=1.0, steps=100, forward=None, **kw):
+    # hazard=: the hazard_steps column (None: the env has none).
     return episode_row(
         algorithm=algorithm,
         phase=phase,
@@ -33,6 +35,7 @@ def _row(k, phase="control", algorithm="ramco", ret=1.0, steps=100, forward=None
         seed=kw.pop("seed", 2),
         iteration=kw.pop("iteration", -1),
         forward_m=forward,
+        hazard_steps=kw.pop("hazard", None),
     )
 
 
@@ -53,7 +56,7 @@ def test_write_read_round_trip_is_exact(tmp_path):
         _row(0, "eval", "zero", ret=98.91234567890123, steps=0, forward=0.0),
         _row(1, "warmup", ret=-0.1, steps=100, length=-1),
         _row(2, "control", ret=1 / 3, steps=200, forward=1.2345678901234567, iteration=0),
-        _row(3, "update", ret=-1e-300, steps=300, env=None, seed=None, iteration=0),
+        _row(3, "update", ret=-1e-300, steps=300, env=None, seed=None, iteration=0, hazard=7),
     ]
     path = write_episodes_csv(rows, tmp_path / "sub" / "episodes.csv")
     assert path.read_text().splitlines()[0] == ",".join(EPISODE_COLUMNS)
@@ -61,6 +64,8 @@ def test_write_read_round_trip_is_exact(tmp_path):
     _same(back, rows)
     assert back[3]["env"] is None and back[3]["seed"] is None
     assert math.isnan(back[1]["forward_m"]) and back[1]["length"] == -1
+    assert math.isnan(back[0]["hazard_steps"]) and back[3]["hazard_steps"] == 7.0
+    assert path.read_text().splitlines()[1].endswith(",0.0,")  # forward 0.0, no hazard: empty
     # The file holds no temporary left-over (atomic write).
     assert [p.name for p in path.parent.iterdir()] == ["episodes.csv"]
 
@@ -146,8 +151,10 @@ def test_summary_on_rows():
             "returns": [-30.0, -40.0],
             "real_steps_end": [0, 0],
             "forward_m": a["eval"]["random"]["forward_m"],
+            "hazard_steps": a["eval"]["random"]["hazard_steps"],
         }
     }
+    assert math.isnan(a["eval"]["random"]["hazard_steps"])  # no hazard in these rows
     assert a["details"]["iterations"][1]["return_mean"] == 110.0
     assert phase_returns(a, "control") == [90.0, 110.0]
     # The eval episode is not a training one; the last 3 training episodes: 3, 5, 7.
@@ -201,3 +208,55 @@ def test_episode_log_reads_rollouts_and_flat_agent_data():
     assert [(r["real_steps_end"], r["length"]) for r in rows] == [(24, -1), (27, -1)]
     assert [r["episode"] for r in log.rows] == list(range(8))
     assert {r["phase"] for r in log.rows} <= set(PHASES)
+
+
+def test_hazard_steps_column_is_last_and_checked():
+    assert EPISODE_COLUMNS[-2:] == ("forward_m", "hazard_steps")
+    assert _row(0, hazard=torch.tensor(3.0))["hazard_steps"] == 3.0  # a tensor count is fine
+    assert _row(0, hazard=2)["hazard_steps"] == 2.0 and math.isnan(_row(0)["hazard_steps"])
+    with pytest.raises(ValueError, match="hazard_steps must be None, NaN or >= 0"):
+        _row(0, hazard=-1)
+    with pytest.raises(ValueError, match="hazard_steps must be a real number"):
+        _row(0, hazard="3")
+    rows = [_row(0, "eval", "random", hazard=4), _row(1, "eval", "random", hazard=1),
+            _row(2, "eval", "zero", hazard=0), _row(3, "control", hazard=2)]  # fmt: skip
+    summary = results_summary(rows, algorithm="ramco", env="antx", seed=2, real_steps=100,
+                              wall_s=1.0)  # fmt: skip
+    assert summary["eval"]["random"]["hazard_steps"] == 2.5
+    assert summary["eval"]["zero"]["hazard_steps"] == 0.0
+    assert tuple(summary) == RESULTS_KEYS  # no new top-level key
+
+
+def test_files_and_rows_without_hazard_steps_still_read(tmp_path):
+    # An episodes.csv written before the hazard_steps column: NaN there, every other cell as is.
+    old_header = ",".join(EPISODE_COLUMNS[:-1])
+    path = tmp_path / "episodes.csv"
+    path.write_text(f"{old_header}\nramco,eidos,0,0,control,100,61.5,100,2.0,0,\n")
+    (row,) = read_episodes_csv(path)
+    assert tuple(row) == EPISODE_COLUMNS and row["return"] == 61.5 and row["iteration"] == 0
+    assert math.isnan(row["hazard_steps"]) and math.isnan(row["forward_m"])
+    # Rows of that format (an older checkpoint's) are completed, written and summarised.
+    old = {k: v for k, v in _row(0, forward=1.5).items() if k != "hazard_steps"}
+    (new,) = complete_rows([old])
+    assert tuple(new) == EPISODE_COLUMNS and math.isnan(new["hazard_steps"])
+    assert "hazard_steps" not in old  # a copy: the row given is left as it is
+    write_episodes_csv([old], tmp_path / "again.csv")
+    assert read_episodes_csv(tmp_path / "again.csv")[0]["forward_m"] == 1.5
+    summary = results_summary([old], algorithm="ramco", env="antx", seed=2, real_steps=100,
+                              wall_s=1.0)  # fmt: skip
+    assert summary["returns"] == [1.0]
+    # A file with the hazard column but another one missing is still refused.
+    path.write_text("algorithm,env,seed,episode,phase,real_steps_end,return,length,wall_s,"
+                    "hazard_steps\n")  # fmt: skip
+    with pytest.raises(ValueError, match="header must be"):
+        read_episodes_csv(path)
+
+
+def test_rows_restored_from_a_checkpoint_compare_equal():
+    # Unpickled NaNs are new objects (NaN != NaN); complete_rows makes them math.nan again.
+    import pickle
+
+    rows = [_row(0), _row(1, forward=2.0, hazard=3)]
+    back = pickle.loads(pickle.dumps(rows))
+    assert back[0]["hazard_steps"] is not math.nan and back != rows
+    assert complete_rows(back) == rows

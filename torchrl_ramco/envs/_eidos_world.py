@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -112,3 +113,145 @@ class EidosWorld(nn.Module):
                 "so the state cannot be recovered from an observation"
             )
         return observation.index_select(-1, self.obs_inverse)
+
+
+#: ``SeedSequence`` spawn key of the hazard's stream: the hazard of ``world_seed`` is drawn from
+#: its own generator, never from the world's (whose draws it leaves unchanged).
+_HAZARD_STREAM = (1,)
+
+
+def hazard_generator(world_seed: int) -> torch.Generator:
+    """The CPU generator of the hazard of ``world_seed``, separate from the world's generator.
+
+    Seeded by ``numpy.random.SeedSequence(world_seed mod 2^64, spawn_key=(1,))``: a stream of
+    its own for every seed, unrelated to ``torch.Generator().manual_seed(world_seed)``.
+
+    Examples:
+        >>> a, b = hazard_generator(0), hazard_generator(0)
+        >>> torch.equal(torch.rand(3, generator=a), torch.rand(3, generator=b))
+        True
+        >>> torch.equal(torch.rand(3, generator=hazard_generator(0)),
+        ...             torch.rand(3, generator=torch.Generator().manual_seed(0)))
+        False
+    """
+    seq = np.random.SeedSequence(int(world_seed) % 2**64, spawn_key=_HAZARD_STREAM)
+    return torch.Generator().manual_seed(int(seq.generate_state(1, np.uint64)[0]) % 2**63)
+
+
+def greedy_point(
+    world: EidosWorld,
+    generator: torch.Generator,
+    *,
+    steps: int = 20,
+    starts: int = 16,
+    ascent_steps: int = 10,
+    step_size: float = 0.2,
+) -> Tensor:
+    """Where a controller greedy on the reward settles: the mean state of a greedy trajectory.
+
+    From the zero state (the fixed point of the zero action, the world's biases being zero),
+    ``steps`` noise-free steps of ``s' = f(s, a*)`` with ``a* ~ argmax_a r(s, a)``: ``starts``
+    actions drawn uniformly in the box from ``generator``, each improved by ``ascent_steps``
+    steps of normalised gradient ascent on ``r(s, .)`` of length ``step_size``, projected on
+    the box, and the best one taken. Returns the mean of the trajectory's second half (the
+    greedy trajectory wanders around a point rather than stopping on it). Computed in float64
+    on CPU from the world's float32 weights, so that the result does not depend on the machine.
+
+    Args:
+        world: the world (its weights are read, on their device, cast to CPU float64).
+        generator: CPU generator of the starting actions.
+        steps: length of the greedy trajectory.
+        starts: random starting actions per step.
+        ascent_steps: gradient-ascent steps per starting action.
+        step_size: length of one ascent step in action units.
+
+    Returns:
+        ``(state_dim,)`` float64 state.
+    """
+    f64 = torch.float64
+    w1, w2, w3 = (getattr(world, f"dynamics_w{k}").detach().cpu().to(f64) for k in (1, 2, 3))
+    v1, v2 = world.reward_w1.detach().cpu().to(f64), world.reward_w2.detach().cpu().to(f64)
+    v1_s, v1_a = v1[: world.state_dim], v1[world.state_dim :]
+    state = torch.zeros(world.state_dim, dtype=f64)
+    visited = []
+    for _ in range(steps):
+        actions = 2.0 * torch.rand(starts, world.action_dim, generator=generator, dtype=f64) - 1
+        pre_s = state @ v1_s
+        for _ in range(ascent_steps):
+            hidden = torch.tanh(pre_s + actions @ v1_a)
+            # d r / d a of r = tanh(v2 . tanh(V1 [s, a])), up to the positive factor 1 - r^2.
+            grad = ((1.0 - hidden**2) * v2.squeeze(-1)) @ v1_a.T
+            norm = torch.linalg.vector_norm(grad, dim=-1, keepdim=True).clamp_min(1e-12)
+            actions = (actions + step_size * grad / norm).clamp(-1.0, 1.0)
+        reward = torch.tanh(pre_s + actions @ v1_a) @ v2
+        best = actions[int(reward.squeeze(-1).argmax())]
+        state = torch.tanh(torch.tanh(torch.cat([state, best]) @ w1) @ w2) @ w3
+        visited.append(state)
+    return torch.stack(visited[steps // 2 :]).mean(0)
+
+
+class EidosHazard(nn.Module):
+    """A half-space of the state where an Eidos reward takes a penalty, drawn from the world.
+
+    ``H = {s : sum_k u_k s[d_k] > b}`` in ``num_dims`` state dims ``d``: the dims in which the
+    greedy point ``g`` (:func:`greedy_point`, where a controller greedy on the reward settles)
+    lies farthest from the origin, ``u = g[d] / |g[d]|`` and ``b = offset * |g[d]|``. With
+    ``offset < 1`` the greedy point lies inside ``H`` and the origin (where the zero action and
+    random actions keep the state) outside: a controller that maximises the reward without
+    knowing ``H`` walks into it, one that knows it stays on its boundary. Everything is a
+    function of ``world_seed`` through :func:`hazard_generator` (the world's own draws are
+    untouched).
+
+    :meth:`contains` sums ``u_k s[d_k]`` one dim at a time in a fixed order (elementwise ops,
+    no reduction kernel), so every batch shape and layout gives the same bits: the env's
+    reward and ``reward_fn`` agree exactly on the boundary too.
+
+    Args:
+        world: the world whose reward network the greedy point maximises.
+        num_dims: ``k``, state dims of the half-space's normal, ``1 <= k <= state_dim``.
+        offset: ``b / |g[d]|``, the boundary's place between the origin (0) and the greedy
+            point (1); ``> 0``.
+        penalty: subtracted from the reward of a step whose next state lies in ``H``.
+        world_seed: the world's seed (of :func:`hazard_generator`).
+
+    Examples:
+        >>> world = EidosWorld(4, 2, 4, hidden_dim=8, world_seed=0)
+        >>> hazard = EidosHazard(world, num_dims=2, offset=0.5, penalty=10.0, world_seed=0)
+        >>> inside = hazard.contains(torch.zeros(3, 4))
+        >>> inside.shape, bool(inside.any())
+        (torch.Size([3]), False)
+    """
+
+    def __init__(
+        self, world: EidosWorld, num_dims: int, offset: float, penalty: float, world_seed: int
+    ) -> None:
+        super().__init__()
+        self.num_dims, self.offset, self.penalty = num_dims, offset, penalty
+        point = greedy_point(world, hazard_generator(world_seed))
+        # Stable sort: ties (none in practice) go to the lower dim.
+        dims = torch.sort(point.abs(), descending=True, stable=True).indices[:num_dims]
+        dims = torch.sort(dims).values
+        distance = torch.linalg.vector_norm(point[dims])
+        if not float(distance) > 0.0:
+            raise ValueError("the greedy point of this world is the origin: no hazard direction")
+        self.register_buffer("dims", dims)
+        self.register_buffer("normal", (point[dims] / distance).to(torch.float32))
+        self.register_buffer("threshold", (offset * distance).to(torch.float32))
+        self.register_buffer("greedy_point", point.to(torch.float32))
+
+    def projection(self, state: Tensor) -> Tensor:
+        """``sum_k u_k s[d_k]``, ``(*batch,)``, summed in a fixed order (class docstring)."""
+        normal = self.normal.to(state.dtype)
+        total = state[..., self.dims[0]] * normal[0]
+        for k in range(1, self.num_dims):
+            total = total + state[..., self.dims[k]] * normal[k]
+        return total
+
+    def contains(self, state: Tensor) -> Tensor:
+        """Whether each state lies in ``H``: bool ``(*batch,)`` of ``state (*batch, state_dim)``."""
+        return self.projection(state) > self.threshold.to(state.dtype)
+
+    def penalise(self, reward: Tensor, next_state: Tensor) -> Tensor:
+        """``reward - penalty * 1[next_state in H]``, ``(*batch, 1)``."""
+        inside = self.contains(next_state).unsqueeze(-1)
+        return reward - self.penalty * inside.to(reward.dtype)

@@ -14,10 +14,11 @@ from torchrl.envs import EnvBase
 from torchrl_ramco._checks import (
     check_batch_size,
     check_device,
+    check_float,
     check_int,
     check_optional_float,
 )
-from torchrl_ramco.envs._eidos_world import EidosWorld
+from torchrl_ramco.envs._eidos_world import EidosHazard, EidosWorld
 
 
 def _snr_factor(name: str, snr_db: float | None) -> float | None:
@@ -54,6 +55,19 @@ class EidosEnv(EnvBase):
     :attr:`reward_fn_is_exact` says whether :meth:`reward_fn` reproduces the env's reward (see
     there): ``True`` only when every state dim is observed without observation or reward noise.
 
+    **Hazard** (off by default; not in the paper: a risk study's test case, docs/envs.md).
+    With ``hazard_dims = k >= 1`` a half-space ``H`` of the state
+    (:class:`~torchrl_ramco.envs._eidos_world.EidosHazard`), drawn from ``world_seed`` on a
+    generator of its own, costs ``hazard_penalty`` on every step whose *next* state lies in
+    it: ``r = r(s, a) - hazard_penalty * 1[s' in H]``. ``H``'s normal lies in the ``k`` dims in
+    which a reward-greedy controller's state settles farthest from the origin, its boundary at
+    ``hazard_offset`` of the way from the origin to that point: the region sits where
+    maximising the reward leads, so avoiding it costs reward. :meth:`reward_fn` includes the
+    penalty, :meth:`in_hazard` and :meth:`hazard_steps` read it off observations (exact when
+    they are noise-free, as in ``conf/env/eidos_hazard.yaml``: the paper's 60 dB on the state
+    and none on the observation). ``hazard_dims=0`` builds the same env, bit for bit, as before
+    the option existed.
+
     Keys: ``"observation"`` ``(*batch, observation_dim)`` float32, ``"action"``
     ``Bounded(-1, 1, (*batch, action_dim))``, ``("next", "reward")`` ``(*batch, 1)``,
     ``"done"``/``"terminated"``/``"truncated"`` ``(*batch, 1)`` bool. ``batch_size=(B,)`` steps B
@@ -69,13 +83,20 @@ class EidosEnv(EnvBase):
         observation_snr_db: SNR_o of the observation noise, or ``None``.
         reward_snr_db: SNR_r of the reward noise, or ``None``.
         max_steps: episode length; ``truncated`` is set at this step.
-        world_seed: seed of the random networks and of the observed subset.
+        world_seed: seed of the random networks and of the observed subset (and of the hazard).
         batch_size: leading batch shape, e.g. ``(256,)``.
         device: torch device of the env, default CPU.
+        hazard_dims: ``k``, state dims of the hazard half-space's normal (``0 <= k <=
+            state_dim``); 0: no hazard.
+        hazard_offset: where the hazard's boundary lies between the origin (0) and the point a
+            reward-greedy controller settles at (1); ``> 0``; below 1 that point is inside.
+        hazard_penalty: subtracted from the reward of each step that ends in the hazard;
+            ``>= 0`` (0 marks the region without a cost: how often an unaware controller enters).
 
     Raises:
         ValueError: naming the argument for dims or ``max_steps`` < 1, ``observation_dim >
-            state_dim``, batch sizes < 1, an unusable device or a non-finite SNR.
+            state_dim``, batch sizes < 1, an unusable device, a non-finite SNR or a hazard
+            argument out of range.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -93,6 +114,18 @@ class EidosEnv(EnvBase):
         >>> r = exact.reward_fn(td["observation"], td["action"], td["next", "observation"])
         >>> torch.allclose(r, td["next", "reward"], atol=1e-6)
         True
+
+        With a hazard the reward function includes the penalty:
+
+        >>> hazard = EidosEnv(state_dim=6, action_dim=2, hidden_dim=16, observation_snr_db=None,
+        ...                   hazard_dims=2, hazard_offset=0.2, hazard_penalty=10.0)
+        >>> td = hazard.rollout(20)
+        >>> r = hazard.reward_fn(td["observation"], td["action"], td["next", "observation"])
+        >>> torch.allclose(r, td["next", "reward"], atol=1e-6)
+        True
+        >>> steps = hazard.hazard_steps(td.unsqueeze(0))
+        >>> bool(steps == hazard.in_hazard(td["next", "observation"]).sum())
+        True
     """
 
     def __init__(
@@ -108,6 +141,9 @@ class EidosEnv(EnvBase):
         world_seed: int = 0,
         batch_size: Sequence[int] | torch.Size = (),
         device: torch.device | str | None = None,
+        hazard_dims: int = 0,
+        hazard_offset: float = 0.7,
+        hazard_penalty: float = 10.0,
     ) -> None:
         state_dim = check_int("state_dim", state_dim, minimum=1)
         action_dim = check_int("action_dim", action_dim, minimum=1)
@@ -121,6 +157,11 @@ class EidosEnv(EnvBase):
                 f"observation_dim ({observation_dim}) must not exceed state_dim ({state_dim})"
             )
         world_seed = check_int("world_seed", world_seed)
+        hazard_dims = check_int("hazard_dims", hazard_dims, minimum=0)
+        if hazard_dims > state_dim:
+            raise ValueError(f"hazard_dims ({hazard_dims}) must not exceed state_dim ({state_dim})")
+        hazard_offset = check_float("hazard_offset", hazard_offset, low=0.0, low_open=True)
+        hazard_penalty = check_float("hazard_penalty", hazard_penalty, low=0.0)
         self._state_noise = _snr_factor("state_snr_db", state_snr_db)
         self._obs_noise = _snr_factor("observation_snr_db", observation_snr_db)
         self._reward_noise = _snr_factor("reward_snr_db", reward_snr_db)
@@ -133,9 +174,17 @@ class EidosEnv(EnvBase):
         self.max_steps, self.world_seed = max_steps, world_seed
         self.state_snr_db, self.observation_snr_db = state_snr_db, observation_snr_db
         self.reward_snr_db = reward_snr_db
-        self.world = EidosWorld(state_dim, action_dim, observation_dim, hidden_dim, world_seed).to(
-            self.device
-        )
+        world = EidosWorld(state_dim, action_dim, observation_dim, hidden_dim, world_seed)
+        self.hazard_dims, self.hazard_offset = hazard_dims, hazard_offset
+        self.hazard_penalty = hazard_penalty
+        self.hazard: EidosHazard | None = None
+        """The hazard region (``None`` without one), on the env's device."""
+        if hazard_dims:
+            # Drawn on CPU before the world moves, on a generator of its own.
+            self.hazard = EidosHazard(
+                world, hazard_dims, hazard_offset, hazard_penalty, world_seed
+            ).to(self.device)
+        self.world = world.to(self.device)
 
         f32, bs = torch.float32, tuple(batch_size)
         self.observation_spec = Composite(
@@ -190,6 +239,8 @@ class EidosEnv(EnvBase):
             stepped = stepped.reshape(*self.batch_size, 1)
             next_state = torch.where(stepped, next_state, state)
             self._step_count.add_(stepped)
+        if self.hazard is not None:
+            reward = self.hazard.penalise(reward, next_state)  # of the true next state
         self._true_state.copy_(next_state)
         truncated = self._step_count >= self.max_steps
         return TensorDict(
@@ -239,6 +290,8 @@ class EidosEnv(EnvBase):
         seed = int(torch.randint(0, 2**62, (), generator=self._generator, device=self.device))
         super().to(device)
         self.world.to(self.device)
+        if self.hazard is not None:
+            self.hazard.to(self.device)
         self._true_state = self._true_state.to(self.device)
         self._step_count = self._step_count.to(self.device)
         self._generator = torch.Generator(device=self.device)
@@ -246,7 +299,7 @@ class EidosEnv(EnvBase):
         return self
 
     def reward_fn(self, observation: Tensor, action: Tensor, next_observation: Tensor) -> Tensor:
-        """Reward ``r(s, a)`` computed from an observation, batched over any leading dims.
+        """Reward ``r(s, a)`` (minus the hazard's penalty) from observations, batched.
 
         Undoes the observation permutation and evaluates the true reward network on the action
         clipped to ``[-1, 1]`` (as the env does; the original planner fed the permuted
@@ -257,12 +310,15 @@ class EidosEnv(EnvBase):
         observed as it is. Under observation noise (the default 60 dB) it is an
         **approximation**, the reward of the observed noisy state (what the original planner
         used, and what the default RAMCO set-up plans with); check
-        :attr:`reward_fn_is_exact`.
+        :attr:`reward_fn_is_exact`. With a hazard, ``hazard_penalty`` is subtracted where
+        ``next_observation`` lies in it (:meth:`in_hazard`), exactly as the env does on the
+        true next state.
 
         Args:
             observation: ``(..., observation_dim)``.
             action: ``(..., action_dim)``.
-            next_observation: ``(..., observation_dim)``; unused (Eidos rewards ``(s, a)``).
+            next_observation: ``(..., observation_dim)``; used only by the hazard (Eidos
+                rewards ``(s, a)``).
 
         Returns:
             ``(..., 1)``, differentiable in ``observation`` and in ``action`` inside the box.
@@ -284,6 +340,48 @@ class EidosEnv(EnvBase):
                 f"reward_snr_db={self.reward_snr_db}: the reward is noisy, not a function of "
                 "(observation, action, next_observation)"
             )
-        del next_observation
         state = self.world.unobserve(observation)
-        return self.world.reward(state, action.to(state.dtype).clamp(-1.0, 1.0))
+        reward = self.world.reward(state, action.to(state.dtype).clamp(-1.0, 1.0))
+        if self.hazard is None:
+            return reward
+        return self.hazard.penalise(reward, self.world.unobserve(next_observation))
+
+    def in_hazard(self, observation: Tensor) -> Tensor:
+        """Whether the state behind each observation lies in the hazard, bool ``(...,)``.
+
+        Exact when the observation is noise-free; under observation noise it is the noisy
+        observation's (a step within the noise of the boundary can read the other way).
+
+        Args:
+            observation: ``(..., observation_dim)``.
+
+        Raises:
+            ValueError: if the env has no hazard (``hazard_dims=0``) or ``observation`` has the
+                wrong last dim.
+            NotImplementedError: for a POMDP (the hazard's dims need not be observed).
+        """
+        if self.hazard is None:
+            raise ValueError("this EidosEnv has no hazard (hazard_dims=0)")
+        if observation.ndim == 0 or observation.shape[-1] != self.observation_dim:
+            raise ValueError(
+                f"observation must have shape (..., {self.observation_dim}), "
+                f"got {tuple(observation.shape)}"
+            )
+        return self.hazard.contains(self.world.unobserve(observation))
+
+    def hazard_steps(self, episodes: TensorDictBase) -> Tensor:
+        """Steps of each episode whose next state lies in the hazard (the episode log's count).
+
+        Args:
+            episodes: rollouts of batch ``(*episodes, T)`` with ``("next", "observation")``,
+                each row one contiguous episode of real steps (no padding: the episode log cuts
+                a padded episode at its end before calling).
+
+        Returns:
+            ``(*episodes,)`` float counts (:meth:`in_hazard` of every next observation).
+
+        Raises:
+            ValueError / NotImplementedError: as :meth:`in_hazard`.
+        """
+        inside = self.in_hazard(episodes.get(("next", "observation")))
+        return inside.sum(-1).to(torch.float32)

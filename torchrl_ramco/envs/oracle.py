@@ -74,7 +74,9 @@ class EidosOracleEnv(_OracleEnvBase):
     with the default 60 dB observation noise the real env observes ``s + noise``, and the oracle
     plans from that noisy observation as if it were the state (as ``EidosEnv.reward_fn`` does).
     It needs every state dim observed (``observation_dim == state_dim``): in a POMDP the next
-    state depends on dims the observation does not show.
+    state depends on dims the observation does not show. A hazard Eidos' penalty is included
+    (``hazard_penalty`` where the imagined next state lies in the hazard), as the real env
+    and ``EidosEnv.reward_fn`` charge it.
 
     Args:
         env: the real :class:`~torchrl_ramco.envs.eidos.EidosEnv` (its world, specs and
@@ -105,6 +107,7 @@ class EidosOracleEnv(_OracleEnvBase):
                 f"{env.observation_dim} < state_dim={env.state_dim} (a POMDP)"
             )
         super().__init__(env, env.world)
+        self.hazard = env.hazard  # None without a hazard
 
     def _next(
         self, observation: torch.Tensor, action: torch.Tensor
@@ -112,6 +115,8 @@ class EidosOracleEnv(_OracleEnvBase):
         world = self.world_model
         state = world.unobserve(observation.to(world.dynamics_w1.dtype))
         next_state, reward = world.step(state, action.to(state.dtype).clamp(-1.0, 1.0))
+        if self.hazard is not None:
+            reward = self.hazard.penalise(reward, next_state)
         return world.observe(next_state), reward
 
 

@@ -2,7 +2,8 @@
 
 :class:`EpisodeLog` records the rows (:mod:`~torchrl_ramco.trainers.results`) of every phase
 of a loop from the real data it produced; the functions below read the per-episode quantities
-(return, end, length, forward displacement) off that data.
+(return, end, length, and the optional per-episode functions: forward displacement, hazard
+steps) off that data.
 
 Real episodes reach a loop in two layouts:
 
@@ -15,8 +16,9 @@ Real episodes reach a loop in two layouts:
   itself (``episode_returns``).
 
 Only an unbatched env's flat data are in time order (a batch's are ordered by env, then time):
-its episodes' lengths and forward displacements are exact, a batched env's are unknown (-1 and
-NaN). The rows these quantities go into are defined in :mod:`~torchrl_ramco.trainers.results`.
+its episodes' lengths, forward displacements and hazard steps are exact, a batched env's are
+unknown (-1 and NaN). The rows these quantities go into are defined in
+:mod:`~torchrl_ramco.trainers.results`.
 """
 
 from __future__ import annotations
@@ -34,18 +36,28 @@ from torchrl_ramco.trainers.results import episode_row, mean
 from torchrl_ramco.trainers.rollout import controlled_rollouts, episode_lengths, valid_mask
 
 __all__ = [
+    "EpisodeFn",
     "EpisodeLog",
     "ForwardFn",
+    "HazardFn",
     "record_baselines",
     "rollout_forward",
     "rollout_returns",
+    "rollout_values",
     "segment_ends",
     "segment_forward",
     "segment_lengths",
+    "segment_values",
 ]
 
+#: A per-episode quantity: ``(*episodes, T)`` rollouts, each row one contiguous episode of real
+#: steps, ``-> (*episodes,)``.
+EpisodeFn = Callable[[TensorDictBase], torch.Tensor]
 #: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` forward displacement in metres.
-ForwardFn = Callable[[TensorDictBase], torch.Tensor]
+ForwardFn = EpisodeFn
+#: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` steps whose next state lies in the env's
+#: hazard region (e.g. :meth:`~torchrl_ramco.envs.eidos.EidosEnv.hazard_steps`).
+HazardFn = EpisodeFn
 
 _LOG = logging.getLogger(__name__)
 
@@ -67,8 +79,8 @@ def rollout_returns(rollouts: TensorDictBase) -> list[float]:
     return [float(r) for r in reward.sum(dim=(-2, -1))]
 
 
-def rollout_forward(fn: ForwardFn | None, rollouts: TensorDictBase) -> list[float]:
-    """Forward displacement of each ``(num_episodes, T)`` episode (NaN without ``fn``).
+def rollout_values(fn: EpisodeFn | None, rollouts: TensorDictBase) -> list[float]:
+    """``fn`` of each ``(num_episodes, T)`` episode (NaN without ``fn``).
 
     ``fn`` sees each episode up to its last real step (padded episodes one at a time).
     """
@@ -120,10 +132,10 @@ def segment_lengths(data: TensorDictBase, ends: Sequence[int], batched: bool) ->
     return [b - a for a, b in zip(starts, ends)]
 
 
-def segment_forward(
-    fn: ForwardFn | None, data: TensorDictBase, ends: Sequence[int], batched: bool
+def segment_values(
+    fn: EpisodeFn | None, data: TensorDictBase, ends: Sequence[int], batched: bool
 ) -> list[float]:
-    """Forward displacement of the episodes of flat ``data`` ending at ``ends``.
+    """``fn`` of the episodes of flat ``data`` ending at ``ends``, each as a ``(1, T)`` rollout.
 
     NaN without ``fn`` and where :func:`segment_lengths` is unknown.
     """
@@ -132,6 +144,12 @@ def segment_forward(
     flat = data.reshape(-1)
     starts = [0, *ends[:-1]]
     return [float(fn(flat[a:b].unsqueeze(0))[0]) for a, b in zip(starts, ends)]
+
+
+#: :func:`rollout_values` of a forward displacement (its older name).
+rollout_forward = rollout_values
+#: :func:`segment_values` of a forward displacement (its older name).
+segment_forward = segment_values
 
 
 class EpisodeLog:
@@ -147,6 +165,9 @@ class EpisodeLog:
             in a rollout, and a batched agent's flat data interleave the envs.
         forward_displacement: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` forward
             displacement in metres, or ``None`` (no position: NaN).
+        hazard_steps: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` steps whose next state
+            lies in the env's hazard region (``EidosEnv.hazard_steps``), or ``None`` (no
+            hazard: NaN).
 
     Attributes:
         rows: the rows, in the order recorded (plain dicts: checkpoint them as they are).
@@ -180,10 +201,12 @@ class EpisodeLog:
         seed: int | None = None,
         batch_size: Sequence[int] = (),
         forward_displacement: ForwardFn | None = None,
+        hazard_steps: HazardFn | None = None,
     ) -> None:
         self.algorithm, self.env_name, self.seed = algorithm, env_name, seed
         self.batch = max(1, math.prod(batch_size))
         self.forward_displacement = forward_displacement
+        self.hazard_steps = hazard_steps
         self.rows: list[dict[str, Any]] = []
 
     def record_rollouts(
@@ -204,7 +227,8 @@ class EpisodeLog:
             rollouts: one episode per row, ``num_episodes`` a multiple of B, padded rows
                 marked by :data:`~torchrl_ramco.trainers.rollout.VALID_KEY` (as
                 :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` returns them).
-                An episode's length, return and forward displacement count its real steps.
+                An episode's length, return, forward displacement and hazard steps count
+                its real steps.
             real_steps: real training steps before the rollouts. Episode ``k`` ended with
                 batched rollout ``k // B``: at ``real_steps`` plus the real steps of the
                 rollouts up to that one (``(k // B + 1) * B * T`` if no episode ended early;
@@ -231,7 +255,8 @@ class EpisodeLog:
             ends,
             lengths,
             [t0 + (t1 - t0) * d / num_rollouts for d in done],
-            rollout_forward(self.forward_displacement, rollouts),
+            rollout_values(self.forward_displacement, rollouts),
+            rollout_values(self.hazard_steps, rollouts),
             iteration,
             algorithm,
         )
@@ -272,7 +297,8 @@ class EpisodeLog:
             [start + end for end in ends],
             segment_lengths(data, ends, batched),
             [t0 + (t1 - t0) * end / total for end in ends],
-            segment_forward(self.forward_displacement, data, ends, batched),
+            segment_values(self.forward_displacement, data, ends, batched),
+            segment_values(self.hazard_steps, data, ends, batched),
             iteration,
             None,
         )
@@ -285,11 +311,13 @@ class EpisodeLog:
         lengths: Sequence[int],
         walls: Sequence[float],
         forward: Sequence[float],
+        hazard: Sequence[float],
         iteration: int,
         algorithm: str | None,
     ) -> list[dict[str, Any]]:
         first = len(self.rows)
-        for ret, end, length, wall, fwd in zip(returns, ends, lengths, walls, forward):
+        columns = zip(returns, ends, lengths, walls, forward, hazard, strict=True)
+        for ret, end, length, wall, fwd, haz in columns:
             self.rows.append(
                 episode_row(
                     algorithm=algorithm or self.algorithm,
@@ -303,6 +331,7 @@ class EpisodeLog:
                     seed=self.seed,
                     iteration=iteration,
                     forward_m=fwd,
+                    hazard_steps=haz,
                 )
             )
         return self.rows[first:]
@@ -359,11 +388,15 @@ def record_baselines(
             "eval", rollouts, real_steps=real_steps, t0=t0, t1=clock(), algorithm=name
         )
         out[name] = (rows, ms)
+        hazard = ""
+        if log.hazard_steps is not None:
+            hazard = f", {mean([row['hazard_steps'] for row in rows]):.2f} hazard steps per episode"
         (text_logger or _LOG).info(
-            "baseline %s: return %.3f over %d episodes, %.1f ms per step",
+            "baseline %s: return %.3f over %d episodes, %.1f ms per step%s",
             name,
             mean([row["return"] for row in rows]),
             len(rows),
             ms,
+            hazard,
         )
     return out

@@ -76,7 +76,7 @@ from torchrl_ramco.trainers.branched_rollouts import (
     check_schedule,
     rollout_length_at,
 )
-from torchrl_ramco.trainers.episodes import ForwardFn
+from torchrl_ramco.trainers.episodes import ForwardFn, HazardFn
 from torchrl_ramco.trainers.settings import _FIT_RESERVED, _check_baseline_names, _check_kwargs
 from torchrl_ramco.trainers.streamed import StreamedLoop
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
@@ -144,6 +144,9 @@ class MBPOTrainer(StreamedLoop):
         progress: show a tqdm bar over real steps.
         forward_displacement: ``(1, T)`` episode ``-> (1,)`` forward displacement, the
             ``forward_m`` of each row; ``None``: NaN.
+        hazard_steps: ``(1, T)`` episode ``-> (1,)`` steps whose next state lies in the env's
+            hazard region (``EidosEnv.hazard_steps``), the ``hazard_steps`` of each row;
+            ``None``: NaN.
         algorithm: the rows' algorithm name.
         env_name: the rows' env name, or ``None``.
         seed: the rows' seed, or ``None``.
@@ -202,6 +205,7 @@ class MBPOTrainer(StreamedLoop):
         checkpoint_path: str | os.PathLike | None = None,
         progress: bool = True,
         forward_displacement: ForwardFn | None = None,
+        hazard_steps: HazardFn | None = None,
         algorithm: str = "mbpo",
         env_name: str | None = None,
         seed: int | None = None,
@@ -246,6 +250,7 @@ class MBPOTrainer(StreamedLoop):
             checkpoint_path=checkpoint_path,
             progress=progress,
             forward_displacement=forward_displacement,
+            hazard_steps=hazard_steps,
             baselines=baselines,
             baseline_episodes=self.baseline_episodes,
             max_episode_steps=self.max_episode_steps,

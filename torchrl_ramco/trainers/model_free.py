@@ -42,7 +42,7 @@ from torchrl.record.loggers import Logger
 
 from torchrl_ramco._checks import check_int, check_optional_int
 from torchrl_ramco.trainers._helpers import _prefixed
-from torchrl_ramco.trainers.episodes import ForwardFn
+from torchrl_ramco.trainers.episodes import ForwardFn, HazardFn
 from torchrl_ramco.trainers.results import mean
 from torchrl_ramco.trainers.rollout import controlled_rollouts
 from torchrl_ramco.trainers.settings import _check_baseline_names
@@ -84,6 +84,9 @@ class ModelFreeTrainer(StreamedLoop):
         progress: show a tqdm bar over real steps.
         forward_displacement: ``(1, T)`` episode ``-> (1,)`` forward displacement, the
             ``forward_m`` of each row; ``None``: NaN.
+        hazard_steps: ``(1, T)`` episode ``-> (1,)`` steps whose next state lies in the env's
+            hazard region (``EidosEnv.hazard_steps``), the ``hazard_steps`` of each row;
+            ``None``: NaN.
         algorithm: the rows' algorithm name (``sac``, ``ppo``, ``ddpg``).
         env_name: the rows' env name, or ``None``.
         seed: the rows' seed, or ``None``.
@@ -130,6 +133,7 @@ class ModelFreeTrainer(StreamedLoop):
         checkpoint_path: str | os.PathLike | None = None,
         progress: bool = True,
         forward_displacement: ForwardFn | None = None,
+        hazard_steps: HazardFn | None = None,
         algorithm: str = "sac",
         env_name: str | None = None,
         seed: int | None = None,
@@ -164,6 +168,7 @@ class ModelFreeTrainer(StreamedLoop):
             checkpoint_path=checkpoint_path,
             progress=progress,
             forward_displacement=forward_displacement,
+            hazard_steps=hazard_steps,
             baselines=baselines,
             baseline_episodes=settings["baseline_episodes"],
             max_episode_steps=settings["max_episode_steps"],

@@ -62,7 +62,7 @@ from torchrl_ramco.trainers.checkpoint import (
 )
 from torchrl_ramco.trainers.episodes import EpisodeLog, record_baselines
 from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtocol, check_protocol
-from torchrl_ramco.trainers.results import mean, results_summary
+from torchrl_ramco.trainers.results import complete_rows, mean, results_summary
 from torchrl_ramco.trainers.rollout import TRANSITION_KEYS, controlled_rollouts, valid_steps
 from torchrl_ramco.trainers.settings import check_settings
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
@@ -102,6 +102,10 @@ class RAMCOTrainer:
             forward_displacement` on AntX), recorded as ``"forward_m"`` of every episode;
             ``None`` (envs without a position): NaN. Warm-up and PPO-update episodes get it
             only from an unbatched env (the agents' data interleave the envs of a batch).
+        hazard_steps: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` steps whose next state
+            lies in the env's hazard region (e.g. :meth:`~torchrl_ramco.envs.eidos.EidosEnv.
+            hazard_steps` of a hazard Eidos), recorded as ``"hazard_steps"`` of every episode
+            as ``forward_displacement`` is; ``None`` (no hazard): NaN.
         generator: the generator of model fitting, validation and the baseline's actions.
         generators: every other generator the run's components sample from (planner, model
             env, warm-up agent, ...), by name: their states are checkpointed.
@@ -151,6 +155,7 @@ class RAMCOTrainer:
         baselines: Mapping[str, Callable[[TensorDictBase], TensorDictBase]] | None = None,
         baseline_episodes: int = 2,
         forward_displacement: Callable[[TensorDictBase], torch.Tensor] | None = None,
+        hazard_steps: Callable[[TensorDictBase], torch.Tensor] | None = None,
         policy_updates: int | None = None,
         fit_kwargs: Mapping[str, Any] | None = None,
         validation_kwargs: Mapping[str, Any] | None = None,
@@ -189,6 +194,7 @@ class RAMCOTrainer:
             baselines = {"random": UniformPolicy(env.action_spec, generator)}
         self.baselines = dict(baselines)
         self.forward_displacement = forward_displacement
+        self.hazard_steps = hazard_steps
         self.generators = dict(generators or {})
         if generator is not None:
             self.generators.setdefault("fit", generator)
@@ -213,6 +219,7 @@ class RAMCOTrainer:
             seed=self.seed,
             batch_size=env.batch_size,
             forward_displacement=forward_displacement,
+            hazard_steps=hazard_steps,
         )
         self.baseline_ms: dict[str, float] = {}  # planner ms per real step of each baseline
         self.iterations: list[dict[str, float]] = []
@@ -444,7 +451,7 @@ class RAMCOTrainer:
         self.real_steps, self.num_fallbacks = counters["real_steps"], counters["num_fallbacks"]
         self.wall_time = counters["wall_time"]
         self.dataset = state["dataset"]
-        self.episode_log.rows = [dict(e) for e in state["episodes"]]
+        self.episode_log.rows = complete_rows(state["episodes"])  # older: no hazard_steps
         self.baseline_ms = dict(state["baseline_ms"])
         self.iterations = [dict(r) for r in state["iterations"]]
         self.validation = state["validation"]

@@ -23,7 +23,13 @@ algorithm, so that figure code can put any two runs side by side at equal real s
 ``wall_s``         the run's wall seconds when it ended (continues across resumes)
 ``iteration``      the loop's iteration (-1 where none: eval, warm-up)
 ``forward_m``      forward displacement in metres (empty / NaN where the env has no position)
+``hazard_steps``   steps of the episode whose next state lies in the env's hazard region
+                   (float count; empty / NaN where the env has no hazard, e.g. a hazard Eidos)
 =================  ========================================================================
+
+Files written before ``hazard_steps`` existed (the same columns without it) are read with NaN
+there, and rows of that format (e.g. in an older checkpoint) are completed the same way
+(:func:`complete_rows`).
 
 *Phases* (:data:`PHASES`): ``warmup`` (the warm-up agent's episodes), ``control`` (MPC
 episodes: the planner of RAMCO / PETS / MBMF chooses every action), ``update`` (episodes an
@@ -52,6 +58,7 @@ __all__ = [
     "PHASES",
     "RESULTS_KEYS",
     "TRAINING_PHASES",
+    "complete_rows",
     "episode_row",
     "mean",
     "phase_returns",
@@ -74,7 +81,13 @@ EPISODE_COLUMNS: tuple[str, ...] = (
     "wall_s",
     "iteration",
     "forward_m",
+    "hazard_steps",
 )
+#: The columns before ``hazard_steps`` was added: files and rows of this format are completed
+#: with a NaN ``hazard_steps`` (:func:`read_episodes_csv`, :func:`complete_rows`).
+_LEGACY_COLUMNS: tuple[str, ...] = EPISODE_COLUMNS[:-1]
+#: Float columns written empty where NaN (no such quantity for the env).
+_OPTIONAL_FLOATS = ("forward_m", "hazard_steps")
 #: Values of the ``phase`` column.
 PHASES: tuple[str, ...] = ("warmup", "control", "update", "train", "eval")
 #: Phases whose episodes are real training steps (every phase but ``eval``).
@@ -128,6 +141,7 @@ def episode_row(
     seed: int | None = None,
     iteration: int = -1,
     forward_m: float | None = None,
+    hazard_steps: float | None = None,
 ) -> dict[str, Any]:
     """One row of ``episodes.csv``: a plain dict with the keys :data:`EPISODE_COLUMNS`.
 
@@ -143,6 +157,8 @@ def episode_row(
         seed: the run's seed, or ``None``.
         iteration: the loop's iteration, ``>= -1`` (-1: none).
         forward_m: forward displacement in metres; ``None`` or NaN: none.
+        hazard_steps: steps whose next state lies in the env's hazard region, ``>= 0``;
+            ``None`` or NaN: the env has no hazard.
 
     Raises:
         ValueError: naming the argument (``phase`` not in :data:`PHASES`, ...).
@@ -153,6 +169,8 @@ def episode_row(
         ...                   length=100, env="eidos", seed=0, iteration=0)
         >>> list(row) == list(EPISODE_COLUMNS), row["return"], math.isnan(row["forward_m"])
         (True, 61.5, True)
+        >>> math.isnan(row["hazard_steps"])
+        True
     """
     if not isinstance(algorithm, str) or not algorithm:
         raise ValueError(f"algorithm must be a non-empty string, got {algorithm!r}")
@@ -170,11 +188,54 @@ def episode_row(
         "wall_s": check_float("wall_s", wall_s, low=0.0),
         "iteration": check_int("iteration", iteration, minimum=-1),
         "forward_m": math.nan if forward_m is None else _check_real("forward_m", forward_m),
+        "hazard_steps": _check_count("hazard_steps", hazard_steps),
     }
 
 
+def _check_count(name: str, value: Any) -> float:
+    # A count as a float (NaN: none); a tensor element or an int is fine.
+    if value is None:
+        return math.nan
+    value = _check_real(name, float(value) if hasattr(value, "item") else value)
+    if math.isnan(value):
+        return math.nan  # the one NaN object, so that equal rows compare equal
+    if value < 0:
+        raise ValueError(f"{name} must be None, NaN or >= 0, got {value!r}")
+    return value
+
+
+def complete_rows(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Copies of ``rows``, those of the format before ``hazard_steps`` completed with NaN.
+
+    Rows with every column are copied as they are; rows of another format are left for
+    :func:`write_episodes_csv` / :func:`results_summary` to reject. A NaN ``forward_m`` or
+    ``hazard_steps`` (e.g. unpickled from a checkpoint) becomes ``math.nan`` itself, as
+    :func:`episode_row` and :func:`read_episodes_csv` write it, so that rows restored from a
+    checkpoint compare equal (``==``) to the rows saved.
+
+    Examples:
+        >>> old = episode_row(algorithm="pets", phase="control", episode=0, real_steps_end=200,
+        ...                   episode_return=1.0, wall_s=3.5)
+        >>> del old["hazard_steps"]
+        >>> new = complete_rows([old])[0]
+        >>> tuple(new) == EPISODE_COLUMNS, math.isnan(new["hazard_steps"])
+        (True, True)
+    """
+    out = []
+    for row in rows:
+        row = dict(row)
+        if tuple(row) == _LEGACY_COLUMNS:
+            row["hazard_steps"] = math.nan
+        for column in _OPTIONAL_FLOATS:
+            value = row.get(column)
+            if isinstance(value, float) and math.isnan(value):
+                row[column] = math.nan
+        out.append(row)
+    return out
+
+
 def _check_rows(rows: Iterable[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
-    rows = list(rows)
+    rows = complete_rows(rows)
     for k, row in enumerate(rows):
         if tuple(row) != EPISODE_COLUMNS:
             raise ValueError(
@@ -187,7 +248,7 @@ def _check_rows(rows: Iterable[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
 
 
 def _cell(column: str, value: Any) -> str:
-    if value is None or (column == "forward_m" and math.isnan(value)):
+    if value is None or (column in _OPTIONAL_FLOATS and math.isnan(value)):
         return ""
     if isinstance(value, float):
         return repr(value)  # shortest exact form: a float reads back bit for bit
@@ -197,12 +258,13 @@ def _cell(column: str, value: Any) -> str:
 def write_episodes_csv(rows: Iterable[Mapping[str, Any]], path: str | os.PathLike) -> Path:
     """Write :func:`episode_row` rows to ``path`` atomically (header :data:`EPISODE_COLUMNS`).
 
-    Floats are written exactly (``repr``); ``None`` (env, seed) and a NaN ``forward_m`` as
-    empty cells.
+    Floats are written exactly (``repr``); ``None`` (env, seed) and a NaN ``forward_m`` or
+    ``hazard_steps`` as empty cells. Rows without ``hazard_steps`` (the older format) get an
+    empty one.
 
     Raises:
-        ValueError: if a row lacks a column, has another, or has an unknown phase (nothing is
-            written then).
+        ValueError: if a row lacks a column (``hazard_steps`` aside), has another, or has an
+            unknown phase (nothing is written then).
 
     Returns:
         The written path.
@@ -231,14 +293,19 @@ _READERS = {
     "wall_s": float,
     "iteration": int,
     "forward_m": lambda s: float(s) if s else math.nan,
+    "hazard_steps": lambda s: float(s) if s else math.nan,
 }
 
 
 def read_episodes_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
     """The rows of an ``episodes.csv``, typed as :func:`episode_row` builds them.
 
+    A file of the format before ``hazard_steps`` (the same header without it) reads with a NaN
+    ``hazard_steps`` in every row.
+
     Raises:
-        ValueError: if the header is not :data:`EPISODE_COLUMNS` or a phase is unknown.
+        ValueError: if the header is neither :data:`EPISODE_COLUMNS` nor that older header, or a
+            phase is unknown.
 
     Examples:
         >>> import tempfile
@@ -252,10 +319,10 @@ def read_episodes_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
     with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.reader(handle)
         header = tuple(next(reader, ()))
-        if header != EPISODE_COLUMNS:
+        if header not in (EPISODE_COLUMNS, _LEGACY_COLUMNS):
             raise ValueError(f"{path}: header must be {list(EPISODE_COLUMNS)}, got {list(header)}")
         rows = [
-            {c: _READERS[c](cell) for c, cell in zip(EPISODE_COLUMNS, cells, strict=True)}
+            {c: _READERS[c](cell) for c, cell in zip(header, cells, strict=True)}
             for cells in reader
         ]
     return [dict(r) for r in _check_rows(rows)]
@@ -307,8 +374,10 @@ def results_summary(
         mean, population std and mean forward displacement of the last ``last_k`` training
         episodes; ``"final_return"``: the last training episode's (NaN where there is none);
         ``"eval"``: ``{name: {"episodes", "return_mean", "return_std", "returns",
-        "real_steps_end", "forward_m"}}`` of the ``eval`` rows by ``algorithm`` in first-seen
-        order (``forward_m``: their mean); ``"details"``.
+        "real_steps_end", "forward_m", "hazard_steps"}}`` of the ``eval`` rows by
+        ``algorithm`` in first-seen order (``forward_m``, ``hazard_steps``: their means; NaN
+        where the env has none); ``"details"``. The training episodes' ``hazard_steps`` are in
+        ``episodes.csv`` only.
 
     Raises:
         ValueError: if a row is malformed, a training row's algorithm is not ``algorithm``,
@@ -343,6 +412,7 @@ def results_summary(
             "returns": returns,
             "real_steps_end": [r["real_steps_end"] for r in group],
             "forward_m": mean([r["forward_m"] for r in group]),
+            "hazard_steps": mean([r["hazard_steps"] for r in group]),
         }
     out = {
         "algorithm": algorithm,

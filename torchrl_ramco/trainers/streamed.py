@@ -45,8 +45,8 @@ from torchrl_ramco.trainers.checkpoint import (
     restore_rng_state,
     save_checkpoint,
 )
-from torchrl_ramco.trainers.episodes import EpisodeLog, ForwardFn, record_baselines
-from torchrl_ramco.trainers.results import episode_row, results_summary
+from torchrl_ramco.trainers.episodes import EpisodeLog, ForwardFn, HazardFn, record_baselines
+from torchrl_ramco.trainers.results import complete_rows, episode_row, results_summary
 from torchrl_ramco.trainers.rollout import TRANSITION_KEYS
 
 __all__ = ["StreamedLoop"]
@@ -86,6 +86,7 @@ class StreamedLoop:
         checkpoint_path: str | os.PathLike | None,
         progress: bool,
         forward_displacement: ForwardFn | None,
+        hazard_steps: HazardFn | None,
         baselines: Mapping[str, Callable[[TensorDictBase], TensorDictBase]] | None,
         baseline_episodes: int,
         max_episode_steps: int | None,
@@ -109,6 +110,7 @@ class StreamedLoop:
         self.extra_state = extra_state
         self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
         self.forward_displacement = forward_displacement
+        self.hazard_steps = hazard_steps
         self.baselines = dict(baselines or {})
         self.baseline_episodes = baseline_episodes
         if max_episode_steps is None:
@@ -128,6 +130,7 @@ class StreamedLoop:
             env_name=env_name,
             seed=seed,
             forward_displacement=forward_displacement,
+            hazard_steps=hazard_steps,
         )
         self._episode_return = 0.0
         self._episode_steps = 0
@@ -238,14 +241,18 @@ class StreamedLoop:
     def _record(self, data: TensorDictBase) -> None:
         self._episode_return += float(data["next", "reward"].sum())
         self._episode_steps += 1
-        if self.forward_displacement is not None:
+        per_episode = (self.forward_displacement, self.hazard_steps)
+        if any(fn is not None for fn in per_episode):
             self._episode_data.append(data.select(*TRANSITION_KEYS))
         if not bool(data["next", "done"].any()):
             return
-        forward = None
-        if self.forward_displacement is not None:
+        forward = hazard = None
+        if self._episode_data:
             episode = torch.cat(self._episode_data, 0).unsqueeze(0)
-            forward = float(self.forward_displacement(episode)[0])
+            if self.forward_displacement is not None:
+                forward = float(self.forward_displacement(episode)[0])
+            if self.hazard_steps is not None:
+                hazard = float(self.hazard_steps(episode)[0])
         phase, iteration = self._phase_of(self.real_steps - 1)  # of the episode's last step
         row = episode_row(
             algorithm=self.algorithm,
@@ -259,6 +266,7 @@ class StreamedLoop:
             seed=self.seed,
             iteration=iteration,
             forward_m=forward,
+            hazard_steps=hazard,
         )
         self.episodes.append(row)
         self._log({"train/episode_return": row["return"], "train/episode_length": row["length"]})
@@ -298,7 +306,7 @@ class StreamedLoop:
         self.wall_time = float(counters["wall_time"])
         # A checkpoint without the flag predates the baselines: none are to run.
         self.baselines_done = bool(counters.get("baselines_done", True))
-        self.episode_log.rows = [dict(e) for e in state["episodes"]]
+        self.episode_log.rows = complete_rows(state["episodes"])  # older: no hazard_steps
         self.agent.load_state_dict(state["agent"])
         restore_rng_state(state["rng"], self.generators)
         restore_object_rngs(self.env, state["env_rng"])
