@@ -143,6 +143,7 @@ def build_mbpo(cfg: DictConfig) -> dict[str, Any]:
         reward_fn=None if model.reward_head else env.reward_fn,
         termination_fn=known_env_fn(env, "termination_fn"),  # None: Eidos, AntX never end
         forward_displacement=utils.forward_displacement_fn(cfg.env.name),
+        hazard_steps=utils.hazard_steps_fn(env),
         generator=generators["fit"],
         generators={name: generators[name] for name in ("fit", "warmup", "random")},
         progress=bool(cfg.progress),
@@ -199,6 +200,7 @@ def build_model_free(cfg: DictConfig) -> dict[str, Any]:
         total_frames=cfg.total_frames,
         eval_env=eval_env,
         forward_displacement=utils.forward_displacement_fn(cfg.env.name),
+        hazard_steps=utils.hazard_steps_fn(env),
         generators={name: generators[name] for name in ("warmup", "random")},
         progress=bool(cfg.progress),
         algorithm=cfg.algorithm,

@@ -36,7 +36,8 @@ ALL_ALGOS = (*ALGOS, "mbpo")
 SMOKE = ["experiment=smoke", "logger=none"]
 #: ``results.json`` details of an MBPO run (MBPOTrainer.summary).
 MBPO_DETAILS = ("model_fits", "rollout_batches", "model_rows_added", "model_buffer_rows",
-                "rollout_length", "sac_updates", "last_fit", "last_losses")  # fmt: skip
+                "rollout_length", "sac_updates", "last_fit", "last_losses",
+                "env_label")  # fmt: skip
 
 
 def run(args, cwd, recipe=RECIPE, timeout=300, check=True):

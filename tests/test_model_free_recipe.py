@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "baselines.py"
 MODEL_FREE = ("sac", "ppo", "ddpg")
 SMOKE = ["experiment=smoke", "logger=none"]
-DETAILS = ["updates", "evaluations", "eval_return_last", "last_losses"]
+DETAILS = ["updates", "evaluations", "eval_return_last", "last_losses", "env_label"]
 
 
 def run(args, cwd, timeout=300, check=True):

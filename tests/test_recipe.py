@@ -323,7 +323,8 @@ def test_partially_observed_eidos_drops_the_oracle_baselines_unless_named(tmp_pa
     # A POMDP has no oracle: the defaults go without greedy_h1/oracle, naming one exits 2.
     pomdp = ["experiment=smoke", "logger=none", "env.state_dim=6", "env.observation_dim=4"]
     run([*pomdp, "hydra.run.dir=default"], tmp_path)
-    assert sorted(results(tmp_path / "default")["eval"]) == ["random", "zero"]
+    # The planner on the untrained model needs no oracle: it stays.
+    assert sorted(results(tmp_path / "default")["eval"]) == ["random", "untrained", "zero"]
     proc = run([*pomdp, "baselines=[oracle]", "hydra.run.dir=named"], tmp_path, check=False)
     assert proc.returncode == 2, proc.stderr
     assert "every state dim observed" in proc.stderr and "Traceback" not in proc.stderr
