@@ -20,7 +20,8 @@ and ``episodes.csv``; ``recipes/figures.py`` draws the same from any folders) in
 
 Arguments (``key=value``): ``figure``, ``scale``, ``root`` (default ``reproduce``),
 ``launcher`` (``local``, ``submitit_local``, ``slurm``), ``jobs`` (parallel local jobs, default 2),
-``dry_run`` (print the plan and the commands only), ``draw`` (``false``: runs only); any other
+``dry_run`` (print the plan and the commands only), ``draw`` (``false``: runs only), ``only``
+(comma-separated group names: launch only those, e.g. ``only=alpha_eidos_hazard``); any other
 ``hydra.*`` or config override is passed to every job (e.g. ``world_model.dtype=float64``, which
 then also names a separate set of run folders).
 """
@@ -380,7 +381,7 @@ def format_estimate(rows: Sequence[dict], jobs: int) -> str:
 def parse(argv: Sequence[str]) -> tuple[dict[str, str], list[str]]:
     """``key=value`` arguments: this command's own, and the overrides passed to every job."""
     own = {"figure": None, "scale": "quick", "root": "reproduce", "launcher": "local",
-           "jobs": "2", "dry_run": "false", "draw": "true"}  # fmt: skip
+           "jobs": "2", "dry_run": "false", "draw": "true", "only": ""}  # fmt: skip
     extra = []
     for arg in argv:
         if "=" not in arg:
@@ -407,6 +408,15 @@ def run(argv: Sequence[str]) -> int:
     try:
         own, extra = parse(argv)
         groups = plan(own["figure"], own["scale"])
+        if own["only"]:
+            names = own["only"].split(",")
+            unknown = sorted(set(names) - {g.name for g in groups})
+            if unknown:
+                raise UsageError(
+                    f"only={own['only']}: {unknown} not among this figure's groups "
+                    f"{[g.name for g in groups]}"
+                )
+            groups = [g for g in groups if g.name in names]
     except UsageError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -176,3 +176,13 @@ def test_dry_run_prints_the_plan_and_launches_nothing(tmp_path):
     assert "CPU hours" in result.stdout and "experiment=paper_eidos10" in result.stdout
     assert "total_frames=80000" in result.stdout
     assert not (tmp_path / "paper").exists()
+
+
+def test_only_launches_the_named_groups(tmp_path, monkeypatch, capsys):
+    calls = []
+    monkeypatch.setattr(reproduce.subprocess, "call", lambda *a, **k: calls.append(a) or 0)
+    args = ["figure=alpha", "scale=smoke", f"root={tmp_path}", "draw=false"]
+    assert reproduce.run([*args, "only=alpha_eidos_hazard"]) == 0
+    assert len(calls) == 1 and "env=eidos_hazard" in calls[0][0]
+    assert reproduce.run([*args, "only=nope"]) == 2
+    assert "['nope'] not among this figure's groups" in capsys.readouterr().err
