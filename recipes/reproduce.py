@@ -213,7 +213,7 @@ def ablation_groups(scale: str) -> list[RunGroup]:
         if scale == "paper":
             fixed = (f"experiment={PAPER_PRESET[name]}", *fixed)
         out.append(RunGroup(f"ablation_{name}_grid", "ramco", fixed,
-                            ("world_model=dropout,ensemble",
+                            ("world_model=default,ensemble",
                              "planner/risk_measure=mean,gaussian_cvar", f"seed={SEEDS[scale]}"),
                             seconds_per_step=prior, steps_per_run=TOTAL[scale]))  # fmt: skip
         out.append(RunGroup(f"ablation_{name}_h1", "ramco", (*fixed, "planner.planning_horizon=1"),
