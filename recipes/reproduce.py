@@ -340,21 +340,28 @@ def measured_seconds_per_step(folders: Iterable[Path]) -> float | None:
     return wall / steps if steps else None
 
 
-def estimate(states: Sequence[GroupState], scale: str, root: Path) -> list[dict]:
+def estimate(
+    states: Sequence[GroupState],
+    scale: str,
+    root: Path,
+    quick: Sequence[RunGroup] = (),
+) -> list[dict]:
     """CPU-hour estimate of every group's pending jobs.
 
     Seconds per real step: measured on this group's finished runs, else on the same group's
-    finished ``quick`` runs (a lower bound at ``paper`` scale: bigger nets and planners), else
-    the group's prior. Real steps per job: the group's ``steps_per_run``.
+    finished ``quick`` runs (``quick``: that figure's quick groups; a lower bound at ``paper``
+    scale: bigger nets and planners), else the group's prior. Real steps per job: the group's
+    ``steps_per_run``.
     """
+    quick_by_name = {g.name: g for g in quick}
     rows = []
     for state in states:
         group = state.group
         rate = measured_seconds_per_step(state.finished)
         source = "measured"
-        if rate is None and scale == "paper":
-            quick = group_state(group, root, "quick", ())
-            rate, source = measured_seconds_per_step(quick.finished), "quick runs (lower bound)"
+        if rate is None and scale == "paper" and group.name in quick_by_name:
+            done = group_state(quick_by_name[group.name], root, "quick", ()).finished
+            rate, source = measured_seconds_per_step(done), "quick runs (lower bound)"
         if rate is None:
             rate, source = group.seconds_per_step, "prior"
         hours = len(state.pending) * group.steps_per_run * rate / 3600
@@ -425,7 +432,8 @@ def run(argv: Sequence[str]) -> int:
     states = [group_state(g, root, scale, extra) for g in groups]
     print(f"figure {figure} at scale {scale}: {sum(len(g.jobs()) for g in groups)} runs in "
           f"{root / scale}")  # fmt: skip
-    print(format_estimate(estimate(states, scale, root), jobs))
+    quick = plan(figure, "quick") if scale == "paper" else ()
+    print(format_estimate(estimate(states, scale, root, quick), jobs))
     env = {**os.environ, "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
     failed = []
     for state in states:

@@ -186,3 +186,16 @@ def test_only_launches_the_named_groups(tmp_path, monkeypatch, capsys):
     assert len(calls) == 1 and "env=eidos_hazard" in calls[0][0]
     assert reproduce.run([*args, "only=nope"]) == 2
     assert "['nope'] not among this figure's groups" in capsys.readouterr().err
+
+
+def test_paper_estimate_falls_back_on_the_quick_runs_of_the_same_group(tmp_path):
+    quick = reproduce.plan("10", "quick")
+    group = quick[0]
+    _fake_job(tmp_path / "quick" / group.name, "a", group.jobs()[0], True)  # 0.1 s per step
+    paper = reproduce.plan("10", "paper")
+    states = [reproduce.group_state(g, tmp_path, "paper", ()) for g in paper]
+    rows = reproduce.estimate(states, "paper", tmp_path, quick)
+    assert rows[0]["source"] == "quick runs (lower bound)"
+    assert rows[0]["s_per_step"] == pytest.approx(0.1)
+    assert rows[0]["cpu_hours"] == pytest.approx(9 * 80000 * 0.1 / 3600)
+    assert rows[1]["source"] == "prior"

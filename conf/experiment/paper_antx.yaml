@@ -13,7 +13,7 @@ trainer:
 world_model:
   hidden_sizes: [500, 500]
   dropout: 0.1
-  dtype: float64
+  dtype: float32          # original: float64 (world_model.dtype=float64); docs/reproduction.md measures both
   fit:
     epochs: 50
     batch_size: 512
