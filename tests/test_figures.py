@@ -543,3 +543,23 @@ def test_cli_errors_exit_2(curve_runs, tmp_path, capsys):
     write_run(tmp_path / "sac", "sac", 0, [("train", 0, 1.0)])
     code, err = error(tmp_path / "sac", "--figure", "alpha", "--out", tmp_path / "o")
     assert code == 1 and "alpha study needs" in err
+
+
+def test_planner_controllers_come_from_the_ramco_runs(tmp_path):
+    """PETS' oracle is its CEM on the true dynamics, not RAMCO's planner: kept out of the lines."""
+    from torchrl_ramco.figures.curves import controller_means
+
+    runs = []
+    for k in range(2):
+        runs.append(write_run(tmp_path / f"ramco_{k}", "ramco", k, [("control", 0, 1.0)],
+                              evals={"random": [0.0], "oracle": [60.0 + k]},
+                              details=ramco_details(warmup="random")))  # fmt: skip
+        runs.append(write_run(tmp_path / f"pets_{k}", "pets", k, [("control", 0, 1.0)],
+                              evals={"random": [2.0], "oracle": [30.0]},
+                              details={"env_label": "Eidos-10"}))  # fmt: skip
+    means = controller_means([load_run(r) for r in runs])
+    assert means["oracle"]["mean"] == pytest.approx(60.5) and means["oracle"]["runs"] == 2
+    assert means["random"]["mean"] == pytest.approx(1.0) and means["random"]["runs"] == 4
+    # Without a RAMCO run, every run's own planner counts.
+    pets_only = controller_means([load_run(r) for r in runs if "pets" in r.name])
+    assert pets_only["oracle"]["mean"] == pytest.approx(30.0)

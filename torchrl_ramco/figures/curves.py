@@ -81,6 +81,9 @@ _PHASE_LINE = {
 }
 #: ``eval`` controllers drawn as reference lines, in legend order.
 BASELINE_CONTROLLERS = ("random", "zero", "greedy_h1", "untrained", "oracle")
+#: Controllers that are a run's own planner (on the true dynamics / the untrained model): PETS'
+#: CEM and MBMF's random shooting measure other planners than RAMCO's under the same name.
+PLANNER_CONTROLLERS = ("greedy_h1", "untrained", "oracle")
 _CONTROLLER_STYLE = {
     "random": ("0.55", (0, (4, 2))),
     "zero": ("0.3", (0, (1, 1.5))),
@@ -140,7 +143,9 @@ def controller_means(runs: Sequence[Run]) -> dict[str, dict[str, float]]:
 
     Each run's mean return of a controller is one value; runs of one seed are averaged first
     (two runs of one seed measured the same controller), then the mean and sample std over
-    seeds are taken.
+    seeds are taken. The planner controllers (:data:`PLANNER_CONTROLLERS`) are the run's own
+    planner, so where RAMCO runs are among ``runs`` only theirs count (the RAMCO planner's);
+    random and zero come from every run.
 
     Returns:
         ``{controller: {"mean", "std", "seeds", "runs", "episodes"}}``, controllers in
@@ -148,8 +153,11 @@ def controller_means(runs: Sequence[Run]) -> dict[str, dict[str, float]]:
     """
     per_run: dict[str, dict[int, list[float]]] = {}
     episodes: dict[str, int] = {}
+    any_ramco = any(run.is_ramco for run in runs)
     for k, run in enumerate(runs):
         for name, returns in run.eval_returns().items():
+            if name in PLANNER_CONTROLLERS and any_ramco and not run.is_ramco:
+                continue
             per_run.setdefault(name, {})[k] = [mean(returns)]
             episodes[name] = episodes.get(name, 0) + len(returns)
     names = [n for n in BASELINE_CONTROLLERS if n in per_run]
