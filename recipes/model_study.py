@@ -1,0 +1,686 @@
+"""Figs 5-7 of the paper (sec. 6.1): the dropout world model learning from each warm-up's data.
+
+    python recipes/model_study.py                            # the paper's values, Eidos-10
+    python recipes/model_study.py model_study_experiment=smoke    # seconds
+    python recipes/model_study.py model_study_experiment=quick env=antx warmup=sac
+    python recipes/model_study.py model_study_experiment=quick env=gym env.id=HalfCheetah-v5
+    python recipes/model_study.py -m model_study_experiment=quick warmup=random,sac,ppo seed=0,1,2
+    python recipes/model_study.py model_study_experiment=quick resume=true   # skip / continue
+
+One run, top to bottom: config check, seed, env and warm-up agent (``components.
+build_env_and_agent``, as RAMCO's), world model (``utils.make_world_model``); then the warm-up
+agent collects ``study.warmup_frames`` real steps, learning as it goes (the warm-up of
+Algorithm 1, line 1: SAC and PPO are trained from scratch, "whose creation cost is also part
+of the cost of the warm-up"), and a uniformly random policy ``study.validation_episodes``
+held-out episodes (Eq. 7's trajectories, Fig. 6's random action sequence). The warm-up data are
+split once into a training set and a fixed holdout set (``world_model.fit.holdout_fraction``);
+the model is fitted by ``fit_world_model`` segment by segment up to each epoch mark, continuing
+the same Adam and generator (so the marks change nothing about the training), and after each
+mark it is validated (``multi_step_validation``, Eq. 7-8, ``world_model.validation``) and its
+prediction fan is sampled (``open_loop_samples`` on the longest validation episode, the state
+averaged over its dims as the paper does).
+
+The run folder (``outputs/model_study/<overrides>``) gets ``episodes.csv`` (the warm-up
+episodes, phase ``warmup``, and the validation episodes, phase ``eval`` with algorithm
+``random``: they take no training step) and ``results.json``
+(``results_summary(..., algorithm="model_study")``), whose ``details`` are described in
+``docs/world_model.md`` ("Figs 5-7: model study"); ``torchrl_ramco.figures.model`` draws the
+figures from them.
+
+Resume: a checkpoint (``model_study_checkpoint.pt``) is written after the data collection and
+after each epoch mark, and removed once ``results.json`` is written. ``resume=true`` skips a
+finished run of the same config, continues an unfinished one from its checkpoint (same numbers
+as an uninterrupted run: every generator state is in it), and starts a run with no checkpoint
+from the start; a run killed during the collection starts over. ``resume=false`` refuses
+(exit 2) a folder that holds a run unless ``overwrite=true``.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import shutil
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
+from tqdm.contrib.logging import logging_redirect_tqdm
+
+from torchrl_ramco._checks import (
+    check_device,
+    check_float,
+    check_int,
+    check_int_sequence,
+    check_optional_int,
+)
+from torchrl_ramco._io import write_json
+from torchrl_ramco.modules.world_model import DropoutWorldModel
+from torchrl_ramco.trainers.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_ramco.trainers.episodes import EpisodeLog
+from torchrl_ramco.trainers.results import mean, results_summary, write_episodes_csv
+from torchrl_ramco.trainers.rollout import (
+    TRANSITION_KEYS,
+    episode_lengths,
+    random_rollouts,
+    valid_steps,
+)
+from torchrl_ramco.trainers.world_model_fit import fit_world_model
+from torchrl_ramco.trainers.world_model_validation import multi_step_validation, open_loop_samples
+from torchrl_ramco_recipes import components, folders, outputs, utils  # noqa: F401  (folders)
+from torchrl_ramco_recipes.utils import ConfigError, _container
+
+log = logging.getLogger("model_study")
+ALGORITHM = "model_study"
+CHECKPOINT = "model_study_checkpoint.pt"
+RUN_CONFIG = "model_study_config.yaml"
+RESULTS = "results.json"
+#: What Hydra writes into the folder before ``main`` runs.
+HYDRA_FILES = (".hydra", "model_study.log")
+#: Keys that do not change a run's numbers (left out when a resumed config is compared).
+RUN_FLAGS = ("resume", "overwrite", "progress")
+#: The fit arguments the study sets itself (per segment / the fixed holdout split).
+STUDY_FIT_KEYS = ("epochs", "holdout_fraction")
+#: Units of the recorded numbers, copied into ``details["units"]`` for the figure code.
+UNITS = {
+    "train_loss": "Eq. 5 squared error of the normalised state delta, summed over the state "
+    "dims, mean per transition (dropout on; L2 term excluded)",
+    "holdout_loss": "the same on the fixed holdout split, no dropout (mode='mean')",
+    "validation": "Eq. 7 multi-step MSE summed over the state dims: mse_raw in raw units, "
+    "mse_normalized z-scored by the model normaliser's observation std",
+    "fan": "state averaged over its dims, raw units",
+}
+
+
+# ----------------------------------------------------------------------------- run folder
+def run_state(cfg: DictConfig, run_dir: Path) -> tuple[str, dict | None]:
+    """What to do in ``run_dir``: ``("skip", None)``, ``("new", None)`` or ``("resume", state)``.
+
+    Raises:
+        ConfigError: a folder holding a run with ``resume=false`` (and no ``overwrite``), or a
+            run of another config with ``resume=true``.
+    """
+    finished = (run_dir / RESULTS).is_file()
+    checkpoint = run_dir / CHECKPOINT
+    if cfg.overwrite:
+        return "new", None
+    if not cfg.resume:
+        if finished or checkpoint.is_file():
+            what = (
+                "a finished run (results.json)" if finished else f"an unfinished run ({CHECKPOINT})"
+            )
+            raise ConfigError(
+                f"{run_dir} already holds {what}: pass resume=true to skip or continue it, "
+                "overwrite=true to start it over, or hydra.run.dir=<new folder>"
+            )
+        return "new", None
+    if not (finished or checkpoint.is_file()):
+        return "new", None
+    differ = config_difference(cfg, run_dir / RUN_CONFIG)
+    if differ:
+        raise ConfigError(
+            f"resume=true: {run_dir} holds a run of another config (keys {differ} differ); "
+            "pass overwrite=true to start it over"
+        )
+    if finished:
+        return "skip", None
+    return "resume", load_checkpoint(checkpoint)
+
+
+def config_difference(cfg: DictConfig, saved: Path) -> list[str]:
+    """Dotted keys whose values differ between ``cfg`` and the config saved at ``saved``."""
+    if not saved.is_file():
+        return ["<no saved config>"]
+
+    def flat(node: Any, prefix: str = "") -> dict[str, Any]:
+        if isinstance(node, dict):
+            out = {}
+            for k, v in node.items():
+                out.update(flat(v, f"{prefix}{k}."))
+            return out
+        return {prefix[:-1]: node}
+
+    a = flat(OmegaConf.to_container(cfg, resolve=True))
+    b = flat(OmegaConf.to_container(OmegaConf.load(saved), resolve=True))
+    keys = sorted((set(a) | set(b)) - set(RUN_FLAGS))
+    return [k for k in keys if a.get(k) != b.get(k)]
+
+
+def remove_stub(folder: Path) -> None:
+    """Remove ``folder`` (and empty parents up to the working directory) if only Hydra wrote it."""
+    folder = folder.absolute()
+    if not folder.is_dir() or any(p.name not in HYDRA_FILES for p in folder.iterdir()):
+        return
+    shutil.rmtree(folder)
+    root = Path.cwd().absolute()
+    for parent in folder.parents:
+        if parent == root or root not in parent.parents or any(parent.iterdir()):
+            break
+        parent.rmdir()
+
+
+# ---------------------------------------------------------------------------- config check
+def check_study(cfg: DictConfig) -> dict[str, Any]:
+    """Check the run flags and the ``study`` section; returns the study settings, typed.
+
+    Raises:
+        ConfigError: one message listing every invalid key with its value.
+    """
+    errors: list[str] = []
+
+    def run(key: str, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(key, *args, **kwargs)
+        except ValueError as err:
+            errors.append(f"{key}{str(err).removeprefix(key)}")
+            return None
+
+    for flag in RUN_FLAGS:
+        if not isinstance(cfg.get(flag), bool):
+            errors.append(f"{flag} must be true or false, got {cfg.get(flag)!r}")
+    run("seed", check_int, cfg.get("seed"), minimum=0)
+    run("num_threads", check_optional_int, cfg.get("num_threads"), minimum=1)
+    try:
+        check_device(cfg.get("device"))
+    except ValueError as err:
+        errors.append(str(err))
+    study, fit = cfg.study, cfg.world_model.fit
+    out = {
+        "warmup_frames": run("study.warmup_frames", check_int, study.warmup_frames, minimum=1),
+        "validation_episodes": run(
+            "study.validation_episodes", check_int, study.validation_episodes, minimum=1
+        ),
+        "validation_max_steps": run(
+            "study.validation_max_steps", check_optional_int, study.validation_max_steps, minimum=1
+        ),
+        "fan_samples": run("study.fan_samples", check_int, study.fan_samples, minimum=1),
+        "fan_steps": run("study.fan_steps", check_int, study.fan_steps, minimum=1),
+        "fan_lines": run("study.fan_lines", check_int, study.fan_lines, minimum=0),
+    }
+    epochs = run("world_model.fit.epochs", check_int, fit.get("epochs"), minimum=1)
+    marks = run("study.epoch_marks", check_int_sequence, study.epoch_marks, minimum=1)
+    if marks is not None:
+        if not marks or any(b <= a for a, b in zip(marks, marks[1:])):
+            errors.append(
+                f"study.epoch_marks must be a non-empty, strictly increasing list of ints >= 1, "
+                f"got {list(marks)}"
+            )
+        elif epochs is not None and marks[-1] > epochs:
+            errors.append(
+                f"study.epoch_marks: the last mark {marks[-1]} exceeds world_model.fit.epochs "
+                f"({epochs})"
+            )
+    out["epoch_marks"], out["epochs"] = marks, epochs
+    percentiles = study.fan_percentiles
+    values = list(percentiles) if OmegaConf.is_list(percentiles) else None
+    if (
+        values is None
+        or not values
+        or not all(isinstance(p, (int, float)) and not isinstance(p, bool) for p in values)
+        or not all(0 <= p <= 100 for p in values)
+        or any(b <= a for a, b in zip(values, values[1:]))
+    ):
+        errors.append(
+            "study.fan_percentiles must be a non-empty, strictly increasing list of numbers in "
+            f"[0, 100], got {percentiles!r}"
+        )
+    else:
+        out["fan_percentiles"] = [float(p) for p in values]
+    if out["fan_lines"] is not None and out["fan_samples"] is not None:
+        if out["fan_lines"] > out["fan_samples"]:
+            errors.append(
+                f"study.fan_lines ({out['fan_lines']}) exceeds study.fan_samples "
+                f"({out['fan_samples']})"
+            )
+    if cfg.world_model.get("name") != "dropout":
+        errors.append(
+            "world_model.name must be dropout (the study fits RAMCO's DropoutWorldModel: Eq. 5, "
+            f"its fan samples dropout masks), got {cfg.world_model.get('name')!r}"
+        )
+    if fit.get("restore_best") is not False:
+        errors.append(
+            "world_model.fit.restore_best must be false (the study trains continuously through "
+            f"its epoch marks), got {fit.get('restore_best')!r}"
+        )
+    if fit.get("early_stopping_patience") is not None:
+        errors.append(
+            "world_model.fit.early_stopping_patience must be null (every epoch mark is reached), "
+            f"got {fit.get('early_stopping_patience')!r}"
+        )
+    run(
+        "world_model.fit.holdout_fraction",
+        check_float,
+        fit.get("holdout_fraction"),
+        0.0,
+        1.0,
+        high_open=True,
+    )
+    validation = cfg.world_model.validation
+    run("world_model.validation.horizons", check_int_sequence, validation.horizons, minimum=1)
+    if not validation.horizons:
+        errors.append("world_model.validation.horizons must not be empty")
+    run("world_model.validation.num_samples", check_int, validation.num_samples, minimum=1)
+    if errors:
+        raise ConfigError("invalid configuration: " + "; ".join(errors))
+    return out
+
+
+def fit_kwargs(cfg: DictConfig) -> dict[str, Any]:
+    """``fit_world_model``'s arguments of ``world_model.fit`` but those the study sets itself."""
+    kwargs = _container(cfg.world_model.fit)
+    for key in STUDY_FIT_KEYS:
+        kwargs.pop(key, None)
+    return kwargs
+
+
+def dry_fit(model: DropoutWorldModel, kwargs: dict[str, Any]) -> None:
+    """One epoch on a copy of ``model`` and random rows: a bad fit value fails before any work."""
+    g = torch.Generator().manual_seed(0)
+    n, obs_dim, act_dim = 8, model.observation_dim, model.action_dim
+    obs = torch.randn(n, obs_dim, generator=g, dtype=model.dtype)
+    rows = TensorDict(
+        {
+            "observation": obs,
+            "action": torch.rand(n, act_dim, generator=g, dtype=model.dtype),
+            ("next", "observation"): obs + 0.1 * torch.randn(n, obs_dim, generator=g),
+        },
+        batch_size=[n],
+    )
+    probe = copy.deepcopy(model).cpu()
+    keys = {k: f"world_model.fit.{k}" for k in kwargs}
+    utils.build(
+        "world_model.fit",
+        fit_world_model,
+        probe,
+        rows,
+        epochs=1,
+        holdout_data=rows[:2],
+        generator=g,
+        progress=False,
+        keys=keys,
+        **kwargs,
+    )
+
+
+# ------------------------------------------------------------------------------ the stages
+def collect(cfg: DictConfig, settings: dict, env: Any, agent: Any, gens: dict) -> dict[str, Any]:
+    """Warm-up data (the agent learning as it collects) and random held-out episodes.
+
+    Returns the part of the run's state the fit needs: ``train`` and ``holdout`` transitions
+    (the fixed split of the warm-up data), ``val_rollouts``: the validation rollouts
+    ``(num_episodes, T)`` (padded, ``VALID_KEY``), the results ``rows`` and the stage wall
+    times.
+    """
+    label = utils.env_label(cfg.env)
+    episode_log = EpisodeLog(
+        algorithm=ALGORITHM,
+        env_name=label,
+        seed=int(cfg.seed),
+        batch_size=tuple(env.batch_size),
+        forward_displacement=utils.forward_displacement_fn(cfg.env.name),
+    )
+    t0 = time.perf_counter()
+    data = agent.collect(settings["warmup_frames"], progress=bool(cfg.progress))
+    warmup_s = time.perf_counter() - t0
+    returns = [float(r) for r in agent.episode_returns]
+    episode_log.record_segment("warmup", data, returns, start=0, t0=0.0, t1=warmup_s)
+    data = data.select(*TRANSITION_KEYS).reshape(-1).clone()
+    log.info(
+        "warm-up (%s): %d real transitions, %d episodes, mean return %.4g, %.1f s",
+        cfg.warmup.name,
+        data.shape[0],
+        len(returns),
+        mean(returns),
+        warmup_s,
+    )
+
+    max_steps = env.max_steps
+    if settings["validation_max_steps"] is not None:
+        max_steps = min(max_steps, settings["validation_max_steps"])
+    t1 = time.perf_counter()
+    validation = random_rollouts(
+        env, settings["validation_episodes"], max_steps=max_steps, generator=gens["random"]
+    )
+    validation_s = time.perf_counter() - t1
+    episode_log.record_rollouts(
+        "eval",
+        validation,
+        real_steps=data.shape[0],
+        t0=warmup_s,
+        t1=warmup_s + validation_s,
+        algorithm="random",
+    )
+    lengths = episode_lengths(validation).tolist()
+    log.info("validation: %d random episodes, lengths %s", len(lengths), lengths)
+    too_long = [h for h in cfg.world_model.validation.horizons if h > max(lengths)]
+    if too_long:
+        log.warning(
+            "horizons %s exceed every validation episode (longest %d steps): no error for them",
+            too_long,
+            max(lengths),
+        )
+
+    # The fixed split: every fit call trains on the same rows and scores the same holdout.
+    n = data.shape[0]
+    fraction = float(cfg.world_model.fit.holdout_fraction)
+    num_holdout = max(1, round(n * fraction)) if fraction > 0 else 0
+    if n - num_holdout < 1:
+        raise ConfigError(
+            f"invalid configuration: world_model.fit.holdout_fraction={fraction} leaves no "
+            f"training rows of the {n} warm-up transitions"
+        )
+    perm = torch.randperm(n, generator=gens["fit"], device=gens["fit"].device).cpu()
+    return {
+        "train": data[perm[num_holdout:]],
+        "holdout": data[perm[:num_holdout]] if num_holdout else None,
+        "val_rollouts": validation,
+        "validation_lengths": lengths,
+        "rows": episode_log.rows,
+        "warmup_returns": returns,
+        "real_steps": n,
+        "wall": {"warmup_s": warmup_s, "validation_data_s": validation_s},
+    }
+
+
+@torch.no_grad()
+def prediction_fan(
+    model: DropoutWorldModel,
+    validation: TensorDict,
+    lengths: list[int],
+    settings: dict,
+    generator: torch.Generator,
+) -> dict[str, Any]:
+    """Fig. 6: open-loop samples from the longest validation episode, averaged over state dims.
+
+    Returns the fan's JSON: ``episode`` (its index in the validation rollouts), ``steps``
+    ``T + 1`` (step 0 is the shared first state), ``observation_dim``, ``num_samples``,
+    ``truth`` ``(T + 1,)``: the true state averaged over its dims; ``mean`` / ``std``
+    ``(T + 1,)``: of the samples' dim-averaged states; ``percentiles``: ``{"p5": (T + 1,),
+    ...}``; ``lines``: the first ``fan_lines`` samples ``(fan_lines, T + 1)``;
+    ``non_finite_samples``: samples that diverged (left out of the statistics).
+    """
+    episode = max(range(len(lengths)), key=lambda k: lengths[k])  # the first of the longest
+    steps = min(lengths[episode], settings["fan_steps"])
+    trajectory = validation[episode, :steps]
+    samples, truth = open_loop_samples(
+        model, trajectory, num_samples=settings["fan_samples"], generator=generator
+    )
+    avg = samples.mean(-1).double()  # (num_samples, T + 1)
+    finite = torch.isfinite(avg).all(-1)
+    kept = avg[finite] if bool(finite.any()) else avg.new_full((1, avg.shape[1]), math.nan)
+    q = torch.tensor(settings["fan_percentiles"], dtype=kept.dtype) / 100
+    quantiles = torch.quantile(kept, q, dim=0)  # (num_percentiles, T + 1)
+    return {
+        "episode": episode,
+        "steps": steps + 1,
+        "observation_dim": int(samples.shape[-1]),
+        "num_samples": int(samples.shape[0]),
+        "non_finite_samples": int((~finite).sum()),
+        "truth": truth.mean(-1).double().tolist(),
+        "mean": kept.mean(0).tolist(),
+        "std": kept.std(0, unbiased=False).tolist(),
+        "percentiles": {
+            f"p{p:g}": row.tolist() for p, row in zip(settings["fan_percentiles"], quantiles)
+        },
+        "lines": avg[: settings["fan_lines"]].tolist(),
+    }
+
+
+def evaluate(
+    cfg: DictConfig, model: DropoutWorldModel, state: dict, settings: dict, generator: Any
+) -> tuple[dict, dict, float, float]:
+    """Fig. 7's table and Fig. 6's fan of the model at an epoch mark, with their wall times.
+
+    The table is ``ValidationTable``'s fields plus ``skipped_horizons``: the ``T_val`` longer
+    than every validation episode (random episodes of Hopper, Walker2d or the double pendulum
+    end after a few dozen steps), which have no window.
+    """
+    validation = cfg.world_model.validation
+    longest = max(state["validation_lengths"])
+    horizons = [int(h) for h in validation.horizons]
+    kept = sorted({h for h in horizons if h <= longest})
+    skipped = sorted({h for h in horizons if h > longest})
+    check = model.check_finite
+    model.check_finite = False  # a diverging open-loop sample is data here (inf), not an error
+    try:
+        t0 = time.perf_counter()
+        if kept:
+            table = asdict(
+                multi_step_validation(
+                    model,
+                    state["val_rollouts"],
+                    horizons=kept,
+                    num_samples=int(validation.num_samples),
+                    generator=generator,
+                )
+            )
+        else:
+            table = {
+                "horizons": [],
+                "mse_raw": [],
+                "mse_normalized": [],
+                "num_windows": [],
+                "num_samples": int(validation.num_samples),
+                "observation_dim": model.observation_dim,
+            }
+        t1 = time.perf_counter()
+        fan = prediction_fan(
+            model, state["val_rollouts"], state["validation_lengths"], settings, generator
+        )
+        t2 = time.perf_counter()
+    finally:
+        model.check_finite = check
+    table["skipped_horizons"] = skipped
+    return table, fan, t1 - t0, t2 - t1
+
+
+def segments(marks: tuple[int, ...], epochs: int) -> list[int]:
+    """Epoch counts at which the fit pauses: every mark, then ``epochs`` if it is later.
+
+    Examples:
+        >>> segments((20, 60, 200), 200), segments((1, 2), 5)
+        ([20, 60, 200], [1, 2, 5])
+    """
+    return [*marks, epochs] if epochs > marks[-1] else list(marks)
+
+
+def fit_to_marks(
+    cfg: DictConfig,
+    settings: dict,
+    state: dict,
+    model: DropoutWorldModel,
+    optimizer: torch.optim.Optimizer | None,
+    generators: dict,
+    save: Any,
+) -> None:
+    """Fit segment by segment up to every epoch mark (one Adam, one generator), evaluate there.
+
+    Each finished segment extends ``state`` (losses, tables, fans, times) and is checkpointed by
+    ``save(optimizer)``; segments already in ``state`` (a resumed run) are skipped.
+    """
+    kwargs, marks = fit_kwargs(cfg), settings["epoch_marks"]
+    for end in segments(marks, settings["epochs"]):
+        if end <= state["done"]:
+            continue
+        t0 = time.perf_counter()
+        fit = fit_world_model(
+            model,
+            state["train"],
+            epochs=end - state["done"],
+            holdout_data=state["holdout"],
+            holdout_fraction=0.0,
+            optimizer=optimizer,
+            generator=generators["fit"],
+            progress=bool(cfg.progress),
+            **kwargs,
+        )
+        state["fit_s"] += time.perf_counter() - t0
+        optimizer, state["done"] = fit.optimizer, end
+        state["train_loss"] += fit.train_loss
+        state["holdout_loss"] += fit.holdout_loss
+        state["samples_per_second"].append(fit.samples_per_second)
+        message = f"epoch {end}: train loss {fit.train_loss[-1]:.4g}"
+        if fit.holdout_loss:
+            message += f", holdout loss {fit.holdout_loss[-1]:.4g}"
+        if end in marks:
+            table, fan, val_s, fan_s = evaluate(
+                cfg, model, state, settings, generators["validation"]
+            )
+            state["tables"][str(end)], state["fans"][str(end)] = table, fan
+            state["validation_s"] += val_s
+            state["fan_s"] += fan_s
+            errors = ", ".join(
+                f"h{h} {z:.3g}" for h, z in zip(table["horizons"], table["mse_normalized"])
+            )
+            errors = errors or "no horizon fits the validation episodes"
+            message += f"; multi-step MSE (z-scored, summed over dims): {errors}"
+        log.info(message)
+        save(optimizer)
+
+
+def details(cfg: DictConfig, settings: dict, state: dict, wall_s: float) -> dict[str, Any]:
+    """``results.json``'s ``details`` (documented in docs/world_model.md, "Figs 5-7")."""
+    holdout = state["holdout"]
+    return {
+        "warmup": str(cfg.warmup.name),
+        "env_label": outputs.run_label(cfg),
+        "world_model": "dropout",
+        "hidden_sizes": list(cfg.world_model.hidden_sizes),
+        "epochs": settings["epochs"],
+        "epoch_marks": list(settings["epoch_marks"]),
+        "train_loss": state["train_loss"],
+        "holdout_loss": state["holdout_loss"],
+        "validation": state["tables"],
+        "fan": state["fans"],
+        "warmup_frames": settings["warmup_frames"],
+        "warmup_episodes": len(state["warmup_returns"]),
+        "warmup_return_mean": mean(state["warmup_returns"]),
+        "num_train": int(state["train"].shape[0]),
+        "num_holdout": 0 if holdout is None else int(holdout.shape[0]),
+        "validation_episodes": len(state["validation_lengths"]),
+        "validation_lengths": state["validation_lengths"],
+        "validation_transitions": int(valid_steps(state["val_rollouts"]).numel()),
+        "fit_samples_per_second": mean(state["samples_per_second"]),
+        "units": UNITS,
+        "wall_s": {
+            **state["wall"],
+            "fit_s": state["fit_s"],
+            "validation_s": state["validation_s"],
+            "fan_s": state["fan_s"],
+            "total_s": wall_s,
+        },
+    }
+
+
+# ------------------------------------------------------------------------------------ run
+@hydra.main(version_base="1.3", config_path="../conf", config_name="model_study")
+def main(cfg: DictConfig) -> None:
+    logging.captureWarnings(True)
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    # Every value checked and every component built before any work (no real step, no file):
+    # a bad value exits with status 2 naming the key, and Hydra's folder is removed again.
+    try:
+        settings = check_study(cfg)
+        action, state = run_state(cfg, run_dir)
+        if action == "skip":
+            log.info("resume=true: %s is finished (%s); nothing to do", run_dir, RESULTS)
+            return
+        generators, env, agent = components.build_env_and_agent(cfg)
+        model = utils.build("world_model", utils.make_world_model, cfg.world_model, env, cfg.device)
+        dry_fit(model, fit_kwargs(cfg))
+    except ConfigError as err:
+        remove_stub(run_dir)
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    # The dropout masks of validation and fans: a generator of their own, so that the fit's
+    # draws do not depend on how often the model is validated.
+    generators["validation"] = torch.Generator(cfg.device).manual_seed(1000 * cfg.seed + 500)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+
+    def save(optimizer: torch.optim.Optimizer | None) -> None:
+        wall = state["wall_before"] + time.perf_counter() - t_start
+        save_checkpoint(
+            run_dir / CHECKPOINT,
+            {
+                **state,
+                "wall_before": wall,
+                "model": model.state_dict(),
+                "optimizer": None if optimizer is None else optimizer.state_dict(),
+                "generators": {k: generators[k].get_state() for k in ("fit", "validation")},
+            },
+        )
+
+    with logging_redirect_tqdm():
+        optimizer = None
+        if state is None:
+            (run_dir / CHECKPOINT).unlink(missing_ok=True)
+            (run_dir / RESULTS).unlink(missing_ok=True)
+            OmegaConf.save(cfg, run_dir / RUN_CONFIG)
+            log.info("run folder: %s", run_dir)
+            state = collect(cfg, settings, env, agent, generators)
+            state.update(
+                done=0,
+                train_loss=[],
+                holdout_loss=[],
+                tables={},
+                fans={},
+                fit_s=0.0,
+                validation_s=0.0,
+                fan_s=0.0,
+                samples_per_second=[],
+                wall_before=0.0,
+            )
+            save(None)  # after the collection: the costly part of a SAC or PPO warm-up
+        else:
+            log.info("resuming %s after epoch %d", run_dir, state["done"])
+            model.load_state_dict(state.pop("model"))
+            for name, rng in state.pop("generators").items():
+                generators[name].set_state(rng)
+            saved = state.pop("optimizer")
+            if saved is not None:
+                optimizer = torch.optim.Adam(model.parameters())
+                optimizer.load_state_dict(saved)  # the saved lr and moments
+        fit_to_marks(cfg, settings, state, model, optimizer, generators, save)
+
+    wall_s = state["wall_before"] + time.perf_counter() - t_start
+    label = utils.env_label(cfg.env)
+    results = results_summary(
+        state["rows"],
+        algorithm=ALGORITHM,
+        env=label,
+        seed=int(cfg.seed),
+        real_steps=state["real_steps"],
+        wall_s=wall_s,
+        details=details(cfg, settings, state, wall_s),
+    )
+    write_episodes_csv(state["rows"], run_dir / "episodes.csv")
+    write_json(run_dir / RESULTS, results)
+    (run_dir / CHECKPOINT).unlink(missing_ok=True)
+    wall = results["details"]["wall_s"]
+    log.info(
+        "model study %s / %s / seed %d: %d warm-up transitions, final train loss %.4g, %.1f s "
+        "(warm-up %.1f s, fit %.1f s, validation %.1f s, fans %.1f s)\nrun folder: %s",
+        label,
+        cfg.warmup.name,
+        cfg.seed,
+        state["real_steps"],
+        state["train_loss"][-1],
+        wall_s,
+        wall["warmup_s"],
+        wall["fit_s"],
+        wall["validation_s"],
+        wall["fan_s"],
+        run_dir,
+    )
+
+
+if __name__ == "__main__":
+    main()
