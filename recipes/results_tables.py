@@ -20,10 +20,10 @@ to its PNG) is included the same way, from its file under ``--root``::
 
 Each row is computed from the matched runs' ``results.json`` only: runs (seeds), real steps,
 wall seconds, the baseline controllers' means (``random``, ``zero``, ``greedy_h1``, ``oracle``,
-``untrained``: the same planner on the untrained model), and the algorithm's last iteration (the
-RAMCO loop's ``details.iterations``, else its last ``last_k`` training episodes), as mean ± std
-over the runs (one run: its own value). A row whose glob matches no run folder is an error that
-names the glob: produce the runs (the label says how), then rerun this script.
+``untrained``: the same planner on the untrained model), and the final return (the RAMCO loop's
+last iteration, ``details.iterations``; else the last ``last_k`` training episodes), as mean ±
+sample std over the runs (one run: its own value). A row whose glob matches no run folder is an
+error that names the glob: produce the runs (the label says how), then rerun this script.
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def table(rows: Sequence[dict], root: Path) -> str:
     present = [
         (k, name) for k, name in BASELINES if any(k in r["eval"] for rs in results for r in rs)
     ]
-    head = ["run", "runs", "real steps", "wall s", *[name for _, name in present], "last iteration"]
+    head = ["run", "runs", "real steps", "wall s", *[name for _, name in present], "final return"]
     lines = ["| " + " | ".join(head) + " |", "|---|" + "--:|" * (len(head) - 1)]
     for row, runs in zip(rows, results):
         steps = sorted({int(r["real_steps"]) for r in runs})
