@@ -45,7 +45,7 @@ def test_table_is_the_mean_and_std_over_the_matched_runs(tmp_path):
     text = doc.read_text()
     assert "old, typed by hand" not in text and text.endswith("text after\n")
     assert "| three seeds | 3 | 100 | 11.0 | -2.0 ± 1.0 | **2.0 ± 1.0** |" in text
-    assert "| run | runs | real steps | wall s | random | last iteration |" in text
+    assert "| run | runs | real steps | wall s | random | final return |" in text
     assert subprocess.run([*cmd, "--check"], capture_output=True).returncode == 0  # fresh
 
 
@@ -59,11 +59,11 @@ def test_a_row_without_runs_is_an_error_naming_it(tmp_path):
 
 
 def test_the_repo_docs_have_tables_from_run_folders():
-    """README.md and docs/recipes.md mark their results tables for this script."""
+    """README.md, docs/recipes.md, docs/reproduction.md mark their results tables for it."""
     for name in results_tables.FILES:
         text = (REPO / name).read_text()
         specs = results_tables.OPEN.findall(text)
-        assert specs, name
+        assert specs or results_tables.INCLUDE.findall(text), name
         for spec in specs:
             for row in json.loads(spec):
                 assert set(row) == {"label", "runs"}
