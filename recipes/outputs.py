@@ -144,7 +144,14 @@ def write_outputs(trainer: Any, cfg: DictConfig, run_dir: Path) -> dict[str, Any
     returns = phase_returns(results, phase) if phase is not None else []
     plot_return_histogram(returns, run_dir / "return_histogram.png")
     if getattr(trainer, "validation", None) is not None:
-        plot_multi_step_error(trainer.validation, run_dir / "multi_step_error.png")
+        plot_multi_step_error(
+            trainer.validation,
+            run_dir / "multi_step_error.png",
+            # the last iteration's model, numbered as in the summary table (from 0)
+            iteration=max(int(getattr(trainer, "iteration", 1)) - 1, 0),
+            title=f"Multi-step model error\n{own.upper()} on {details['env_label']}, "
+            f"seed {cfg.seed}",
+        )
     write_episodes_csv(rows, run_dir / "episodes.csv")
     write_json(run_dir / "results.json", results)
     return results
