@@ -52,6 +52,12 @@ def folder(cwd, *overrides):
     return Path(cwd) / "outputs" / "model_study" / ",".join(sorted(overrides))
 
 
+def run_in(tmp_path, name, args):
+    """Run the recipe with ``args`` into ``tmp_path / name``; its ``results.json``."""
+    run([*args, f"hydra.run.dir={tmp_path / name}"], tmp_path)
+    return results(tmp_path / name)
+
+
 # ------------------------------------------------------------------------------ the recipe
 def test_smoke_run_on_eidos_writes_the_documented_results(tmp_path):
     run([SMOKE], tmp_path)
@@ -123,8 +129,7 @@ def test_smoke_run_on_a_gym_env_with_a_learning_warmup(tmp_path):
         "warmup.batch_size=32",
         "warmup.hidden_sizes=[32,32]",
     ]
-    run([*args, f"hydra.run.dir={tmp_path / 'hopper'}"], tmp_path)
-    r = results(tmp_path / "hopper")
+    r = run_in(tmp_path, "hopper", args)
     d = r["details"]
     assert r["env"] == "Hopper-v5" and d["env_label"] == "Hopper-v5" and d["warmup"] == "sac"
     assert d["validation"]["3"]["observation_dim"] == 11 and len(d["train_loss"]) == 3
@@ -182,8 +187,7 @@ def test_resume_after_a_kill_gives_the_uninterrupted_numbers(tmp_path):
         "world_model.fit.epochs=25",
         "study.epoch_marks=[1,25]",
     ]
-    run([*args, f"hydra.run.dir={tmp_path / 'full'}"], tmp_path)
-    full = results(tmp_path / "full")
+    full = run_in(tmp_path, "full", args)
 
     killed = tmp_path / "killed"
     proc = subprocess.Popen(

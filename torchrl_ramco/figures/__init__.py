@@ -25,12 +25,12 @@ FIGURES: dict[str, str] = {
     "6": "torchrl_ramco.figures.model:draw_fig6",
     "7": "torchrl_ramco.figures.model:draw_fig7",
     "8": "torchrl_ramco.figures.curves:draw_fig8",
-    "9": "torchrl_ramco.figures.curves:draw_fig9",
+    "9": "torchrl_ramco.figures.final_returns:draw_fig9",
     "10": "torchrl_ramco.figures.curves:draw_fig10",
     "11": "torchrl_ramco.figures.curves:draw_fig11",
     "12": "torchrl_ramco.figures.curves:draw_fig12",
     "alpha": "torchrl_ramco.figures.risk:draw_alpha_study",
-    "ablation": "torchrl_ramco.figures.risk:draw_ablation",
+    "ablation": "torchrl_ramco.figures.ablation:draw_ablation",
 }
 
 

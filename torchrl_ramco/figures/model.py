@@ -26,13 +26,14 @@ import numpy as np
 
 from torchrl_ramco.figures.runs import (
     Run,
+    figure_grid,
+    format_mean_std,
     group_runs,
     load_runs,
     seeds_text,
-    write_table,
+    write_figure,
 )
 from torchrl_ramco.figures.stats import mean, seed_std
-from torchrl_ramco.plots import save_figure
 
 __all__ = [
     "FIG5_COLUMNS",
@@ -138,20 +139,19 @@ def _marks(runs: Sequence[Run], key: str) -> list[int]:
     return sorted({int(m) for r in runs for m in r.details.get(key, {})})
 
 
-def _figure(width: float, height: float, rows: int, cols: int, **kwargs: Any) -> Any:
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), layout="constrained")
-    return fig, fig.subplots(rows, cols, squeeze=False, **kwargs)
-
-
 def _num(value: float) -> str:
     """Four significant digits; ``n/a`` for NaN."""
     return "n/a" if math.isnan(value) else f"{value:.4g}"
 
 
-def _pm(m: float, s: float) -> str:
-    return _num(m) + ("" if math.isnan(s) else f" ± {_num(s)}")
+def _mean_std(name: str, values: Sequence[float]) -> dict[str, float]:
+    """``{"<name>_mean", "<name>_std"}``: the mean and sample std (``ddof=1``) over seeds."""
+    return {f"{name}_mean": mean(values), f"{name}_std": seed_std(values)}
+
+
+def _cell(row: Mapping[str, Any], name: str) -> str:
+    """A table cell: ``"<name>_mean ± <name>_std (seeds)"``, four significant digits."""
+    return f"{format_mean_std(row[f'{name}_mean'], row[f'{name}_std'], _num)} ({row['seeds']})"
 
 
 def _title(given: str | None, default: str) -> str:
@@ -190,10 +190,8 @@ def loss_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
                         "env": env,
                         "warmup": warmup,
                         "epoch": e + 1,
-                        "train_loss_mean": mean(t),
-                        "train_loss_std": seed_std(t),
-                        "holdout_loss_mean": mean(h),
-                        "holdout_loss_std": seed_std(h),
+                        **_mean_std("train_loss", t),
+                        **_mean_std("holdout_loss", h),
                         "seeds": len(t),
                     }
                 )
@@ -243,7 +241,7 @@ def draw_fig5(
     )
     cols = max(1, min(columns, len(by_env)))
     n_rows = math.ceil(len(by_env) / cols)
-    fig, axes = _figure(4.4 * cols, 3.4 * n_rows + 0.4, n_rows, cols)
+    fig, axes = figure_grid(4.4 * cols, 3.4 * n_rows + 0.4, n_rows, cols)
     for ax in axes.flat[len(by_env) :]:
         ax.set_visible(False)
     for ax, (env, env_runs) in zip(axes.flat, by_env.items()):
@@ -300,11 +298,8 @@ def draw_fig5(
             )
         ax.legend(handles=handles, fontsize=7.5)
     fig.suptitle(title, fontsize=11)
-    png = save_figure(fig, Path(out_dir) / f"{stem}.png")
-    csv_path, md_path = write_table(
-        rows, FIG5_COLUMNS, Path(out_dir), stem, markdown=_fig5_markdown(title, runs, rows)
-    )
-    return {"png": png, "csv": csv_path, "md": md_path}
+    md = _fig5_markdown(title, runs, rows)
+    return write_figure(fig, rows, FIG5_COLUMNS, Path(out_dir), stem, markdown=md)
 
 
 def _loss_limits(ax: Any, rows: Sequence[Mapping[str, Any]], log_scale: bool) -> str:
@@ -362,11 +357,7 @@ def _fig5_markdown(title: str, runs: Sequence[Run], rows: Sequence[Mapping[str, 
         cells = []
         for m in marks:
             r = index.get((env, warmup, m))
-            cells.append(
-                "n/a"
-                if r is None
-                else f"{_pm(r['train_loss_mean'], r['train_loss_std'])} ({r['seeds']})"
-            )
+            cells.append("n/a" if r is None else _cell(r, "train_loss"))
         md.append(f"| {env} | {warmup} | " + " | ".join(cells) + " |")
     return "\n".join(md)
 
@@ -449,7 +440,7 @@ def draw_fig6(
         f"Fig. 6: open-loop prediction fans after a {warmup} warm-up, "
         "state averaged over its dims (raw units)",
     )
-    fig, axes = _figure(3.9 * len(marks), 2.9 * len(by_env) + 0.5, len(by_env), len(marks))
+    fig, axes = figure_grid(3.9 * len(marks), 2.9 * len(by_env) + 0.5, len(by_env), len(marks))
     rows: list[dict[str, Any]] = []
     md = [
         f"# {title}",
@@ -516,13 +507,11 @@ def draw_fig6(
                     percentile_names.append(name)
             md.append(_fan_line(env, run, mark, fan, bands))
     fig.suptitle(title, fontsize=11)
-    png = save_figure(fig, Path(out_dir) / f"{stem}.png")
     for row in rows:
         for name in percentile_names:
             row.setdefault(name, math.nan)
     columns = (*FIG6_COLUMNS, *sorted(percentile_names, key=lambda n: float(n[1:])))
-    csv_path, md_path = write_table(rows, columns, Path(out_dir), stem, markdown="\n".join(md))
-    return {"png": png, "csv": csv_path, "md": md_path}
+    return write_figure(fig, rows, columns, Path(out_dir), stem, markdown="\n".join(md))
 
 
 def _fan_limits(fan: Mapping[str, Any], margin: float = 2.0) -> tuple[float, float] | None:
@@ -598,10 +587,8 @@ def multi_step_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
                             "observation_dim": "/".join(map(str, dims)),
                             "epochs": mark,
                             "horizon": h,
-                            "mse_normalized_mean": mean(z),
-                            "mse_normalized_std": seed_std(z),
-                            "mse_raw_mean": mean(raw),
-                            "mse_raw_std": seed_std(raw),
+                            **_mean_std("mse_normalized", z),
+                            **_mean_std("mse_raw", raw),
                             "windows": mean([float(c[2]) for c in cells]),
                             "seeds": len(cells),
                         }
@@ -664,7 +651,7 @@ def draw_fig7(
     for (env, mark, h), r in index.items():
         grid[marks.index(mark), envs.index(env), horizons.index(h)] = r[key]
     norm, capped = _colour_norm(grid, rows, normalized, vmax)
-    fig, axes = _figure(
+    fig, axes = figure_grid(
         2.6 + len(marks) * (0.62 * len(horizons) + 0.5),
         1.5 + 0.5 * len(envs),
         1,
@@ -706,15 +693,8 @@ def draw_fig7(
             label += f"\ncolour capped at {_short(norm.vmax)}"
         bar.set_label(label, fontsize=8)
     fig.suptitle(title, fontsize=10)
-    png = save_figure(fig, Path(out_dir) / f"{stem}.png")
-    csv_path, md_path = write_table(
-        rows,
-        FIG7_COLUMNS,
-        Path(out_dir),
-        stem,
-        markdown=_fig7_markdown(title, rows, marks, horizons, normalized),
-    )
-    return {"png": png, "csv": csv_path, "md": md_path}
+    md = _fig7_markdown(title, rows, marks, horizons, normalized)
+    return write_figure(fig, rows, FIG7_COLUMNS, Path(out_dir), stem, markdown=md)
 
 
 def _colour_norm(
@@ -784,7 +764,7 @@ def _fig7_markdown(
                 if r is None or r["seeds"] == 0:
                     cells.append("n/a")
                 else:
-                    cells.append(f"{_pm(r[prefix + '_mean'], r[prefix + '_std'])} ({r['seeds']})")
+                    cells.append(_cell(r, prefix))
             dim = next(r["observation_dim"] for r in rows if r["env"] == env)
             md.append(f"| {env} | {dim} | " + " | ".join(cells) + " |")
     return "\n".join(md)

@@ -1,4 +1,4 @@
-"""The alpha study and the model / objective ablations, reported with honest statistics.
+"""The alpha study, reported with honest statistics.
 
 *Alpha study* (:func:`draw_alpha_study`, the risk study the paper names as future work):
 RAMCO runs grouped by env label and CVaR level ``alpha`` (``details["alpha"]``); on the
@@ -14,12 +14,8 @@ planner's ``control`` episodes, per group, with a two-stage bootstrap 95 % CI ea
   percentile of the ``random`` controller's episodes of the same env label (all runs'
   ``eval`` rows pooled: a fixed reference, not a spread).
 
-*Ablation* (:func:`draw_ablation`): runs with planner episodes grouped by env label, display
-label, ``world_model``, ``risk_measure`` and ``planning_horizon`` (``details``), each
-against the baseline controllers measured in the same runs (``untrained``: the run's planner
-on its world model before any fitting; ``greedy_h1`` and ``oracle``: the run's planner on the
-true dynamics, horizon 1 and as configured; ``random``, ``zero``): mean ± std over seeds of
-the control episodes' returns, all of them and the last iteration's.
+The model / objective ablation is :mod:`torchrl_ramco.figures.ablation`; it groups runs by
+the same planner configuration (:func:`planner_config`).
 """
 
 from __future__ import annotations
@@ -33,33 +29,30 @@ import numpy as np
 
 from torchrl_ramco.figures.runs import (
     Run,
-    count_text,
     figure_grid,
-    format_mean_std,
     format_number,
     group_runs,
     hazard_of,
     label_key,
     load_runs,
-    write_table,
+    per_seed,
+    write_figure,
 )
 from torchrl_ramco.figures.stats import (
     BOOTSTRAP_RESAMPLES,
     bootstrap_ci,
     catastrophic_flags,
     mean,
-    seed_mean_std,
     statistic,
 )
-from torchrl_ramco.plots import save_figure
 
 __all__ = [
-    "ABLATION_COLUMNS",
     "ALPHA_COLUMNS",
-    "ablation_rows",
+    "alpha_of",
     "alpha_rows",
-    "draw_ablation",
+    "config_key",
     "draw_alpha_study",
+    "planner_config",
     "random_threshold",
 ]
 
@@ -89,49 +82,6 @@ ALPHA_COLUMNS = (
     "random_threshold",
     "random_episodes",
 )
-#: Columns of the ablation's CSV (rows of :func:`ablation_rows`).
-ABLATION_COLUMNS = (
-    "env",
-    "row",
-    "kind",
-    "label",
-    "world_model",
-    "risk_measure",
-    "planning_horizon",
-    "alphas",
-    "runs",
-    "seeds",
-    "episodes",
-    "mean",
-    "std",
-    "last_iteration",
-    "last_episodes",
-    "last_mean",
-    "last_std",
-)
-#: Controllers measured per env, whatever the planner (one row per env).
-_ENV_CONTROLLERS = ("random", "zero")
-#: Controllers that are the run's own planner on another model (one row per configuration).
-_PLANNER_CONTROLLERS = ("untrained", "greedy_h1", "oracle")
-_CONTROLLER_TEXT = {
-    "untrained": "planner on the untrained model",
-    "greedy_h1": "planner on the true dynamics, H=1",
-    "oracle": "planner on the true dynamics",
-    "random": "random actions",
-    "zero": "zero action",
-}
-
-
-def _seed_key(run: Run, k: int) -> Any:
-    return run.seed if run.seed is not None else f"run {k}"
-
-
-def _per_seed(runs: Sequence[Run], values_of: Any) -> list[list[float]]:
-    """``values_of(run)`` gathered per seed (runs of one seed together), empty seeds dropped."""
-    groups: dict[Any, list[float]] = {}
-    for k, run in enumerate(runs):
-        groups.setdefault(_seed_key(run, k), []).extend(values_of(run))
-    return [g for g in groups.values() if g]
 
 
 def random_threshold(runs: Sequence[Run], quantile: float = 0.05) -> tuple[float, int]:
@@ -147,12 +97,13 @@ def random_threshold(runs: Sequence[Run], quantile: float = 0.05) -> tuple[float
     return float(np.quantile(np.asarray(values), quantile)), len(values)
 
 
-def _alpha_of(run: Run) -> float | None:
+def alpha_of(run: Run) -> float | None:
+    """A run's CVaR level, ``details["alpha"]``; ``None`` where it has none."""
     alpha = run.details.get("alpha")
     return None if alpha is None else float(alpha)
 
 
-def _config(run: Run) -> tuple[str, str, str, str]:
+def planner_config(run: Run) -> tuple[str, str, str, str]:
     """What a run's planner is, but alpha: display label, world model, risk measure, H."""
     d = run.details
     horizon = d.get("planning_horizon")
@@ -168,7 +119,7 @@ def _config_text(config: tuple[str, str, str, str]) -> str:
     return f"{config[0]}: {config[1]} model, {config[2]}, H={config[3]}"
 
 
-def _config_key(config: tuple[str, str, str, str]) -> tuple:
+def config_key(config: tuple[str, str, str, str]) -> tuple:
     """Sort key of a configuration: paper label order, model, measure, H as a number."""
     horizon = (0, int(config[3])) if config[3].isdigit() else (1, 0)  # H=2 before H=10
     return label_key(config[0]), config[1], config[2], horizon
@@ -176,7 +127,7 @@ def _config_key(config: tuple[str, str, str, str]) -> tuple:
 
 def _config_order(item: tuple[tuple[tuple[str, str, str, str], float], Any]) -> tuple:
     (config, alpha), _ = item
-    return _config_key(config), alpha
+    return config_key(config), alpha
 
 
 def alpha_rows(
@@ -217,12 +168,12 @@ def alpha_rows(
     for env, mine in by_env.items():
         threshold, random_episodes = random_threshold(mine, random_quantile)
         ramco = [
-            r for r in mine if r.is_ramco and _alpha_of(r) is not None and r.phase_rows("control")
+            r for r in mine if r.is_ramco and alpha_of(r) is not None and r.phase_rows("control")
         ]
-        keyed = group_runs(ramco, lambda r: (_config(r), _alpha_of(r)))
+        keyed = group_runs(ramco, lambda r: (planner_config(r), alpha_of(r)))
         for (config, alpha), group in sorted(keyed.items(), key=_config_order):
-            returns = _per_seed(group, lambda r: [x["return"] for x in r.phase_rows("control")])
-            hazards = _per_seed(group, lambda r: [hazard_of(x) for x in r.phase_rows("control")])
+            returns = per_seed(group, lambda r: [x["return"] for x in r.phase_rows("control")])
+            hazards = per_seed(group, lambda r: [hazard_of(x) for x in r.phase_rows("control")])
             flags = [catastrophic_flags(g, h, threshold).tolist() for g, h in zip(returns, hazards)]
             known = [h for g in hazards for h in g if not math.isnan(h)]
             row: dict[str, Any] = {
@@ -394,275 +345,5 @@ def draw_alpha_study(
         f"{title}\n(error bars: {100 * level:g} % bootstrap CI over seeds and episodes)",
         fontsize=11,
     )
-    png = save_figure(fig, Path(out_dir) / f"{stem}.png")
     md = _alpha_markdown(title, rows, cvar_alpha, random_quantile, level, num_resamples)
-    csv_path, md_path = write_table(rows, ALPHA_COLUMNS, Path(out_dir), stem, markdown=md)
-    return {"png": png, "csv": csv_path, "md": md_path}
-
-
-def _last_iteration(run: Run) -> tuple[int, list[float]]:
-    control = run.phase_rows("control")
-    last = max(int(r["iteration"]) for r in control)
-    return last, [float(r["return"]) for r in control if int(r["iteration"]) == last]
-
-
-def ablation_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
-    """The ablation's table: planner configurations and the controllers measured beside them.
-
-    Per env label: one ``planner`` row per configuration (display label, ``world_model``,
-    ``risk_measure``, ``planning_horizon``) with mean ± std (``ddof=1``) over seeds of the
-    per-seed mean return of all control episodes and of the last iteration's; below it the
-    run's planner on other models (``untrained``, ``greedy_h1``, ``oracle``) measured in the
-    same runs; then the env's ``random`` and ``zero`` controllers over all its runs.
-
-    Returns:
-        Rows with the keys :data:`ABLATION_COLUMNS`.
-
-    Raises:
-        ValueError: if no run has control episodes.
-    """
-    rows = []
-    nan = math.nan
-    for env, mine in group_runs(runs, lambda r: r.env_label).items():
-        planned = sorted(
-            (r for r in mine if r.phase_rows("control")),
-            key=lambda r: _config_key(_config(r)),
-        )
-        for config, group in group_runs(planned, _config).items():
-            label, world_model, risk, horizon = config
-            alphas = sorted({a for a in (_alpha_of(r) for r in group) if a is not None})
-            name = f"{label}: {world_model} model, {risk}, H={horizon}"
-            common = {
-                "env": env,
-                "label": label,
-                "world_model": world_model,
-                "risk_measure": risk,
-                "planning_horizon": horizon,
-                "alphas": "/".join(f"{a:g}" for a in alphas),
-            }
-            returns = _per_seed(group, lambda r: [x["return"] for x in r.phase_rows("control")])
-            lasts = _per_seed(group, lambda r: _last_iteration(r)[1])
-            m, s, n = seed_mean_std(returns)
-            lm, ls, _ = seed_mean_std(lasts)
-            rows.append(
-                {
-                    **common,
-                    "row": name,
-                    "kind": "planner",
-                    "runs": len(group),
-                    "seeds": n,
-                    "episodes": sum(map(len, returns)),
-                    "mean": m,
-                    "std": s,
-                    "last_iteration": "/".join(sorted({str(_last_iteration(r)[0]) for r in group})),
-                    "last_episodes": sum(map(len, lasts)),
-                    "last_mean": lm,
-                    "last_std": ls,
-                }
-            )
-            for controller in _PLANNER_CONTROLLERS:
-                values = _per_seed(group, lambda r, c=controller: r.eval_returns().get(c, []))
-                if not values:
-                    continue
-                m, s, n = seed_mean_std(values)
-                rows.append(
-                    {
-                        **common,
-                        "row": f"{name}: {_CONTROLLER_TEXT[controller]}",
-                        "kind": controller,
-                        "runs": len(group),
-                        "seeds": n,
-                        "episodes": sum(map(len, values)),
-                        "mean": m,
-                        "std": s,
-                        "last_iteration": "",
-                        "last_episodes": 0,
-                        "last_mean": nan,
-                        "last_std": nan,
-                    }
-                )
-        for controller in _ENV_CONTROLLERS:
-            values = _per_seed(mine, lambda r, c=controller: r.eval_returns().get(c, []))
-            if not values:
-                continue
-            m, s, n = seed_mean_std(values)
-            rows.append(
-                {
-                    "env": env,
-                    "row": f"{controller}: {_CONTROLLER_TEXT[controller]}",
-                    "kind": controller,
-                    "label": "",
-                    "world_model": "",
-                    "risk_measure": "",
-                    "planning_horizon": "",
-                    "alphas": "",
-                    "runs": sum(1 for r in mine if controller in r.eval_returns()),
-                    "seeds": n,
-                    "episodes": sum(map(len, values)),
-                    "mean": m,
-                    "std": s,
-                    "last_iteration": "",
-                    "last_episodes": 0,
-                    "last_mean": nan,
-                    "last_std": nan,
-                }
-            )
-    if not any(r["kind"] == "planner" for r in rows):
-        raise ValueError(
-            f"no run with control episodes among the {len(runs)} runs: the "
-            "ablation compares planners"
-        )
-    return rows
-
-
-#: Bars of one ablation configuration: (row kind or "last", legend text, colour, hatch).
-_ABLATION_BARS = (
-    ("planner", "fitted model, all control episodes", "#1f77b4", None),
-    ("last", "fitted model, last iteration", "#9ecae1", "//"),
-    ("untrained", "untrained model (same planner)", "#d62728", None),
-    ("greedy_h1", "true dynamics, H=1", "0.7", None),
-    ("oracle", "true dynamics (same planner)", "0.35", None),
-)
-
-
-def draw_ablation(
-    run_dirs: Sequence[Path],
-    out_dir: Path,
-    *,
-    stem: str = "ablation",
-    title: str | None = None,
-) -> dict[str, Path]:
-    """The ablation: what the model and the objective add, against the same runs' controllers.
-
-    Args:
-        run_dirs: run folders (planner runs of every configuration, any seeds).
-        out_dir: output folder (created).
-        stem: file names ``<stem>.png`` / ``.csv`` (:data:`ABLATION_COLUMNS`) / ``.md``.
-        title: the figure's title.
-
-    Returns:
-        ``{"png", "csv", "md"}``: the written paths. The figure has one panel per env label
-        and one group of horizontal bars per configuration (mean over seeds, error bar the
-        std over seeds): the planner on its fitted model (all control episodes; the last
-        iteration's), on the untrained model, on the true dynamics at H=1 and as configured;
-        the env's random and zero controllers are vertical lines.
-    """
-    runs = load_runs(run_dirs)
-    rows = ablation_rows(runs)
-    title = title or "Ablation: planner configurations against the controllers of the same runs"
-    envs = list(dict.fromkeys(r["env"] for r in rows))
-    configs = {
-        e: list(
-            dict.fromkeys(
-                (r["label"], r["world_model"], r["risk_measure"], r["planning_horizon"])
-                for r in rows
-                if r["env"] == e and r["kind"] == "planner"
-            )
-        )
-        for e in envs
-    }
-    sizes = [len(c) for c in configs.values()]
-    fig, axes = figure_grid(
-        10.0,
-        sum(1.0 * n + 1.4 for n in sizes),
-        len(envs),
-        1,
-        gridspec_kw={"height_ratios": [n + 1.4 for n in sizes]},
-    )
-    md = [
-        f"# {title}",
-        "",
-        "Return: mean ± std (ddof=1) over seeds of each seed's mean return of the planner's "
-        "control episodes (all; the last iteration's), or of the controller's eval episodes "
-        "in the same runs.",
-        "",
-    ]
-    height = 0.8 / len(_ABLATION_BARS)
-    for ax, env in zip(axes[:, 0], envs):
-        mine = [r for r in rows if r["env"] == env]
-        labels = {c[0] for c in configs[env]}
-        ticks, names = [], []
-        drawn: set[str] = set()
-        for k, config in enumerate(configs[env]):
-            y0 = len(configs[env]) - 1 - k
-            group = {
-                r["kind"]: r
-                for r in mine
-                if r["kind"] != "random"
-                and r["kind"] != "zero"
-                and (r["label"], r["world_model"], r["risk_measure"], r["planning_horizon"])
-                == config
-            }
-            planner = group["planner"]
-            for b, (kind, text, color, hatch) in enumerate(_ABLATION_BARS):
-                source = group.get("planner" if kind == "last" else kind)
-                if source is None:
-                    continue
-                m, s = (
-                    (source["last_mean"], source["last_std"])
-                    if kind == "last"
-                    else (source["mean"], source["std"])
-                )
-                if math.isnan(m):
-                    continue
-                y = y0 + 0.4 - (b + 0.5) * height
-                ax.barh(
-                    y,
-                    m,
-                    height=height * 0.9,
-                    xerr=None if math.isnan(s) else s,
-                    color=color,
-                    hatch=hatch,
-                    edgecolor="k",
-                    linewidth=0.4,
-                    capsize=2.5,
-                    label=None if kind in drawn else text,
-                )
-                drawn.add(kind)
-            head = f"{config[0]}\n" if len(labels) > 1 else ""
-            ticks.append(y0)
-            names.append(
-                f"{head}{config[1]} model, {config[2]},\nH={config[3]} "
-                f"({count_text(planner['seeds'], 'seed')})"
-            )
-        for r in mine:
-            if r["kind"] in ("random", "zero") and not math.isnan(r["mean"]):
-                ax.axvline(
-                    r["mean"],
-                    color="k",
-                    linestyle="--" if r["kind"] == "random" else ":",
-                    linewidth=1.0,
-                    label=f"{r['row']} ({count_text(r['seeds'], 'seed')})",
-                )
-        ax.set_yticks(ticks, names, fontsize=8)
-        ax.set_ylim(-0.6, len(configs[env]) - 0.4)
-        ax.set_xlabel("episode return (mean ± std over seeds)")
-        only = f", {next(iter(labels))}" if len(labels) == 1 else ""
-        ax.set_title(f"{env}{only}", fontsize=10)
-        ax.grid(axis="x", alpha=0.3)
-        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-        md += [
-            f"## {env}",
-            "",
-            "| row | alphas | runs | seeds | episodes | return, all | last iteration | "
-            "return, last iteration (episodes) |",
-            "|---|---|--:|--:|--:|--:|--:|--:|",
-            *(
-                f"| {r['row']} | {r['alphas']} | {r['runs']} | {r['seeds']} | {r['episodes']}"
-                f" | {format_mean_std(r['mean'], r['std'])} | {r['last_iteration']} | "
-                + (
-                    f"{format_mean_std(r['last_mean'], r['last_std'])} ({r['last_episodes']})"
-                    if r["kind"] == "planner"
-                    else ""
-                )
-                + " |"
-                for r in mine
-            ),
-            "",
-        ]
-    fig.suptitle(title, fontsize=11)
-    png = save_figure(fig, Path(out_dir) / f"{stem}.png")
-    csv_path, md_path = write_table(
-        rows, ABLATION_COLUMNS, Path(out_dir), stem, markdown="\n".join(md)
-    )
-    return {"png": png, "csv": csv_path, "md": md_path}
+    return write_figure(fig, rows, ALPHA_COLUMNS, Path(out_dir), stem, markdown=md)

@@ -17,13 +17,14 @@ import io
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 from torchrl_ramco._io import atomic_write
+from torchrl_ramco.plots import save_figure
 from torchrl_ramco.trainers.results import TRAINING_PHASES, read_episodes_csv
 
 __all__ = [
@@ -42,9 +43,12 @@ __all__ = [
     "label_key",
     "load_run",
     "load_runs",
+    "per_seed",
     "run_label",
+    "seed_key",
     "seeds_text",
     "warmup_end",
+    "write_figure",
     "write_table",
 ]
 
@@ -296,6 +300,26 @@ def group_runs(runs: Iterable[Run], key: Any) -> dict[Any, list[Run]]:
     return out
 
 
+def seed_key(run: Run, k: int) -> Any:
+    """What groups run ``k`` of a list with the runs of its seed: the seed, else ``"run k"``."""
+    return run.seed if run.seed is not None else f"run {k}"
+
+
+def per_seed(runs: Sequence[Run], values_of: Callable[[Run], Iterable[float]]) -> list[list[float]]:
+    """``values_of(run)`` gathered per seed (runs of one seed together), empty seeds dropped.
+
+    Examples:
+        >>> runs = [Run(Path(str(k)), {"algorithm": "pets", "seed": s}, [])
+        ...         for k, s in enumerate((0, 1, 0))]
+        >>> per_seed(runs, lambda r: [float(r.path.name)])
+        [[0.0, 2.0], [1.0]]
+    """
+    groups: dict[Any, list[float]] = {}
+    for k, run in enumerate(runs):
+        groups.setdefault(seed_key(run, k), []).extend(values_of(run))
+    return [g for g in groups.values() if g]
+
+
 def count_text(n: int, noun: str) -> str:
     """``"1 seed"``, ``"3 seeds"``.
 
@@ -313,7 +337,7 @@ def seeds_text(runs: Sequence[Run]) -> str:
         >>> seeds_text([Run(Path(str(s)), {"algorithm": "pets", "seed": s}, []) for s in (0, 1)])
         '2 seeds'
     """
-    seeds = {r.seed if r.seed is not None else f"run {k}" for k, r in enumerate(runs)}
+    seeds = {seed_key(r, k) for k, r in enumerate(runs)}
     noun = "seed" if len(seeds) == 1 else "seeds"
     if len(seeds) == len(runs):
         return f"{len(runs)} {noun}"
@@ -334,16 +358,18 @@ def format_number(value: float, digits: int = 3) -> str:
     return str(value)
 
 
-def format_mean_std(m: float, s: float) -> str:
-    """``"m ± s"`` with :func:`format_number`; ``"m"`` where ``s`` is NaN (one seed).
+def format_mean_std(m: float, s: float, number: Callable[[float], str] = format_number) -> str:
+    """``"m ± s"`` with ``number`` (:func:`format_number`); ``"m"`` where ``s`` is NaN (one seed).
 
     Examples:
         >>> format_mean_std(2.0, 1.0), format_mean_std(2.0, float("nan"))
         ('2.000 ± 1.000', '2.000')
+        >>> format_mean_std(1234.5, 0.5, number=lambda v: f"{v:.4g}")
+        '1234 ± 0.5'
     """
     if m is None or math.isnan(m):
         return "n/a"
-    return format_number(m) + ("" if s is None or math.isnan(s) else f" ± {format_number(s)}")
+    return number(m) + ("" if s is None or math.isnan(s) else f" ± {number(s)}")
 
 
 def figure_grid(width: float, height: float, rows: int, cols: int = 1, **kwargs: Any) -> Any:
@@ -363,6 +389,25 @@ def integer_ticks(axis: Any, nbins: str | int = "auto") -> None:
     from matplotlib.ticker import MaxNLocator
 
     axis.set_major_locator(MaxNLocator(nbins=nbins, integer=True))
+
+
+def write_figure(
+    fig: Any,
+    rows: Sequence[Mapping[str, Any]],
+    columns: Sequence[str],
+    out_dir: Path,
+    stem: str,
+    *,
+    markdown: str,
+) -> dict[str, Path]:
+    """Write a drawn figure and its table: ``<stem>.png``, then :func:`write_table`'s files.
+
+    Returns:
+        ``{"png", "csv", "md"}``: the written paths (what every ``draw_*`` returns).
+    """
+    png = save_figure(fig, Path(out_dir) / f"{stem}.png")
+    csv_path, md_path = write_table(rows, columns, Path(out_dir), stem, markdown=markdown)
+    return {"png": png, "csv": csv_path, "md": md_path}
 
 
 def _csv_cell(value: Any) -> str:
