@@ -1,8 +1,8 @@
 """recipes/reproduce.py end to end at ``scale=smoke``: real multiruns, then the figure.
 
-Fast: Fig. 10 (every algorithm, a rerun that starts nothing, an interrupted run resumed) and the
-alpha study (AntX, Eidos-10 and the hazard Eidos), about 4.5 min together on 2 loaded cores.
-``slow``: Fig. 5 (36 runs, whose random warm-ups Figs 6 and 7 reuse), the ablation grid, and
+Fast: Fig. 10 (every algorithm, a rerun that starts nothing, an interrupted run resumed), about
+3 min on 2 loaded cores. ``slow``: the alpha study (AntX, Eidos-10 and the hazard Eidos, 24
+runs), Fig. 5 (36 runs, whose random warm-ups Figs 6 and 7 reuse), the ablation grid, and
 Figs 8, 9, 11 and 12 (the same code as Fig. 10 on AntX and the 100- and 1000-dimensional
 Eidos). Every figure is also drawn from synthetic runs by the fast tests/test_figures.py and
 tests/test_model_study.py. Each run is a ``recipes/*.py -m`` job of
@@ -91,6 +91,7 @@ def test_an_interrupted_run_is_resumed(root):
     assert runs[0].is_file()
 
 
+@pytest.mark.slow
 def test_alpha_study_reports_every_alpha_and_the_hazard(root):
     reproduce(root, "alpha")
     files = _figure_files(root, "alpha")
