@@ -15,11 +15,15 @@ without an alpha).
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 
 from torchrl_ramco.figures import FIGURES, figure_function
 from torchrl_ramco.figures.runs import find_run_dirs
+
+# matplotlib's font manager logs every missing math font at WARNING while it builds its cache
+logging.getLogger("matplotlib.font_manager").setLevel(logging.ERROR)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -467,7 +467,11 @@ def run(argv: Sequence[str]) -> int:
 
 def draw(figure: str, scale: str, root: Path, states: Sequence[GroupState]) -> int:
     """Draws the figure from the finished runs of its groups into ``<root>/<scale>/figures``."""
+    import logging
+
     from torchrl_ramco.figures import FIGURES, figure_function
+
+    logging.getLogger("matplotlib.font_manager").setLevel(logging.ERROR)  # missing-font noise
 
     folders = [f for s in states for f in s.finished]
     missing = sum(len(s.pending) for s in states)

@@ -563,3 +563,18 @@ def test_planner_controllers_come_from_the_ramco_runs(tmp_path):
     # Without a RAMCO run, every run's own planner counts.
     pets_only = controller_means([load_run(r) for r in runs if "pets" in r.name])
     assert pets_only["oracle"]["mean"] == pytest.approx(30.0)
+
+
+def test_alpha_study_draws_an_estimate_outside_its_interval(tmp_path):
+    """Equal seed means (std over seeds 0) with spread inside the seeds: the bootstrap's
+    episode resampling puts the std's interval above 0, and the figure still draws (its error
+    bar is clipped at the estimate)."""
+    for k in range(4):
+        control = [("control", i // 2, r) for i, r in enumerate([0.0, 10.0, 0.0, 10.0])]
+        write_run(tmp_path / f"s{k}", "ramco", k, [("warmup", -1, 0.0), *control],
+                  evals={"random": [0.0, 1.0]}, details=ramco_details())  # fmt: skip
+    paths = figure_function(FIGURES["alpha"])(find_run_dirs([tmp_path]), tmp_path / "out")
+    rows = read_csv(paths["csv"])
+    assert num(rows[0]["seed_std"]) == pytest.approx(0.0)
+    assert num(rows[0]["seed_std_low"]) > 0.0
+    assert paths["png"].stat().st_size > 0

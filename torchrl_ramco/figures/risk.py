@@ -314,7 +314,9 @@ def draw_alpha_study(
             y = np.array([r[name] for r in mine])
             low = np.array([r[f"{name}_low"] for r in mine])
             high = np.array([r[f"{name}_high"] for r in mine])
-            err = np.vstack([y - low, high - y])
+            # A percentile interval need not contain its point estimate (the std over few seeds
+            # sits outside its bootstrap interval when resamples repeat seeds): clip at 0.
+            err = np.clip(np.vstack([y - low, high - y]), 0.0, None)
             seeds = sorted({r["seeds"] for r in mine})
             ax.errorbar(
                 x,
