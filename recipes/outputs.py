@@ -18,6 +18,7 @@ from typing import Any
 from omegaconf import DictConfig
 
 from torchrl_ramco._io import write_json
+from torchrl_ramco.objectives.risk import RISK_MEASURES
 from torchrl_ramco.plots import plot_learning_curve, plot_multi_step_error, plot_return_histogram
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
 from torchrl_ramco.trainers.results import mean, phase_returns, std, write_episodes_csv
@@ -26,8 +27,6 @@ from torchrl_ramco.trainers.results import mean, phase_returns, std, write_episo
 TRIVIAL_BASELINES = ("random", "zero", "greedy_h1")
 #: How the summary table names a baseline controller (others: ``<name> (baseline)``).
 BASELINE_LABELS = {"untrained": "planner on the untrained model (baseline)"}
-# The risk measure's class (its ``_target_``) -> its name in conf/planner/risk_measure/.
-_RISK_NAMES = {"GaussianCVaR": "gaussian_cvar", "EmpiricalCVaR": "empirical_cvar", "Mean": "mean"}
 
 
 def run_label(cfg: DictConfig) -> str:
@@ -116,12 +115,14 @@ def write_outputs(trainer: Any, cfg: DictConfig, run_dir: Path) -> dict[str, Any
     if isinstance(trainer, RAMCOTrainer):
         risk = cfg.planner.get("risk_measure") or {}
         target = str(risk.get("_target_", "")).rsplit(".", 1)[-1] if risk else ""
+        # the measure's name in RISK_MEASURES (= its conf/planner/risk_measure/ option)
+        names = [n for n in RISK_MEASURES.names() if RISK_MEASURES.get(n).__name__ == target]
         details.update(
             warmup=str(cfg.warmup.name),
             alpha=float(cfg.planner.alpha),
             planning_horizon=int(cfg.planner.planning_horizon),
             world_model=str(cfg.world_model.name),
-            risk_measure=_RISK_NAMES.get(target, target),
+            risk_measure=names[0] if names else target,
         )
     rows = list(trainer.episodes)
     training = [e for e in rows if e["phase"] != "eval"]

@@ -33,10 +33,12 @@ import glob
 import json
 import math
 import re
-import statistics
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+
+from torchrl_ramco.figures.runs import format_mean_std
+from torchrl_ramco.figures.stats import mean, seed_std
 
 REPO = Path(__file__).resolve().parent.parent
 FILES = ("README.md", "docs/recipes.md", "docs/reproduction.md")
@@ -65,13 +67,12 @@ def last_value(result: dict) -> float:
     return float(result["return_mean_last"])
 
 
-def _cell(values: Sequence[float]) -> str:
+def _cell(values: Sequence[float | None]) -> str:
+    """``mean ± sample std`` of the finite values (one value: itself; none: empty)."""
     values = [v for v in values if v is not None and math.isfinite(v)]
     if not values:
         return ""
-    if len(values) == 1:
-        return f"{values[0]:.1f}"
-    return f"{statistics.fmean(values):.1f} ± {statistics.stdev(values):.1f}"
+    return format_mean_std(mean(values), seed_std(values), number=lambda v: f"{v:.1f}")
 
 
 def table(rows: Sequence[dict], root: Path) -> str:
@@ -97,7 +98,7 @@ def table(rows: Sequence[dict], root: Path) -> str:
             row["label"],
             str(len(runs)),
             "-".join(str(s) for s in (steps[0], steps[-1])) if len(steps) > 1 else str(steps[0]),
-            _cell([float(r["wall_s"]) for r in runs]).split(" ±")[0],
+            f"{mean([float(r['wall_s']) for r in runs]):.1f}",
             *[
                 _cell([r["eval"][k]["return_mean"] if k in r["eval"] else None for r in runs])
                 for k, _ in present
