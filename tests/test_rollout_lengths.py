@@ -22,7 +22,7 @@ from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.trainers.baselines import UniformPolicy
-from torchrl_ramco.trainers.episodes import EpisodeLog, rollout_forward, rollout_returns
+from torchrl_ramco.trainers.episodes import EpisodeLog, rollout_returns, rollout_values
 from torchrl_ramco.trainers.ramco import TRANSITION_KEYS, RAMCOTrainer
 from torchrl_ramco.trainers.results import read_episodes_csv
 from torchrl_ramco.trainers.rollout import (
@@ -181,7 +181,7 @@ def test_returns_and_forward_ignore_the_padding_values():
         value[pad] = 1e6
     fwd = lambda td: td.get(("next", "observation"))[..., -1, 0] - td.get("observation")[..., 0, 0]  # noqa: E731
     assert rollout_returns(garbage) == rollout_returns(rollouts)
-    assert rollout_forward(fwd, garbage) == rollout_forward(fwd, rollouts) == [4.0, 2.0]
+    assert rollout_values(fwd, garbage) == rollout_values(fwd, rollouts) == [4.0, 2.0]
 
 
 def test_valid_key_must_match_the_batch():

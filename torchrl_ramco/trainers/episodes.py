@@ -41,11 +41,9 @@ __all__ = [
     "ForwardFn",
     "HazardFn",
     "record_baselines",
-    "rollout_forward",
     "rollout_returns",
     "rollout_values",
     "segment_ends",
-    "segment_forward",
     "segment_lengths",
     "segment_values",
 ]
@@ -144,12 +142,6 @@ def segment_values(
     flat = data.reshape(-1)
     starts = [0, *ends[:-1]]
     return [float(fn(flat[a:b].unsqueeze(0))[0]) for a, b in zip(starts, ends)]
-
-
-#: :func:`rollout_values` of a forward displacement (its older name).
-rollout_forward = rollout_values
-#: :func:`segment_values` of a forward displacement (its older name).
-segment_forward = segment_values
 
 
 class EpisodeLog:
