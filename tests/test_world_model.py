@@ -353,8 +353,20 @@ def test_normalizer_floor_and_errors():
     obs = torch.zeros(10, 2)
     obs[:, 1] = torch.arange(10.0)
     norm.fit(obs, torch.ones(10, 1), obs)
-    assert norm.std("observation")[0] == pytest.approx(1e-3)  # constant dim: floored
+    assert norm.std("observation")[0] == 1.0  # constant dim: centred, not scaled
+    assert norm.std("observation")[1] == pytest.approx(torch.arange(10.0).std(correction=0).item())
     assert torch.isfinite(norm.normalize("observation", obs)).all()
+    # InvertedDoublePendulum-v5's case: a dim 0 in every state, -10 in one terminal next state.
+    # A model error of 1e-3 in it stays 1e-3 after normalising (a 1e-6 floor made it 1e3).
+    nxt = obs.clone()
+    nxt[-1, 0] = -10.0
+    norm.fit(obs, torch.ones(10, 1), nxt)
+    assert norm.std("observation")[0] == 1.0
+    assert norm.std("delta")[0] == pytest.approx(3.0)  # sqrt(100 * 0.1 * 0.9)
+    err = torch.tensor([[1e-3, 0.0]])
+    assert norm.normalize("observation", err)[0, 0] == pytest.approx(1e-3)
+    norm.update(obs, torch.ones(10, 1), obs)  # the running merge keeps the same rule
+    assert norm.std("observation")[0] == 1.0
     with pytest.raises(ValueError, match="empty"):
         norm.fit(torch.zeros(0, 2), torch.zeros(0, 1), torch.zeros(0, 2))
     with pytest.raises(ValueError, match="non-finite"):

@@ -25,14 +25,19 @@ class Normalizer(nn.Module):
     statistics to follow the data as it grows. Changing the statistics changes what a trained
     network means, so whoever calls :meth:`update` should retrain afterwards.
 
-    Standard deviations are floored at ``min_std`` so that constant dimensions (e.g. a joint
-    that never moved during warm-up) do not divide by zero. Before any fit the statistics
-    are the identity (mean 0, std 1) and :attr:`fitted` is ``False``.
+    A dimension whose standard deviation is below ``min_std`` is constant in the data (e.g. a
+    joint that never moved during warm-up, or InvertedDoublePendulum-v5's constraint force,
+    0 in every state but a rare terminal one): it is centred but not scaled (std 1), the
+    convention of the PETS and mbrl-lib normalisers. Flooring it at a tiny std instead would
+    multiply any model error in that dimension by ``1 / min_std`` when a predicted state is fed
+    back as the next input, and blow open-loop rollouts up. Before any fit the statistics are
+    the identity (mean 0, std 1) and :attr:`fitted` is ``False``.
 
     Args:
         observation_dim: size of the observation vector.
         action_dim: size of the action vector.
-        min_std: floor on every standard deviation. Defaults to ``1e-6``.
+        min_std: standard deviations below it mark a constant dimension, whose std is set to 1.
+            Defaults to ``1e-6``.
         dtype: dtype of the statistics. Defaults to ``torch.float32``.
 
     Examples:
@@ -87,7 +92,7 @@ class Normalizer(nn.Module):
         return getattr(self, f"{_check_name(name)}_mean")
 
     def std(self, name: str) -> Tensor:
-        """The floored std of ``name`` (one of observation, action, delta, reward), ``(dim,)``."""
+        """The std of ``name`` (observation, action, delta, reward; 1 where constant), ``(dim,)``."""
         return getattr(self, f"{_check_name(name)}_std")
 
     def normalize(self, name: str, x: Tensor) -> Tensor:
@@ -149,7 +154,8 @@ class Normalizer(nn.Module):
                 var = (var_a * n_a + var * n_b + delta.pow(2) * (n_a * n_b / n)) / n
             self.mean(name).copy_(mean)
             getattr(self, f"{name}_var").copy_(var)
-            self.std(name).copy_(var.sqrt().clamp_min(self.min_std))
+            std = var.sqrt()
+            self.std(name).copy_(torch.where(std < self.min_std, torch.ones_like(std), std))
         self.count.add_(n_b)
         if "reward" in batch:
             self.reward_count.add_(n_b)
