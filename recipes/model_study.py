@@ -24,8 +24,8 @@ The run folder (``outputs/model_study/<overrides>``) gets ``episodes.csv`` (the 
 episodes, phase ``warmup``, and the validation episodes, phase ``eval`` with algorithm
 ``random``: they take no training step) and ``results.json``
 (``results_summary(..., algorithm="model_study")``), whose ``details`` are described in
-``docs/world_model.md`` ("Figs 5-7: model study"); ``torchrl_ramco.figures.model`` draws the
-figures from them.
+``docs/world_model.md`` ("Figs 5-7: model study"); ``torchrl_ramco.figures.model_loss``,
+``model_fans`` and ``model_errors`` draw the figures from them (Figs 5, 6, 7).
 
 Resume: a checkpoint (``model_study_checkpoint.pt``) is written after the data collection and
 after each epoch mark, and removed once ``results.json`` is written. ``resume=true`` skips a

@@ -255,7 +255,7 @@ def test_labels_and_run_discovery(curve_runs, tmp_path):
 
 def test_figures_registry_names_every_figure():
     assert list(FIGURES) == ["5", "6", "7", "8", "9", "10", "11", "12", "alpha", "ablation"]
-    assert FIGURES["5"] == "torchrl_ramco.figures.model:draw_fig5"
+    assert FIGURES["5"] == "torchrl_ramco.figures.model_loss:draw_fig5"
     assert figure_function("8").__name__ == "draw_fig8"
     with pytest.raises(ValueError, match="valid figures are 5, 6, 7"):
         figure_function("13")

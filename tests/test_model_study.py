@@ -13,7 +13,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from recipe_runs import episodes, recipe_env, results, run_recipe
 
-from torchrl_ramco.figures.model import draw_fig5, draw_fig6, draw_fig7
+from torchrl_ramco.figures.model_errors import draw_fig7
+from torchrl_ramco.figures.model_fans import draw_fig6
+from torchrl_ramco.figures.model_loss import draw_fig5
 from torchrl_ramco.trainers.results import episode_row, results_summary, write_episodes_csv
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -21,9 +21,9 @@ __all__ = ["FIGURES", "draw_figure", "figure_function"]
 #: ``{figure: "module:function"}``. ``recipes/figures.py`` and ``recipes/reproduce.py`` take
 #: these names.
 FIGURES: dict[str, str] = {
-    "5": "torchrl_ramco.figures.model:draw_fig5",
-    "6": "torchrl_ramco.figures.model:draw_fig6",
-    "7": "torchrl_ramco.figures.model:draw_fig7",
+    "5": "torchrl_ramco.figures.model_loss:draw_fig5",
+    "6": "torchrl_ramco.figures.model_fans:draw_fig6",
+    "7": "torchrl_ramco.figures.model_errors:draw_fig7",
     "8": "torchrl_ramco.figures.curves:draw_fig8",
     "9": "torchrl_ramco.figures.final_returns:draw_fig9",
     "10": "torchrl_ramco.figures.curves:draw_fig10",
