@@ -172,13 +172,13 @@ def test_check_study_names_the_bad_key(override, message):
 
 
 def test_fit_values_are_checked_before_any_work():
-    from torchrl_ramco_recipes import model_study
+    from torchrl_ramco_recipes import model_study_stages as stages
 
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("model_study", overrides=[SMOKE, "world_model.fit.batch_size=0"])
-    model = model_study.DropoutWorldModel(3, 2, hidden_sizes=(8, 8))
-    with pytest.raises(model_study.ConfigError, match="world_model.fit.batch_size"):
-        model_study.dry_fit(model, model_study.fit_kwargs(cfg))
+    model = stages.DropoutWorldModel(3, 2, hidden_sizes=(8, 8))
+    with pytest.raises(stages.ConfigError, match="world_model.fit.batch_size"):
+        stages.dry_fit(model, stages.fit_kwargs(cfg))
 
 
 def test_resume_after_a_kill_gives_the_uninterrupted_numbers(tmp_path):
