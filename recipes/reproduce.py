@@ -21,7 +21,8 @@ and ``episodes.csv``; ``recipes/figures.py`` draws the same from any folders) in
 Arguments (``key=value``): ``figure``, ``scale``, ``root`` (default ``reproduce``),
 ``launcher`` (``local``, ``submitit_local``, ``slurm``), ``jobs`` (parallel local jobs, default 2),
 ``dry_run`` (print the plan and the commands only), ``draw`` (``false``: runs only), ``only``
-(comma-separated group names: launch only those, e.g. ``only=alpha_eidos_hazard``); any other
+(comma-separated group names: launch only those, e.g. ``only=alpha_eidos_hazard``; while other
+groups of the figure are unfinished, their part is drawn as ``fig<figure>_<groups>``); any other
 ``hydra.*`` or config override is passed to every job (e.g. ``world_model.dtype=float64``, which
 then also names a separate set of run folders).
 """
@@ -229,7 +230,7 @@ def run(argv: Sequence[str]) -> int:
     """The command; returns the exit status."""
     try:
         own, extra = parse(argv)
-        groups = plan(own["figure"], own["scale"])
+        groups = every_group = plan(own["figure"], own["scale"])
         if own["only"]:
             names = own["only"].split(",")
             unknown = sorted(set(names) - {g.name for g in groups})
@@ -275,26 +276,61 @@ def run(argv: Sequence[str]) -> int:
         return 1
     if own["draw"] == "false":
         return 0
-    return draw(figure, scale, root, [group_state(g, root, scale, extra) for g in groups])
+    states = [group_state(g, root, scale, extra) for g in every_group]
+    return draw(figure, scale, root, states, [g.name for g in groups] if own["only"] else None)
 
 
-def draw(figure: str, scale: str, root: Path, states: Sequence[GroupState]) -> int:
-    """Draws the figure from the finished runs of its groups into ``<root>/<scale>/figures``."""
+def drawing_plan(
+    figure: str, states: Sequence[GroupState], only: Sequence[str] | None = None
+) -> tuple[list[Path], str]:
+    """The run folders to draw and the file stem: the whole figure, or ``only``'s part of it.
+
+    The figure (stem ``fig<F>``) is drawn when every group of it is finished. With ``only``
+    and other groups still pending, the named groups' runs are drawn under their own stem
+    (``fig<F>_<group>+<group>``), so a partial launch never overwrites the whole figure.
+
+    Raises:
+        UsageError: some runs of the groups to draw are not finished.
+    """
+    if only is not None and any(s.pending for s in states if s.group.name not in only):
+        chosen = [s for s in states if s.group.name in only]
+        stem = f"fig{figure}_" + "+".join(s.group.name for s in chosen)
+    else:
+        chosen, stem = list(states), f"fig{figure}"
+    missing = sum(len(s.pending) for s in chosen)
+    if missing:
+        raise UsageError(f"{missing} runs are not finished; not drawing")
+    return [f for s in chosen for f in s.finished], stem
+
+
+def draw(
+    figure: str,
+    scale: str,
+    root: Path,
+    states: Sequence[GroupState],
+    only: Sequence[str] | None = None,
+) -> int:
+    """Draws the figure from the finished runs into ``<root>/<scale>/figures`` (see
+    :func:`drawing_plan` for what ``only`` draws)."""
     import logging
 
     from torchrl_ramco.figures import FIGURES, figure_function
 
     logging.getLogger("matplotlib.font_manager").setLevel(logging.ERROR)  # missing-font noise
 
-    folders = [f for s in states for f in s.finished]
-    missing = sum(len(s.pending) for s in states)
-    if missing:
-        print(f"error: {missing} runs are not finished; not drawing", file=sys.stderr)
+    try:
+        folders, stem = drawing_plan(figure, states, only)
+    except UsageError as err:
+        print(f"error: {err}", file=sys.stderr)
         return 1
+    if stem != f"fig{figure}":
+        rest = sorted({s.group.name for s in states} - set(only or ()))
+        print(f"drawing only {', '.join(only or ())} as {stem} (the whole figure also needs "
+              f"{', '.join(rest)})")  # fmt: skip
     out_dir = root / scale / "figures"
     title = {"8": "AntX", "9": "AntX", "10": "Eidos-10", "11": "Eidos-100",
              "12": "Eidos-1000"}.get(figure)  # fmt: skip
-    options = {"stem": f"fig{figure}"}
+    options = {"stem": stem}
     if title:
         options["title"] = f"Fig. {figure}: {title}, {scale} scale"
     paths = figure_function(FIGURES[figure])(folders, out_dir, **options)

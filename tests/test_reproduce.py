@@ -188,6 +188,24 @@ def test_only_launches_the_named_groups(tmp_path, monkeypatch, capsys):
     assert "['nope'] not among this figure's groups" in capsys.readouterr().err
 
 
+def test_a_partial_launch_draws_under_its_own_stem(tmp_path):
+    """``only=`` with other groups pending never overwrites the whole figure's files."""
+    groups = reproduce.plan("5", "smoke")
+    for k, job in enumerate(groups[0].jobs()):
+        _fake_job(tmp_path / "smoke" / groups[0].name, str(k), job, True)
+    states = [reproduce.group_state(g, tmp_path, "smoke", ()) for g in groups]
+    folders, stem = reproduce.drawing_plan("5", states, [groups[0].name])
+    assert stem == f"fig5_{groups[0].name}" and len(folders) == len(groups[0].jobs())
+    with pytest.raises(reproduce.UsageError, match="not finished"):
+        reproduce.drawing_plan("5", states)  # the whole figure: the other groups are missing
+    for group in groups[1:]:
+        for k, job in enumerate(group.jobs()):
+            _fake_job(tmp_path / "smoke" / group.name, str(k), job, True)
+    states = [reproduce.group_state(g, tmp_path, "smoke", ()) for g in groups]
+    folders, stem = reproduce.drawing_plan("5", states, [groups[0].name])
+    assert stem == "fig5" and len(folders) == sum(len(g.jobs()) for g in groups)
+
+
 def test_paper_estimate_falls_back_on_the_quick_runs_of_the_same_group(tmp_path):
     quick = reproduce.plan("10", "quick")
     group = quick[0]
