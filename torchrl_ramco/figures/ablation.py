@@ -202,10 +202,11 @@ def draw_ablation(
 
     Returns:
         ``{"png", "csv", "md"}``: the written paths. The figure has one panel per env label
-        and one group of horizontal bars per configuration (mean over seeds, error bar the
-        std over seeds): the planner on its fitted model (all control episodes; the last
-        iteration's), on the untrained model, on the true dynamics at H=1 and as configured;
-        the env's random and zero controllers are vertical lines.
+        and one row of points per configuration (mean over seeds, error bar the std over
+        seeds): the planner on its fitted model (all control episodes; the last iteration's),
+        on the untrained model, on the true dynamics at H=1 and as configured. The axis fits
+        those points (:func:`_axis_limits`); the env's random and zero controllers are
+        vertical lines when inside it, and named with their value in the legend.
     """
     runs = load_runs(run_dirs)
     rows = ablation_rows(runs)
@@ -242,6 +243,7 @@ def draw_ablation(
         mine = [r for r in rows if r["env"] == env]
         labels = {c[0] for c in configs[env]}
         ticks, names = [], []
+        spans: list[tuple[float, float]] = []  # every point's mean ± std: the axis fits them
         drawn: set[str] = set()
         for k, config in enumerate(configs[env]):
             y0 = len(configs[env]) - 1 - k
@@ -266,16 +268,18 @@ def draw_ablation(
                 if math.isnan(m):
                     continue
                 y = y0 + 0.4 - (b + 0.5) * height
-                ax.barh(
-                    y,
+                spans.append((m - (0.0 if math.isnan(s) else s), m + (0.0 if math.isnan(s) else s)))
+                ax.errorbar(
                     m,
-                    height=height * 0.9,
+                    y,
                     xerr=None if math.isnan(s) else s,
+                    fmt="D" if hatch else "o",
                     color=color,
-                    hatch=hatch,
-                    edgecolor="k",
-                    linewidth=0.4,
-                    capsize=2.5,
+                    markeredgecolor="k",
+                    markeredgewidth=0.5,
+                    markersize=6,
+                    capsize=3,
+                    elinewidth=1.2,
                     label=None if kind in drawn else text,
                 )
                 drawn.add(kind)
@@ -285,21 +289,28 @@ def draw_ablation(
                 f"{head}{config[1]} model, {config[2]},\nH={config[3]} "
                 f"({count_text(planner['seeds'], 'seed')})"
             )
+        low, high = _axis_limits(spans)
         for r in mine:
             if r["kind"] in ("random", "zero") and not math.isnan(r["mean"]):
+                inside = low <= r["mean"] <= high
                 ax.axvline(
-                    r["mean"],
+                    r["mean"] if inside else math.nan,
                     color="k",
                     linestyle="--" if r["kind"] == "random" else ":",
                     linewidth=1.0,
-                    label=f"{r['row']} ({count_text(r['seeds'], 'seed')})",
+                    label=f"{r['row']}: {r['mean']:.1f} ({count_text(r['seeds'], 'seed')})"
+                    + ("" if inside else ", off the axis"),
                 )
+        ax.set_xlim(low, high)
+        for y in range(len(configs[env]) - 1):
+            ax.axhline(y + 0.5, color="0.85", linewidth=0.6)
         ax.set_yticks(ticks, names, fontsize=8)
         ax.set_ylim(-0.6, len(configs[env]) - 0.4)
         ax.set_xlabel("episode return (mean ± std over seeds)")
         only = f", {next(iter(labels))}" if len(labels) == 1 else ""
         ax.set_title(f"{env}{only}", fontsize=10)
         ax.grid(axis="x", alpha=0.3)
+        ax.margins(y=0)
         ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
         md += [
             f"## {env}",
@@ -322,3 +333,22 @@ def draw_ablation(
         ]
     fig.suptitle(title, fontsize=11)
     return write_figure(fig, rows, ABLATION_COLUMNS, Path(out_dir), stem, markdown="\n".join(md))
+
+
+def _axis_limits(spans: Sequence[tuple[float, float]]) -> tuple[float, float]:
+    """The x range of an env's panel: every planner-type point's mean ± std, padded 8 %.
+
+    The points of an ablation differ by far less than the distance to the random and zero
+    controllers (Eidos-10: 56-63 against 0), so the axis fits the points, not zero; the
+    controllers outside it are named with their value in the legend.
+
+    Examples:
+        >>> _axis_limits([(55.0, 57.0), (62.0, 63.0)])
+        (54.36, 63.64)
+        >>> _axis_limits([(1.0, 1.0)])
+        (0.5, 1.5)
+    """
+    low = min(a for a, _ in spans)
+    high = max(b for _, b in spans)
+    pad = 0.08 * (high - low) if high > low else 0.5
+    return round(low - pad, 10), round(high + pad, 10)
