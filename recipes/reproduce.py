@@ -164,10 +164,11 @@ def estimate(
 ) -> list[dict]:
     """CPU-hour estimate of every group's pending jobs.
 
-    Seconds per real step: measured on this group's finished runs, else on the same group's
-    finished ``quick`` runs (``quick``: that figure's quick groups; a lower bound at ``paper``
-    scale: bigger nets and planners), else the group's prior. Real steps per job: the group's
-    ``steps_per_run``.
+    Seconds per real step: measured on this group's finished runs; else, at ``paper`` scale, the
+    larger of the group's prior and the same group's finished ``quick`` runs (``quick``: that
+    figure's quick groups; a lower bound, since the paper's nets and planners are bigger: AntX
+    plans at 0.09 s per step at ``quick`` and 3.8 s in ``paper_antx``); else the prior. Real
+    steps per job: the group's ``steps_per_run``.
     """
     quick_by_name = {g.name: g for g in quick}
     rows = []
@@ -177,7 +178,11 @@ def estimate(
         source = "measured"
         if rate is None and scale == "paper" and group.name in quick_by_name:
             done = group_state(quick_by_name[group.name], root, "quick", ()).finished
-            rate, source = measured_seconds_per_step(done), "quick runs (lower bound)"
+            lower = measured_seconds_per_step(done)
+            if lower is not None and lower > group.seconds_per_step:
+                rate, source = lower, "quick runs (lower bound)"
+            elif lower is not None:
+                rate, source = group.seconds_per_step, f"prior (quick runs: {lower:.3g})"
         if rate is None:
             rate, source = group.seconds_per_step, "prior"
         hours = len(state.pending) * group.steps_per_run * rate / 3600

@@ -89,6 +89,17 @@ def _ramco_budget(scale: str) -> tuple[str, ...]:
     return ()
 
 
+#: CPU seconds per real step assumed for a group with no finished run, RAMCO and the
+#: model-based baselines. ``quick``: measured at quick scale on 2 cores (issue 12; AntX RAMCO
+#: 0.04-0.06, Eidos-10 RAMCO 0.2-0.5 and PETS / MBMF / MBPO up to 0.6: its planner scores the
+#: reward network). ``paper``: AntX from ``paper_antx`` (3.8 s per step in float64, ~3 in
+#: float32), Eidos a guess; the quick runs of the same group raise it when they are slower.
+_CURVE_PRIORS = {
+    "antx": {"smoke": 0.05, "quick": 0.1, "paper": 3.0},
+    "eidos": {"smoke": 0.05, "quick": 0.3, "paper": 0.5},
+}
+
+
 def curve_groups(env: str, scale: str) -> list[RunGroup]:
     """Figs 8, 10-12 (and 9): RAMCO with three warm-ups and the six baselines on ``env``."""
     seeds, total = SEEDS[scale], TOTAL[scale]
@@ -99,7 +110,7 @@ def curve_groups(env: str, scale: str) -> list[RunGroup]:
     base = [f"env={env}", f"total_frames={total}"] + ([preset] if preset else [])
     # PPO's TorchRL batch (2048) is more than the quick budget: 500 there (RAMCO's warm-up PPO).
     ppo = ["algo.frames_per_batch=500"] if scale == "quick" else []
-    prior = 3.0 if env == "antx" else 0.5
+    prior = _CURVE_PRIORS["antx" if env == "antx" else "eidos"][scale]
     return [
         RunGroup(f"{env}_ramco", "ramco", tuple(ramco), ("warmup=random,sac,ppo", f"seed={seeds}"),
                  seconds_per_step=prior, steps_per_run=total),

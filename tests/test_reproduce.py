@@ -207,13 +207,21 @@ def test_a_partial_launch_draws_under_its_own_stem(tmp_path):
 
 
 def test_paper_estimate_falls_back_on_the_quick_runs_of_the_same_group(tmp_path):
+    """At paper scale a quick rate is a lower bound: the larger of it and the prior is used."""
     quick = reproduce.plan("10", "quick")
     group = quick[0]
-    _fake_job(tmp_path / "quick" / group.name, "a", group.jobs()[0], True)  # 0.1 s per step
     paper = reproduce.plan("10", "paper")
-    states = [reproduce.group_state(g, tmp_path, "paper", ()) for g in paper]
-    rows = reproduce.estimate(states, "paper", tmp_path, quick)
-    assert rows[0]["source"] == "quick runs (lower bound)"
-    assert rows[0]["s_per_step"] == pytest.approx(0.1)
-    assert rows[0]["cpu_hours"] == pytest.approx(9 * 80000 * 0.1 / 3600)
-    assert rows[1]["source"] == "prior"
+    prior = paper[0].seconds_per_step
+    folder = _fake_job(tmp_path / "quick" / group.name, "a", group.jobs()[0], True)
+    # 10 s over 100 steps (0.1 s per step, below the prior), then over 1 step (10 s, above).
+    for steps, rate, source in (
+        (100, prior, "prior (quick runs: 0.1)"),
+        (1, 10.0, "quick runs (lower bound)"),
+    ):
+        (folder / "results.json").write_text(json.dumps({"wall_s": 10.0, "real_steps": steps}))
+        states = [reproduce.group_state(g, tmp_path, "paper", ()) for g in paper]
+        rows = reproduce.estimate(states, "paper", tmp_path, quick)
+        assert rows[0]["source"] == source
+        assert rows[0]["s_per_step"] == pytest.approx(rate)
+        assert rows[0]["cpu_hours"] == pytest.approx(9 * 80000 * rate / 3600)
+    assert rows[1]["source"] == "prior"  # no quick run of the model-based group
