@@ -165,10 +165,14 @@ def alpha_groups(scale: str) -> list[RunGroup]:
                   "planner.optim_steps=3")  # fmt: skip
     else:
         budget = ("trainer.num_iterations=10", "trainer.baseline_episodes=20")
-    envs = (("antx", "env=antx", 1.0), ("eidos", "env=eidos", 0.1),
+    # Priors: quick as measured (hazard Eidos 0.07 s per step, AntX RAMCO 0.04 at the default
+    # planner); paper: the learning curves' (the same presets).
+    envs = (("antx", "env=antx", 0.05), ("eidos", "env=eidos", 0.1),
             ("eidos_hazard", "env=eidos_hazard", 0.1))  # fmt: skip
     out = []
     for name, env, prior in envs:
+        if scale == "paper":
+            prior = _CURVE_PRIORS["antx" if name == "antx" else "eidos"]["paper"]
         fixed = [env, *budget, "baselines=[random,zero]"]
         if scale == "paper":
             preset = PAPER_PRESET.get(env.split("=")[1], "paper_eidos10")
@@ -188,8 +192,12 @@ def ablation_groups(scale: str) -> list[RunGroup]:
     """
     budget = {"smoke": ("experiment=smoke",), "quick": _ramco_budget("quick"), "paper": ()}[scale]
     out = []
-    for name, baselines, prior in (("eidos", "[random,zero,greedy_h1,oracle,untrained]", 0.3),
-                                   ("antx", "[random,zero,untrained]", 2.0)):  # fmt: skip
+    # Priors: quick as measured (grid: Eidos-10 0.17 s per step, AntX 0.13; H=1 about a
+    # third); paper: the learning curves'.
+    for name, baselines, prior in (("eidos", "[random,zero,greedy_h1,oracle,untrained]", 0.2),
+                                   ("antx", "[random,zero,untrained]", 0.15)):  # fmt: skip
+        if scale == "paper":
+            prior = _CURVE_PRIORS[name]["paper"]
         fixed = (f"env={name}", *budget, f"baselines={baselines}")
         if scale == "paper":
             fixed = (f"experiment={PAPER_PRESET[name]}", *fixed)
