@@ -92,7 +92,7 @@ class Normalizer(nn.Module):
         return getattr(self, f"{_check_name(name)}_mean")
 
     def std(self, name: str) -> Tensor:
-        """The std of ``name`` (observation, action, delta, reward; 1 where constant), ``(dim,)``."""
+        """The std of ``name`` (observation, action, delta, reward; 1 if constant), ``(dim,)``."""
         return getattr(self, f"{_check_name(name)}_std")
 
     def normalize(self, name: str, x: Tensor) -> Tensor:
