@@ -295,6 +295,26 @@ def test_learning_curves_give_the_mean_and_std_over_seeds(curve_runs, tmp_path):
     assert "RAMCO warm-up: RAMCO (ppo): 400 steps." in md
 
 
+def test_learning_curves_add_a_zoom_panel_when_the_top_is_crowded(
+    curve_runs, tmp_path, monkeypatch
+):
+    """Values closer than the axis resolves get a second panel (Eidos-10: 61.9-62.9 on 0-63)."""
+    from PIL import Image
+
+    from torchrl_ramco.figures import curves
+
+    rows = [{"label": a, "phase": "control", "step": 10, "mean": m}
+            for a, m in (("A", 62.5), ("B", 62.9), ("C", 0.0))]  # fmt: skip
+    assert curves.zoom_band(rows, {"oracle": {"mean": 62.7}}) == (62.3, 63.1)
+    assert curves.zoom_band(rows, {"oracle": {"mean": 30.0}}) == (62.3, 63.1)  # 30: not top
+    assert curves.zoom_band(rows[1:], {"oracle": {"mean": 40.0}}) is None  # B alone at the top
+    dirs = find_run_dirs([curve_runs])
+    plain = Image.open(draw_figure("10", dirs, tmp_path / "a")["png"]).size
+    monkeypatch.setattr(curves, "zoom_band", lambda rows, controllers: (1.0, 3.0))
+    zoomed = Image.open(draw_figure("10", dirs, tmp_path / "b")["png"]).size
+    assert zoomed[1] > 1.4 * plain[1]
+
+
 def test_final_returns_after_ramco_warmup_with_seed_statistics(tmp_path):
     root = tmp_path / "runs"
     for k in range(3):
@@ -547,7 +567,7 @@ def test_cli_errors_exit_2(curve_runs, tmp_path, capsys):
 
 def test_planner_controllers_come_from_the_ramco_runs(tmp_path):
     """PETS' oracle is its CEM on the true dynamics, not RAMCO's planner: kept out of the lines."""
-    from torchrl_ramco.figures.curves import controller_means
+    from torchrl_ramco.figures.controllers import controller_means
 
     runs = []
     for k in range(2):

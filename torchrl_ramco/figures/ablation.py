@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from torchrl_ramco.figures.controllers import CONTROLLER_NAMES, PLANNER_CONTROLLERS
 from torchrl_ramco.figures.risk import alpha_of, config_key, planner_config
 from torchrl_ramco.figures.runs import (
     Run,
@@ -55,19 +56,10 @@ ABLATION_COLUMNS = (
 )
 #: Controllers measured per env, whatever the planner (one row per env).
 _ENV_CONTROLLERS = ("random", "zero")
-#: Controllers that are the run's own planner on another model (one row per configuration).
-_PLANNER_CONTROLLERS = ("untrained", "greedy_h1", "oracle")
 #: The configuration columns of an env's controller rows (no planner's).
 _NO_CONFIG = dict.fromkeys(
     ("label", "world_model", "risk_measure", "planning_horizon", "alphas"), ""
 )
-_CONTROLLER_TEXT = {
-    "untrained": "planner on the untrained model",
-    "greedy_h1": "planner on the true dynamics, H=1",
-    "oracle": "planner on the true dynamics",
-    "random": "random actions",
-    "zero": "zero action",
-}
 
 
 def _last_iteration(run: Run) -> tuple[int, list[float]]:
@@ -95,7 +87,7 @@ def _controller_rows(
         counted = sum(1 for r in measured if controller in r.eval_returns())
         rows.append(
             {
-                "row": f"{name or controller}: {_CONTROLLER_TEXT[controller]}",
+                "row": f"{name or controller}: {CONTROLLER_NAMES[controller]}",
                 "kind": controller,
                 "runs": counted,
                 **fields,
@@ -165,7 +157,7 @@ def ablation_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
                     "last_std": ls,
                 }
             )
-            rows += _controller_rows(group, _PLANNER_CONTROLLERS, name, **common, runs=len(group))
+            rows += _controller_rows(group, PLANNER_CONTROLLERS, name, **common, runs=len(group))
         rows += _controller_rows(mine, _ENV_CONTROLLERS, None, env=env, **_NO_CONFIG)
     if not any(r["kind"] == "planner" for r in rows):
         raise ValueError(

@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
+from torchrl_ramco.figures.controllers import controller_means, draw_controllers
 from torchrl_ramco.figures.runs import (
     LABEL_ORDER,
     Run,
-    count_text,
     figure_grid,
     format_mean_std,
     group_runs,
@@ -44,12 +44,10 @@ from torchrl_ramco.figures.runs import (
     seeds_text,
     write_figure,
 )
-from torchrl_ramco.figures.stats import binned_curve, mean, seed_mean_std, seed_std, step_grid
+from torchrl_ramco.figures.stats import binned_curve, seed_mean_std, step_grid
 
 __all__ = [
-    "BASELINE_CONTROLLERS",
     "CURVE_COLUMNS",
-    "controller_means",
     "curve_rows",
     "draw_fig8",
     "draw_fig10",
@@ -71,25 +69,6 @@ _PHASE_LINE = {
     "update": ("--", "s"),
     "train": ("-", None),
 }
-#: ``eval`` controllers drawn as reference lines, in legend order.
-BASELINE_CONTROLLERS = ("random", "zero", "greedy_h1", "untrained", "oracle")
-#: Controllers that are a run's own planner (on the true dynamics / the untrained model): PETS'
-#: CEM and MBMF's random shooting measure other planners than RAMCO's under the same name.
-PLANNER_CONTROLLERS = ("greedy_h1", "untrained", "oracle")
-_CONTROLLER_STYLE = {
-    "random": ("0.55", (0, (4, 2))),
-    "zero": ("0.3", (0, (1, 1.5))),
-    "greedy_h1": ("0.0", (0, (6, 2, 1, 2))),
-    "untrained": ("0.45", (0, (2, 2))),
-    "oracle": ("0.0", (0, (9, 3))),
-}
-_CONTROLLER_NAMES = {
-    "random": "random actions",
-    "zero": "zero action",
-    "greedy_h1": "planner on the true dynamics, H=1",
-    "untrained": "planner on the untrained model",
-    "oracle": "planner on the true dynamics",
-}
 #: Columns of the learning curves' CSV (rows of :func:`curve_rows`).
 CURVE_COLUMNS = (
     "env",
@@ -104,44 +83,6 @@ CURVE_COLUMNS = (
     "mean",
     "std",
 )
-
-
-def controller_means(runs: Sequence[Run]) -> dict[str, dict[str, float]]:
-    """Baseline controllers of the runs' ``eval`` rows: mean ± std over seeds.
-
-    Each run's mean return of a controller is one value; runs of one seed are averaged first
-    (two runs of one seed measured the same controller), then the mean and sample std over
-    seeds are taken. The planner controllers (:data:`PLANNER_CONTROLLERS`) are the run's own
-    planner, so where RAMCO runs are among ``runs`` only theirs count (the RAMCO planner's);
-    random and zero come from every run.
-
-    Returns:
-        ``{controller: {"mean", "std", "seeds", "runs", "episodes"}}``, controllers in
-        :data:`BASELINE_CONTROLLERS` order, then any other in first-seen order.
-    """
-    per_run: dict[str, dict[Run, list[float]]] = {}
-    episodes: dict[str, int] = {}
-    any_ramco = any(run.is_ramco for run in runs)
-    for run in runs:
-        for name, returns in run.eval_returns().items():
-            if name in PLANNER_CONTROLLERS and any_ramco and not run.is_ramco:
-                continue
-            per_run.setdefault(name, {})[run] = [mean(returns)]
-            episodes[name] = episodes.get(name, 0) + len(returns)
-    names = [n for n in BASELINE_CONTROLLERS if n in per_run]
-    names += [n for n in per_run if n not in names]
-    out = {}
-    for name in names:
-        mine = per_run[name]
-        seeds = [mean(g) for g in per_seed(runs, lambda r, mine=mine: mine.get(r, []))]
-        out[name] = {
-            "mean": mean(seeds),
-            "std": seed_std(seeds),
-            "seeds": len(seeds),
-            "runs": len(per_run[name]),
-            "episodes": episodes[name],
-        }
-    return out
 
 
 def curve_rows(runs: Sequence[Run], edges: Sequence[int]) -> list[dict[str, Any]]:
@@ -216,25 +157,6 @@ def _warmup_spans(runs: Sequence[Run]) -> dict[int, list[str]]:
     return dict(sorted(spans.items()))
 
 
-def _draw_controllers(ax: Any, controllers: Mapping[str, Mapping[str, float]]) -> list[Any]:
-    handles = []
-    for name, c in controllers.items():
-        if math.isnan(c["mean"]):
-            continue
-        color, style = _CONTROLLER_STYLE.get(name, ("0.6", "--"))
-        text = _CONTROLLER_NAMES.get(name, name)
-        handles.append(
-            ax.axhline(
-                c["mean"],
-                color=color,
-                linestyle=style,
-                linewidth=1.1,
-                label=f"{name}: {text} ({count_text(c['seeds'], 'seed')})",
-            )
-        )
-    return handles
-
-
 def draw_learning_curves(
     run_dirs: Sequence[Path],
     out_dir: Path,
@@ -260,13 +182,19 @@ def draw_learning_curves(
     runs = load_runs(run_dirs)
     by_env = group_runs(runs, lambda r: r.env_label)
     title = title or f"Learning curves on {', '.join(by_env)}: mean ± std over seeds"
-    fig, axes = figure_grid(11.0, 4.6 * len(by_env), len(by_env))
+    panels = []
+    for env, mine in by_env.items():
+        edges = step_grid([[r["real_steps_end"] for r in run.training] for run in mine], num_bins)
+        rows, controllers = curve_rows(mine, edges), controller_means(mine)
+        panels.append((env, mine, edges, rows, controllers, zoom_band(rows, controllers)))
+    ratios = [r for p in panels for r in ((1.0, 0.55) if p[-1] else (1.0,))]
+    fig, axes = figure_grid(11.0, 4.6 * sum(ratios), len(ratios), 1,
+                            gridspec_kw={"height_ratios": ratios})  # fmt: skip
     table: list[dict[str, Any]] = []
     md = [f"# {title}", ""]
-    for ax, (env, mine) in zip(axes[:, 0], by_env.items()):
-        edges = step_grid([[r["real_steps_end"] for r in run.training] for run in mine], num_bins)
-        rows = curve_rows(mine, edges)
-        controllers = controller_means(mine)
+    ax_iter = iter(axes[:, 0])
+    for env, mine, edges, rows, controllers, band in panels:
+        ax = next(ax_iter)
         spans = _warmup_spans(mine)
         table += rows
         table += [
@@ -312,28 +240,7 @@ def draw_learning_curves(
             )
         for label, lruns in labelled.items():
             color = label_color(label, others)
-            for phase, (style, marker) in _PHASE_LINE.items():
-                pts = [r for r in rows if r["label"] == label and r["phase"] == phase]
-                if not pts:
-                    continue
-                x = np.array([p["step"] for p in pts])
-                y = np.array([p["mean"] for p in pts])
-                s = np.array([p["std"] for p in pts])
-                thin = phase == "warmup"
-                ax.plot(
-                    x,
-                    y,
-                    color=color,
-                    linestyle=style,
-                    marker=marker,
-                    markersize=3.5 if marker else 0,
-                    linewidth=1.0 if thin else 1.6,
-                    alpha=0.8 if thin else 1.0,
-                )
-                if np.isfinite(s).any():
-                    ax.fill_between(
-                        x, y - s, y + s, color=color, alpha=0.15 if not thin else 0.08, linewidth=0
-                    )
+            _plot_phases(ax, [r for r in rows if r["label"] == label], color)
             handles.append(
                 ax.plot([], [], color=color, linewidth=2.5, label=f"{label}, {seeds_text(lruns)}")[
                     0
@@ -347,7 +254,7 @@ def draw_learning_curves(
                     [], [], color="0.2", linestyle=style, marker=marker, label=PHASE_NAMES[phase]
                 )[0]
             )
-        handles += _draw_controllers(ax, controllers)
+        handles += draw_controllers(ax, controllers)
         ax.set_title(f"{env}: mean ± std over seeds, bins of {width} real steps", fontsize=10)
         ax.set_xlabel("real environment steps (episode end)")
         ax.set_ylabel("episode return")
@@ -358,8 +265,76 @@ def draw_learning_curves(
             handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False
         )
         md += _curve_markdown(env, mine, rows, controllers, spans, width)
+        if band:  # the top of the panel, where RAMCO and the planner baselines sit
+            zoom = next(ax_iter)
+            for label in labelled:
+                _plot_phases(zoom, [r for r in rows if r["label"] == label],
+                             label_color(label, others))  # fmt: skip
+            draw_controllers(zoom, controllers)
+            zoom.set_ylim(*band)
+            zoom.set_xlim(max(spans) if spans else 0, edges[-1])
+            integer_ticks(zoom.xaxis)
+            zoom.grid(alpha=0.3)
+            zoom.set_title(f"{env}, zoom on returns {band[0]:.4g} to {band[1]:.4g} (same lines)",
+                           fontsize=9)  # fmt: skip
+            zoom.set_xlabel("real environment steps (episode end)")
+            zoom.set_ylabel("episode return")
     fig.suptitle(title)
     return write_figure(fig, table, CURVE_COLUMNS, Path(out_dir), stem, markdown="\n".join(md))
+
+
+def _plot_phases(ax: Any, rows: Sequence[Mapping[str, Any]], color: str) -> None:
+    """One label's curve rows, one line (and ± std band) per phase in its phase style."""
+    for phase, (style, marker) in _PHASE_LINE.items():
+        pts = [r for r in rows if r["phase"] == phase]
+        if not pts:
+            continue
+        x = np.array([p["step"] for p in pts])
+        y = np.array([p["mean"] for p in pts])
+        s = np.array([p["std"] for p in pts])
+        thin = phase == "warmup"
+        ax.plot(x, y, color=color, linestyle=style, marker=marker,
+                markersize=3.5 if marker else 0, linewidth=1.0 if thin else 1.6,
+                alpha=0.8 if thin else 1.0)  # fmt: skip
+        if np.isfinite(s).any():
+            ax.fill_between(x, y - s, y + s, color=color, alpha=0.08 if thin else 0.15,
+                            linewidth=0)  # fmt: skip
+
+
+def zoom_band(
+    rows: Sequence[Mapping[str, Any]], controllers: Mapping[str, Mapping[str, float]]
+) -> tuple[float, float] | None:
+    """The return range of a zoom panel, or ``None`` when the panel's top is readable as is.
+
+    The candidates are each label's last binned mean of its planner or training phase and the
+    controllers' means. Those within 5 % of the panel's range of the best one form the top
+    band; when two or more lie there, they differ by less than the main axis resolves
+    (Eidos-10: RAMCO 62.5-62.9, greedy 61.9, the true dynamics 62.7, on an axis from -1 to 63),
+    and the band, padded, is returned.
+
+    Examples:
+        >>> rows = [{"label": a, "phase": "control", "step": 10, "mean": m}
+        ...         for a, m in (("A", 62.5), ("B", 62.9), ("C", 0.0))]
+        >>> zoom_band(rows, {"oracle": {"mean": 62.7}})
+        (62.3, 63.1)
+        >>> zoom_band(rows[1:], {}) is None  # one value at the top: nothing to separate
+        True
+    """
+    finals: dict[str, float] = {}
+    for r in rows:
+        if r["phase"] in ("control", "train") and math.isfinite(r["mean"]):
+            finals[r["label"]] = r["mean"]  # rows are in step order: the last bin wins
+    values = [*finals.values(), *(c["mean"] for c in controllers.values())]
+    values = [v for v in values if math.isfinite(v)]
+    every = [r["mean"] for r in rows if math.isfinite(r["mean"])] + values
+    if len(values) < 2 or max(every) == min(every):
+        return None
+    top = max(values)
+    band = [v for v in values if top - v <= 0.05 * (max(every) - min(every))]
+    if len(band) < 2:
+        return None
+    pad = max(0.5 * (top - min(band)), 1e-3 * abs(top), 1e-6)
+    return round(min(band) - pad, 10), round(top + pad, 10)
 
 
 def _curve_markdown(
