@@ -260,11 +260,12 @@ def draw_ablation(
                 if math.isnan(m):
                     continue
                 y = y0 + 0.4 - (b + 0.5) * height
-                spans.append((m - (0.0 if math.isnan(s) else s), m + (0.0 if math.isnan(s) else s)))
+                err = None if math.isnan(s) else s
+                spans.append((m - (err or 0.0), m + (err or 0.0)))
                 ax.errorbar(
                     m,
                     y,
-                    xerr=None if math.isnan(s) else s,
+                    xerr=err,
                     fmt="D" if hatch else "o",
                     color=color,
                     markeredgecolor="k",

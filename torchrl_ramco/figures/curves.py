@@ -256,11 +256,8 @@ def draw_learning_curves(
             )
         handles += draw_controllers(ax, controllers)
         ax.set_title(f"{env}: mean ± std over seeds, bins of {width} real steps", fontsize=10)
-        ax.set_xlabel("real environment steps (episode end)")
-        ax.set_ylabel("episode return")
         ax.set_xlim(0, edges[-1])
-        integer_ticks(ax.xaxis)
-        ax.grid(alpha=0.3)
+        _label_axes(ax)
         ax.legend(
             handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False
         )
@@ -273,14 +270,19 @@ def draw_learning_curves(
             draw_controllers(zoom, controllers)
             zoom.set_ylim(*band)
             zoom.set_xlim(max(spans) if spans else 0, edges[-1])
-            integer_ticks(zoom.xaxis)
-            zoom.grid(alpha=0.3)
             zoom.set_title(f"{env}, zoom on returns {band[0]:.4g} to {band[1]:.4g} (same lines)",
                            fontsize=9)  # fmt: skip
-            zoom.set_xlabel("real environment steps (episode end)")
-            zoom.set_ylabel("episode return")
+            _label_axes(zoom)
     fig.suptitle(title)
     return write_figure(fig, table, CURVE_COLUMNS, Path(out_dir), stem, markdown="\n".join(md))
+
+
+def _label_axes(ax: Any) -> None:
+    """Axis labels, integer step ticks and the grid of a learning-curve panel (main or zoom)."""
+    ax.set_xlabel("real environment steps (episode end)")
+    ax.set_ylabel("episode return")
+    integer_ticks(ax.xaxis)
+    ax.grid(alpha=0.3)
 
 
 def _plot_phases(ax: Any, rows: Sequence[Mapping[str, Any]], color: str) -> None:
