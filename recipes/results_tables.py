@@ -37,7 +37,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from torchrl_ramco.figures.runs import format_mean_std
+from torchrl_ramco.figures.output import format_mean_std
 from torchrl_ramco.figures.stats import mean, seed_std
 
 REPO = Path(__file__).resolve().parent.parent

@@ -19,17 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from torchrl_ramco.figures.controllers import CONTROLLER_NAMES, PLANNER_CONTROLLERS
+from torchrl_ramco.figures.output import figure_grid, format_mean_std, write_figure
 from torchrl_ramco.figures.risk import alpha_of, config_key, planner_config
-from torchrl_ramco.figures.runs import (
-    Run,
-    count_text,
-    figure_grid,
-    format_mean_std,
-    group_runs,
-    load_runs,
-    per_seed,
-    write_figure,
-)
+from torchrl_ramco.figures.runs import Run, count_text, group_runs, load_runs, per_seed
 from torchrl_ramco.figures.stats import seed_mean_std
 
 __all__ = ["ABLATION_COLUMNS", "ablation_rows", "draw_ablation"]

@@ -29,20 +29,17 @@ from typing import Any
 import numpy as np
 
 from torchrl_ramco.figures.controllers import controller_means, draw_controllers
+from torchrl_ramco.figures.output import figure_grid, format_mean_std, integer_ticks, write_figure
 from torchrl_ramco.figures.runs import (
     LABEL_ORDER,
     Run,
-    figure_grid,
-    format_mean_std,
     group_runs,
-    integer_ticks,
     label_color,
     label_key,
     load_runs,
     per_seed,
     seed_key,
     seeds_text,
-    write_figure,
 )
 from torchrl_ramco.figures.stats import binned_curve, seed_mean_std, step_grid
 

@@ -20,20 +20,22 @@ from typing import Any
 
 import numpy as np
 
+from torchrl_ramco.figures.output import (
+    figure_grid,
+    format_mean_std,
+    format_number,
+    integer_ticks,
+    write_figure,
+)
 from torchrl_ramco.figures.runs import (
     LABEL_ORDER,
     Run,
     count_text,
-    figure_grid,
-    format_mean_std,
-    format_number,
     group_runs,
-    integer_ticks,
     label_color,
     label_key,
     load_runs,
     per_seed,
-    write_figure,
 )
 from torchrl_ramco.figures.stats import mean, seed_mean_std, seed_std
 

@@ -30,7 +30,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from torchrl_ramco.figures.runs import Run, format_mean_std, group_runs, load_runs
+from torchrl_ramco.figures.output import format_mean_std
+from torchrl_ramco.figures.runs import Run, group_runs, load_runs
 from torchrl_ramco.figures.stats import mean, seed_std
 
 __all__ = ["ALGORITHM", "ENV_ORDER", "WARMUP_COLORS", "model_runs"]

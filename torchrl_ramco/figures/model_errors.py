@@ -25,7 +25,8 @@ from torchrl_ramco.figures.model import (
     _title,
     model_runs,
 )
-from torchrl_ramco.figures.runs import Run, figure_grid, write_figure
+from torchrl_ramco.figures.output import figure_grid, write_figure
+from torchrl_ramco.figures.runs import Run
 from torchrl_ramco.figures.stats import mean
 
 __all__ = ["FIG7_COLUMNS", "draw_fig7", "multi_step_rows"]

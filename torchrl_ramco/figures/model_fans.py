@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from torchrl_ramco.figures.model import _by_env, _marks, _num, _title, model_runs
-from torchrl_ramco.figures.runs import Run, figure_grid, write_figure
+from torchrl_ramco.figures.output import figure_grid, write_figure
+from torchrl_ramco.figures.runs import Run
 
 __all__ = ["FIG6_COLUMNS", "draw_fig6", "fan_rows"]
 

@@ -28,7 +28,8 @@ from torchrl_ramco.figures.model import (
     _warmup_of,
     model_runs,
 )
-from torchrl_ramco.figures.runs import Run, figure_grid, group_runs, seeds_text, write_figure
+from torchrl_ramco.figures.output import figure_grid, write_figure
+from torchrl_ramco.figures.runs import Run, group_runs, seeds_text
 
 __all__ = ["FIG5_COLUMNS", "draw_fig5", "loss_rows"]
 

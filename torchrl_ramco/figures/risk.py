@@ -27,17 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from torchrl_ramco.figures.runs import (
-    Run,
-    figure_grid,
-    format_number,
-    group_runs,
-    hazard_of,
-    label_key,
-    load_runs,
-    per_seed,
-    write_figure,
-)
+from torchrl_ramco.figures.output import figure_grid, format_number, write_figure
+from torchrl_ramco.figures.runs import Run, group_runs, hazard_of, label_key, load_runs, per_seed
 from torchrl_ramco.figures.stats import (
     BOOTSTRAP_RESAMPLES,
     bootstrap_ci,
