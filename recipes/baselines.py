@@ -45,7 +45,7 @@ from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME
 from torchrl_ramco.trainers.mbpo import MBPOTrainer
 from torchrl_ramco.trainers.model_free import ModelFreeTrainer
-from torchrl_ramco_recipes import components, folders, outputs, utils
+from torchrl_ramco_recipes import components, controllers, folders, outputs, utils
 from torchrl_ramco_recipes.utils import _container
 
 log = logging.getLogger("baselines")
@@ -95,7 +95,7 @@ def trivial_baselines(
         utils.DEFAULT_BASELINES.get(cfg.env.name, ("random", "zero")) if names is None else names
     )
     trivial.baselines = [n for n in names if n not in ("greedy_h1", "oracle", "untrained")]
-    return utils.make_baselines(trivial, env, agent, generators)
+    return controllers.make_baselines(trivial, env, agent, generators)
 
 
 def check_total_frames(cfg: DictConfig) -> None:

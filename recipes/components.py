@@ -25,13 +25,13 @@ from torchrl.record.loggers import Logger
 
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
+from torchrl_ramco_recipes.controllers import make_baselines
 from torchrl_ramco_recipes.utils import (
     _container,
     build,
     env_label,
     forward_displacement_fn,
     hazard_steps_fn,
-    make_baselines,
     make_env,
     make_generators,
     make_model_env,

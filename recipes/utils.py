@@ -7,12 +7,12 @@ typo or a bad value fails at construction, before any real step, and :func:`buil
 key. Shapes come from the env specs. :func:`check_config` checks only what no constructor can
 (logger, run flags), :func:`resolve_resume` which run a command continues. How a run is
 assembled from these factories (``build_base``, ``build_components``, ``make_trainer``, the
-global RNG states) is :mod:`components`.
+global RNG states) is :mod:`components`; the baseline controllers (``make_baselines``) are
+:mod:`controllers`.
 """
 
 from __future__ import annotations
 
-import copy
 import re
 import warnings
 from collections.abc import Callable, Mapping
@@ -29,7 +29,7 @@ from torchrl_ramco._checks import check_device, check_int, check_optional_int
 from torchrl_ramco._registry import Registry
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
-from torchrl_ramco.envs.registry import ENVS, ORACLE_ENVS
+from torchrl_ramco.envs.registry import ENVS
 from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.world_model import DropoutWorldModel
@@ -51,7 +51,8 @@ GENERATORS = (
     "untrained",
     "untrained_model_env",
 )
-#: Baseline controllers by name: built by make_baselines, run before the warm-up, not in D.
+#: Baseline controllers by name: built by controllers.make_baselines, run before the warm-up,
+#: not in D.
 #: greedy_h1 and oracle are the run's planner (horizon 1 / as configured) on the env's oracle;
 #: untrained is the run's planner on a copy of its world model before any fitting (what the
 #: planner reaches with the env's reward function alone: the yardstick of the learned model).
@@ -342,84 +343,6 @@ def _instantiate(key: str, node: dict[str, Any]) -> Any:
     except InstantiationException as err:
         cause = err.__cause__ if isinstance(err.__cause__, (ValueError, TypeError)) else err
         raise ValueError(f"{key}: {cause}") from err
-
-
-def make_oracle_env(env_name: str, env: EnvBase) -> EnvBase:
-    """The env's oracle model env ``ORACLE_ENVS[env_name]`` (its true dynamics), for baselines."""
-    return ORACLE_ENVS.build(env_name, env)
-
-
-def make_baselines(
-    cfg: DictConfig,
-    env: EnvBase,
-    agent: Any,
-    generators: dict[str, torch.Generator],
-    world_model: torch.nn.Module | None = None,
-) -> dict[str, Any]:
-    """The baseline controllers named by ``cfg.baselines`` (``null``: the env's defaults).
-
-    ``greedy_h1`` and ``oracle`` are built by :func:`make_planner` from the ``planner`` section
-    (so they follow every planner change), on the env's oracle model env, each with its own
-    generator; ``greedy_h1`` with ``planning_horizon=1``. Both plan with one particle: the
-    oracle's dynamics are deterministic, so ``M`` particles would be ``M`` identical copies (the
-    same scores for ``M`` times the cost). ``untrained`` is the same planner, with all its
-    particles, on a model env of a deep copy of ``world_model`` as built (initial weights,
-    normaliser unfitted: no data): it needs ``world_model`` and is left out of the env's
-    defaults without one. The copy draws no random number, so adding it changes no other draw.
-    """
-    from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy
-
-    env_name = cfg.env.name
-    default = cfg.get("baselines") is None
-    names = list(DEFAULT_BASELINES.get(env_name, ("random", "zero")) if default else cfg.baselines)
-    if world_model is None and "untrained" in names:
-        if not default:
-            raise ConfigError("baselines: 'untrained' needs the run's world model (none here)")
-        names.remove("untrained")
-    on_oracle = ("greedy_h1", "oracle")
-    oracle_env = None
-    if any(n in on_oracle for n in names):
-        if not default:
-            oracle_env = build("baselines", make_oracle_env, env_name, env)
-        else:
-            try:  # a partially observed Eidos has no oracle: the defaults then go without
-                oracle_env = make_oracle_env(env_name, env)
-            except ValueError:
-                names = [n for n in names if n not in on_oracle]
-
-    def planner_on_oracle(name: str, overrides: dict[str, Any]) -> Any:
-        planner_cfg = OmegaConf.merge(cfg.planner, {"num_particles": 1, **overrides})
-        return build(
-            f"baselines.{name}", make_planner, planner_cfg, oracle_env, agent, generators[name]
-        )
-
-    def planner_on_untrained() -> Any:
-        model = copy.deepcopy(world_model)
-        model_env = build(
-            "baselines.untrained",
-            make_model_env,
-            cfg.world_model,
-            env,
-            model,
-            generators["untrained_model_env"],
-        )
-        return build(
-            "baselines.untrained",
-            make_planner,
-            cfg.planner,
-            model_env,
-            agent,
-            generators["untrained"],
-        )
-
-    factories = {
-        "random": lambda: UniformPolicy(env.action_spec, generators["random"]),
-        "zero": lambda: build("baselines.zero", ZeroPolicy, env.action_spec),
-        "greedy_h1": lambda: planner_on_oracle("greedy_h1", {"planning_horizon": 1}),
-        "oracle": lambda: planner_on_oracle("oracle", {}),
-        "untrained": planner_on_untrained,
-    }
-    return {name: factories[name]() for name in names}
 
 
 def env_label(cfg: DictConfig) -> str:

@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 from recipe_runs import episodes, recipe_env, results, run_recipe
 
 from torchrl_ramco.trainers.results import phase_returns, read_episodes_csv
-from torchrl_ramco_recipes import components, folders, utils
+from torchrl_ramco_recipes import components, controllers, folders, utils
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "ramco.py"
@@ -597,7 +597,7 @@ def test_untrained_baseline_is_the_planner_on_a_copy_of_the_initial_model():
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=["env.hidden_dim=16", "world_model.hidden_sizes=[8]"])
     generators, env, agent, world_model = components.build_base(cfg)
-    baselines = utils.make_baselines(cfg, env, agent, generators, world_model)
+    baselines = controllers.make_baselines(cfg, env, agent, generators, world_model)
     assert list(baselines) == ["random", "zero", "greedy_h1", "oracle", "untrained"]
     model = baselines["untrained"].env.world_model
     assert model is not world_model
@@ -608,8 +608,8 @@ def test_untrained_baseline_is_the_planner_on_a_copy_of_the_initial_model():
     assert not torch.equal(next(model.parameters()), next(world_model.parameters()))
     # Without a world model (MBPO's and the model-free loops' baselines) it is left out of the
     # defaults and refused when named.
-    assert "untrained" not in utils.make_baselines(cfg, env, agent, generators)
+    assert "untrained" not in controllers.make_baselines(cfg, env, agent, generators)
     OmegaConf.set_struct(cfg, False)
     cfg.baselines = ["random", "untrained"]
     with pytest.raises(utils.ConfigError, match="'untrained' needs the run's world model"):
-        utils.make_baselines(cfg, env, agent, generators)
+        controllers.make_baselines(cfg, env, agent, generators)
