@@ -90,14 +90,30 @@ def _ramco_budget(scale: str) -> tuple[str, ...]:
 
 
 #: CPU seconds per real step assumed for a group with no finished run, RAMCO and the
-#: model-based baselines. ``quick``: measured at quick scale on 2 cores (issue 12; AntX RAMCO
-#: 0.04-0.06, Eidos-10 RAMCO 0.2-0.5 and PETS / MBMF / MBPO up to 0.6: its planner scores the
-#: reward network). ``paper``: AntX from ``paper_antx`` (3.8 s per step in float64, ~3 in
-#: float32), Eidos a guess; the quick runs of the same group raise it when they are slower.
+#: model-based baselines, per env. ``quick``: measured at quick scale on 2 cores (issue 12;
+#: AntX RAMCO 0.04-0.06; Eidos-10 RAMCO 0.2-0.5 and PETS / MBMF / MBPO up to 0.6, its planner
+#: scoring the reward network, on a loaded machine; Eidos-100 RAMCO 0.10-0.17, PETS 0.35-0.37;
+#: Eidos-1000 RAMCO 1.12-1.15: the model and the reward network grow with the state, and the
+#: planner steps them 50000 times per real step). ``paper``: AntX from ``paper_antx`` (3.8 s per
+#: step in float64, ~3 in float32); the Eidos ones a guess (Eidos-10), and 5 times the quick
+#: rate for Eidos-100 and -1000 (the paper's planner scores 500 candidates over 10 steps, the
+#: default 200 over 5). A group's finished quick runs raise the paper prior where slower.
 _CURVE_PRIORS = {
     "antx": {"smoke": 0.05, "quick": 0.1, "paper": 3.0},
     "eidos": {"smoke": 0.05, "quick": 0.3, "paper": 0.5},
+    "eidos100": {"smoke": 0.05, "quick": 0.2, "paper": 1.0},
+    "eidos1000": {"smoke": 0.05, "quick": 1.2, "paper": 6.0},
 }
+
+
+def curve_prior(env: str, scale: str) -> float:
+    """:data:`_CURVE_PRIORS` of ``env`` at ``scale``; an env without its own row has Eidos-10's.
+
+    Examples:
+        >>> curve_prior("eidos1000", "quick"), curve_prior("eidos_hazard", "paper")
+        (1.2, 0.5)
+    """
+    return _CURVE_PRIORS.get(env, _CURVE_PRIORS["eidos"])[scale]
 
 
 def curve_groups(env: str, scale: str) -> list[RunGroup]:
@@ -110,7 +126,7 @@ def curve_groups(env: str, scale: str) -> list[RunGroup]:
     base = [f"env={env}", f"total_frames={total}"] + ([preset] if preset else [])
     # PPO's TorchRL batch (2048) is more than the quick budget: 500 there (RAMCO's warm-up PPO).
     ppo = ["algo.frames_per_batch=500"] if scale == "quick" else []
-    prior = _CURVE_PRIORS["antx" if env == "antx" else "eidos"][scale]
+    prior = curve_prior(env, scale)
     return [
         RunGroup(f"{env}_ramco", "ramco", tuple(ramco), ("warmup=random,sac,ppo", f"seed={seeds}"),
                  seconds_per_step=prior, steps_per_run=total),
@@ -172,7 +188,7 @@ def alpha_groups(scale: str) -> list[RunGroup]:
     out = []
     for name, env, prior in envs:
         if scale == "paper":
-            prior = _CURVE_PRIORS["antx" if name == "antx" else "eidos"]["paper"]
+            prior = curve_prior(name, "paper")
         fixed = [env, *budget, "baselines=[random,zero]"]
         if scale == "paper":
             preset = PAPER_PRESET.get(env.split("=")[1], "paper_eidos10")
@@ -197,7 +213,7 @@ def ablation_groups(scale: str) -> list[RunGroup]:
     for name, baselines, prior in (("eidos", "[random,zero,greedy_h1,oracle,untrained]", 0.2),
                                    ("antx", "[random,zero,untrained]", 0.15)):  # fmt: skip
         if scale == "paper":
-            prior = _CURVE_PRIORS[name]["paper"]
+            prior = curve_prior(name, "paper")
         fixed = (f"env={name}", *budget, f"baselines={baselines}")
         if scale == "paper":
             fixed = (f"experiment={PAPER_PRESET[name]}", *fixed)
