@@ -95,8 +95,8 @@ def _ramco_budget(scale: str) -> tuple[str, ...]:
 #: scoring the reward network, on a loaded machine; Eidos-100 RAMCO 0.10-0.17, PETS 0.35-0.37;
 #: Eidos-1000 RAMCO 1.12-1.15: the model and the reward network grow with the state, and the
 #: planner steps them 50000 times per real step). ``paper``: AntX from ``paper_antx`` (3.8 s per
-#: step in float64, ~3 in float32); the Eidos ones a guess (Eidos-10), and 5 times the quick
-#: rate for Eidos-100 and -1000 (the paper's planner scores 500 candidates over 10 steps, the
+#: step in float64, ~3 in float32); Eidos-10 a guess, and 5 times the quick prior
+#: for Eidos-100 and -1000 (the paper's planner scores 500 candidates over 10 steps, the
 #: default 200 over 5). A group's finished quick runs raise the paper prior where slower.
 _CURVE_PRIORS = {
     "antx": {"smoke": 0.05, "quick": 0.1, "paper": 3.0},
