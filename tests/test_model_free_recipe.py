@@ -7,7 +7,6 @@ and built learners in-process, checked against TorchRL's SOTA configs
 """
 
 import math
-import time
 from pathlib import Path
 
 import pytest
@@ -129,13 +128,12 @@ def test_slurm_launcher_config_composes_for_the_baselines():
     ],
 )
 def test_bad_value_exits_2_before_any_work(tmp_path, args, message):
-    start = time.monotonic()
     proc = run(args, tmp_path, check=False)
     assert proc.returncode == 2, proc.stderr
     assert f"error: invalid configuration: {message}" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert sorted(tmp_path.iterdir()) == []  # no run folder left behind
-    assert time.monotonic() - start < 60  # seconds: nothing but imports and the checks
+    assert proc.stdout == ""  # nothing started: no run line, no baseline or warm-up episode
 
 
 # ---------------------------------------------------------------- SOTA values, built
