@@ -133,6 +133,22 @@ def test_every_algorithm_has_the_same_summary_keys():
     json.dumps(a), json.dumps(b)  # results.json content
 
 
+def test_summary_records_the_library_versions():
+    import importlib.metadata
+    import platform
+
+    a, _ = _two_algorithms()
+    versions = a["versions"]
+    assert versions["python"] == platform.python_version()
+    for name in ("torch", "torchrl", "tensordict", "torchrl_ramco"):
+        assert versions[name] == importlib.metadata.version(name)
+    assert versions["mujoco"] == importlib.metadata.version("mujoco")  # AntX depends on it
+    given = {"python": "3.0.0", "torch": None}
+    summary = results_summary([_row(0)], algorithm="ramco", env="antx", seed=2, real_steps=100,
+                              wall_s=1.0, versions=given)  # fmt: skip
+    assert summary["versions"] == given and summary["versions"] is not given
+
+
 def test_summary_on_rows():
     a, b = _two_algorithms()
     assert (a["episodes"], a["returns"], a["phases"]) == (

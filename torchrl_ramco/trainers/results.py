@@ -51,6 +51,7 @@ from typing import Any
 
 from torchrl_ramco._checks import check_choice, check_float, check_int, check_optional_int
 from torchrl_ramco._io import atomic_write
+from torchrl_ramco._versions import library_versions
 
 __all__ = [
     "EPISODE_COLUMNS",
@@ -112,6 +113,7 @@ RESULTS_KEYS: tuple[str, ...] = (
     "final_return",
     "eval",
     "details",
+    "versions",
 )
 
 
@@ -351,6 +353,7 @@ def results_summary(
     wall_s: float,
     details: Mapping[str, Any] | None = None,
     last_k: int = LAST_K,
+    versions: Mapping[str, str | None] | None = None,
 ) -> dict[str, Any]:
     """``results.json`` of a run: the same keys (:data:`RESULTS_KEYS`) for every algorithm.
 
@@ -365,6 +368,8 @@ def results_summary(
         details: algorithm-specific results (RAMCO: per-iteration rows, validation, ...),
             stored as they are under ``"details"``.
         last_k: training episodes the ``*_last`` keys average over.
+        versions: ``{"python", "torchrl_ramco", "torch", ...: version or None}`` to record;
+            ``None``: this process's (:func:`~torchrl_ramco._versions.library_versions`).
 
     Returns:
         ``{"algorithm", "env", "seed", "real_steps", "wall_s"}`` as given;
@@ -376,8 +381,8 @@ def results_summary(
         ``"eval"``: ``{name: {"episodes", "return_mean", "return_std", "returns",
         "real_steps_end", "forward_m", "hazard_steps"}}`` of the ``eval`` rows by
         ``algorithm`` in first-seen order (``forward_m``, ``hazard_steps``: their means; NaN
-        where the env has none); ``"details"``. The training episodes' ``hazard_steps`` are in
-        ``episodes.csv`` only.
+        where the env has none); ``"details"``; ``"versions"``. The training episodes'
+        ``hazard_steps`` are in ``episodes.csv`` only.
 
     Raises:
         ValueError: if a row is malformed, a training row's algorithm is not ``algorithm``,
@@ -431,6 +436,7 @@ def results_summary(
         "final_return": train[-1]["return"] if train else math.nan,
         "eval": evaluations,
         "details": dict(details or {}),
+        "versions": dict(library_versions() if versions is None else versions),
     }
     return out
 
