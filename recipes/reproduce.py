@@ -36,7 +36,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -92,23 +92,25 @@ class GroupState:
     finished: list[Path]
     pending: list[tuple[str, ...]]
     started: list[Path]  # pending jobs with a folder (interrupted): resumed
+    finished_jobs: list[tuple[str, ...]] = field(default_factory=list)  # of ``finished``
 
 
 def group_state(group: RunGroup, root: Path, scale: str, extra: Sequence[str]) -> GroupState:
     """Finished and pending jobs of ``group`` (``extra``: user overrides every job gets)."""
     sweep_dir = root / scale / group.name
     found = scan(sweep_dir)
-    finished, pending, started = [], [], []
+    finished, pending, started, finished_jobs = [], [], [], []
     for job in group.jobs():
         key = named((*job, *extra))
         folder, done = found.get(key, (None, False))
         if done:
             finished.append(folder)
+            finished_jobs.append(job)
         else:
             pending.append(job)
             if folder is not None:
                 started.append(folder)
-    return GroupState(group, sweep_dir, finished, pending, started)
+    return GroupState(group, sweep_dir, finished, pending, started, finished_jobs)
 
 
 def launch_commands(
@@ -168,7 +170,10 @@ def estimate(
     larger of the group's prior and the same group's finished ``quick`` runs (``quick``: that
     figure's quick groups; a lower bound, since the paper's nets and planners are bigger: AntX
     plans at 0.09 s per step at ``quick`` and 3.8 s in ``paper_antx``); else the prior. Real
-    steps per job: the group's ``steps_per_run``.
+    steps per job: the group's ``steps_per_run``. A measured group counts each pending job at the
+    mean wall time of its own configuration's finished seeds where there are some (PETS runs 5
+    times slower than MBMF in the same group; a PPO warm-up adds its update steps), else at the
+    group's rate.
     """
     quick_by_name = {g.name: g for g in quick}
     rows = []
@@ -185,11 +190,25 @@ def estimate(
                 rate, source = group.seconds_per_step, f"prior (quick runs: {lower:.3g})"
         if rate is None:
             rate, source = group.seconds_per_step, "prior"
-        hours = len(state.pending) * group.steps_per_run * rate / 3600
+        per_run = group.steps_per_run * rate
+        seconds = [per_run] * len(state.pending)
+        if source == "measured" and state.pending:
+            seconds = [_configuration_seconds(state, job, per_run) for job in state.pending]
+            rate = sum(seconds) / (len(seconds) * group.steps_per_run)
+        hours = sum(seconds) / 3600
         rows.append({"group": group.name, "jobs": len(group.jobs()),
                      "finished": len(state.finished), "pending": len(state.pending),
                      "s_per_step": rate, "source": source, "cpu_hours": hours})  # fmt: skip
     return rows
+
+
+def _configuration_seconds(state: GroupState, job: Sequence[str], default: float) -> float:
+    """Mean wall seconds of the finished seeds of ``job``'s configuration, else ``default``."""
+    config = {o for o in job if not o.startswith("seed=")}
+    walls = [float(json.loads((f / "results.json").read_text())["wall_s"])
+             for f, j in zip(state.finished, state.finished_jobs)
+             if {o for o in j if not o.startswith("seed=")} == config]  # fmt: skip
+    return sum(walls) / len(walls) if walls else default
 
 
 def format_estimate(rows: Sequence[dict], jobs: int) -> str:

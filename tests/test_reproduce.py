@@ -144,6 +144,29 @@ def test_estimate_uses_measured_rates(tmp_path):
     assert row["cpu_hours"] == pytest.approx(3 * 100 * 0.1 / 3600)
 
 
+def test_estimate_counts_each_pending_job_at_its_configurations_rate(tmp_path):
+    """PETS and MBMF share a group at different speeds: a pending PETS seed costs a PETS run."""
+    group = _group()  # warmup=random,sac x seed=0,1: 4 jobs of 100 steps
+    sweep = tmp_path / "quick" / "g"
+    _fake_job(sweep, "a", ["env=eidos", "warmup=random", "seed=0"], True)  # 0.1 s per step
+    slow = _fake_job(sweep, "b", ["env=eidos", "warmup=sac", "seed=0"], True)
+    (slow / "results.json").write_text(json.dumps({"wall_s": 50.0, "real_steps": 100}))
+    state = reproduce.group_state(group, tmp_path, "quick", ())
+    (row,) = reproduce.estimate([state], "quick", tmp_path)
+    # random seed 1 takes 10 s, sac seed 1 50 s (the group's mean rate would say 30 s each)
+    assert row["cpu_hours"] == pytest.approx((10 + 50) / 3600)
+    assert row["s_per_step"] == pytest.approx(0.3) and row["source"] == "measured"
+    # A configuration's wall time counts, not its steps (a PPO warm-up adds update steps).
+    (slow / "results.json").write_text(json.dumps({"wall_s": 50.0, "real_steps": 150}))
+    state = reproduce.group_state(group, tmp_path, "quick", ())
+    (row,) = reproduce.estimate([state], "quick", tmp_path)
+    assert row["cpu_hours"] == pytest.approx((10 + 50) / 3600)
+    (slow / "results.json").unlink()  # no finished sac seed: the group's rate
+    state = reproduce.group_state(group, tmp_path, "quick", ())
+    (row,) = reproduce.estimate([state], "quick", tmp_path)
+    assert row["cpu_hours"] == pytest.approx(3 * 100 * 0.1 / 3600)
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
