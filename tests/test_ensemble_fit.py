@@ -10,9 +10,8 @@ from torch import nn
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.objectives import GaussianEnsembleLoss
-from torchrl_ramco.trainers._fit_data import _split
 from torchrl_ramco.trainers._fit_strategies import _EnsembleFit
-from torchrl_ramco.trainers.world_model_fit import fit_world_model
+from torchrl_ramco.trainers.world_model_fit import _split, fit_world_model
 from torchrl_ramco.trainers.world_model_validation import multi_step_validation, one_step_mse
 
 

@@ -7,8 +7,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.trainers._fit_data import _split
-from torchrl_ramco.trainers.world_model_fit import FitResult, fit_world_model
+from torchrl_ramco.trainers.world_model_fit import FitResult, _split, fit_world_model
 
 
 def _linear_system(obs_dim=4, action_dim=2, seed=0):
