@@ -113,6 +113,11 @@ def group_state(group: RunGroup, root: Path, scale: str, extra: Sequence[str]) -
     return GroupState(group, sweep_dir, finished, pending, started, finished_jobs)
 
 
+def configuration(job: Sequence[str]) -> tuple[str, ...]:
+    """A job's overrides but its seed: what its seeds share (one multirun, one wall time)."""
+    return tuple(o for o in job if not o.startswith("seed="))
+
+
 def launch_commands(
     state: GroupState, launcher: str, jobs: int, extra: Sequence[str]
 ) -> list[list[str]]:
@@ -137,7 +142,7 @@ def launch_commands(
         return [[sys.executable, script, "-m", *group.fixed, *group.sweep, *common, *extra]]
     by_rest: dict[tuple[str, ...], list[str]] = {}
     for job in state.pending:
-        rest = tuple(o for o in job if not o.startswith("seed="))
+        rest = configuration(job)
         seed = [o.split("=", 1)[1] for o in job if o.startswith("seed=")]
         by_rest.setdefault(rest, []).extend(seed)
     commands = []
@@ -204,10 +209,9 @@ def estimate(
 
 def _configuration_seconds(state: GroupState, job: Sequence[str], default: float) -> float:
     """Mean wall seconds of the finished seeds of ``job``'s configuration, else ``default``."""
-    config = {o for o in job if not o.startswith("seed=")}
     walls = [float(json.loads((f / "results.json").read_text())["wall_s"])
              for f, j in zip(state.finished, state.finished_jobs)
-             if {o for o in j if not o.startswith("seed=")} == config]  # fmt: skip
+             if configuration(j) == configuration(job)]  # fmt: skip
     return sum(walls) / len(walls) if walls else default
 
 
