@@ -198,7 +198,8 @@ def estimate(
         per_run = group.steps_per_run * rate
         seconds = [per_run] * len(state.pending)
         if source == "measured" and state.pending:
-            seconds = [_configuration_seconds(state, job, per_run) for job in state.pending]
+            walls = _configuration_seconds(state)
+            seconds = [walls.get(configuration(job), per_run) for job in state.pending]
             rate = sum(seconds) / (len(seconds) * group.steps_per_run)
         hours = sum(seconds) / 3600
         rows.append({"group": group.name, "jobs": len(group.jobs()),
@@ -207,12 +208,13 @@ def estimate(
     return rows
 
 
-def _configuration_seconds(state: GroupState, job: Sequence[str], default: float) -> float:
-    """Mean wall seconds of the finished seeds of ``job``'s configuration, else ``default``."""
-    walls = [float(json.loads((f / "results.json").read_text())["wall_s"])
-             for f, j in zip(state.finished, state.finished_jobs)
-             if configuration(j) == configuration(job)]  # fmt: skip
-    return sum(walls) / len(walls) if walls else default
+def _configuration_seconds(state: GroupState) -> dict[tuple[str, ...], float]:
+    """Mean wall seconds of the finished seeds of each configuration with some."""
+    walls: dict[tuple[str, ...], list[float]] = {}
+    for folder, job in zip(state.finished, state.finished_jobs):
+        result = json.loads((folder / "results.json").read_text())
+        walls.setdefault(configuration(job), []).append(float(result["wall_s"]))
+    return {config: sum(w) / len(w) for config, w in walls.items()}
 
 
 def format_estimate(rows: Sequence[dict], jobs: int) -> str:
