@@ -32,6 +32,7 @@ from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.envs.registry import ENVS
 from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
+from torchrl_ramco.modules.frames import StateFrame
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME, find_checkpoint, load_checkpoint
 from torchrl_ramco.warmup import WARMUP_AGENTS
@@ -289,12 +290,31 @@ def make_world_model(cfg: DictConfig, env: EnvBase, device: str) -> torch.nn.Mod
     if kwargs.get("reward_head") is None:
         kwargs["reward_head"] = not has_reward_fn(env)
     kwargs["dtype"] = _dtype(kwargs.get("dtype", "float32"))
+    kwargs["frame"] = make_model_frame(kwargs.pop("frame", None), env)
     return kind.model(
         observation_dim=env.observation_spec["observation"].shape[-1],
         action_dim=env.action_spec.shape[-1],
         device=device,
         **kwargs,
     )
+
+
+def make_model_frame(name: str | None, env: EnvBase) -> StateFrame | None:
+    """The world model's frame ``world_model.frame``: ``null``/``identity`` or ``heading``.
+
+    ``heading`` is the env's own floating-base frame (``env.heading_frame()``, AntX).
+    """
+    if name in (None, "identity"):
+        return None
+    if name != "heading":
+        raise ConfigError(f"world_model.frame must be null, identity or heading, got {name!r}")
+    base = getattr(env, "base_env", env)
+    if not hasattr(base, "heading_frame"):
+        raise ConfigError(
+            f"world_model.frame=heading needs an env with a floating base (AntX); "
+            f"{type(base).__name__} has no heading_frame()"
+        )
+    return base.heading_frame()
 
 
 def make_model_env(

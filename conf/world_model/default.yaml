@@ -6,6 +6,7 @@ dropout: 0.1               # original: keep-prob 0.9 on the inputs of every laye
 activation: relu
 reward_head: null          # null: learn a reward head only if the env has no reward_fn
 dtype: float32             # original: float64
+frame: null                # null: raw coordinates (Eq. 1); heading: the floating base's own frame (AntX)
 # fit_world_model arguments, one call per iteration.
 fit:
   epochs: 50               # original: 50 (AntX, Eidos-10), 200 (Eidos-100), 2000 (Eidos-1000)

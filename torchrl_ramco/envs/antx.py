@@ -27,6 +27,7 @@ from torchrl_ramco.envs._antx_model import (
     gymnasium_antx_kwargs,
     write_antx_xml,
 )
+from torchrl_ramco.modules.frames import HeadingFrame
 
 OBSERVATION_DIM = 29
 ACTION_DIM = 8
@@ -200,6 +201,16 @@ class AntXEnv(EnvBase):
             ``(*batch, 1)``, equal to the env's ``("next", "reward")``.
         """
         return antx_reward(observation, action, next_observation, self.dt)
+
+    @staticmethod
+    def heading_frame() -> HeadingFrame:
+        """The torso's heading frame for a world model (qpos x at 0, quaternion at 3, qvel x at 15).
+
+        The ant's physics on its flat floor does not depend on where the torso stands or which
+        way it faces; a model in this frame learns one step for every heading
+        (:class:`~torchrl_ramco.modules.frames.HeadingFrame`, ``world_model.frame=heading``).
+        """
+        return HeadingFrame(position_index=0, quaternion_index=3, velocity_index=15)
 
     def _observe(self) -> torch.Tensor:
         state = np.concatenate([self._qpos, self._qvel], axis=-1)

@@ -60,6 +60,7 @@ class FixedMaskNetwork:
         b, m = masks[0].shape[:2]
         norm, layers = model.normalizer, model.layers
         self.dtype, self.observation_dim = model.dtype, model.observation_dim
+        self.frame = model.frame
         self.reward_head = model.reward_head
         self.num_rows = b * m
         if fused is None:
@@ -96,7 +97,7 @@ class FixedMaskNetwork:
         (``None`` without a reward head), in the model's dtype.
         """
         obs = obs.to(self.dtype)
-        x = torch.cat([obs, act.to(self.dtype)], dim=-1)
+        x = torch.cat([self.frame.features(obs), act.to(self.dtype)], dim=-1)
         last = len(self.weights) - 1
         if self.fused:
             for i, (weight, bias) in enumerate(zip(self.weights, self.biases)):
@@ -111,5 +112,5 @@ class FixedMaskNetwork:
                 if i < last:
                     self.activation(x).mul_(self.masks[i][rows])
         d = self.observation_dim
-        next_obs = obs + x[..., :d]
+        next_obs = self.frame.apply(obs, x[..., :d])
         return next_obs, (x[..., d:] if self.reward_head else None)

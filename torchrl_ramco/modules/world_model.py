@@ -21,6 +21,7 @@ from torchrl_ramco.modules._world_model_checks import (
     check_sample_masks,
     raise_non_finite,
 )
+from torchrl_ramco.modules.frames import StateFrame, make_frame
 from torchrl_ramco.modules.normalizer import Normalizer
 
 __all__ = ["DropoutWorldModel", "NonFinitePredictionError"]
@@ -74,6 +75,11 @@ class DropoutWorldModel(ConfigPersistence, nn.Module):
         reward_head: also predict the reward (see :meth:`step_with_reward`).
         dtype: parameter dtype (the original used float64). Defaults to ``torch.float32``.
         device: parameter device.
+        frame: the coordinates the network works in
+            (:class:`~torchrl_ramco.modules.frames.StateFrame`, or its ``config()`` dict):
+            its ``features(s)`` are the network's input and its ``delta(s, s')`` the normalised
+            target, so ``s' = frame.apply(s, f(s, a))``. ``None``: the identity frame, Eq. 1 as
+            written (``s' = s + f(s, a)``).
 
     Attributes:
         check_finite (bool): raise :class:`NonFinitePredictionError` when a prediction is not
@@ -106,8 +112,10 @@ class DropoutWorldModel(ConfigPersistence, nn.Module):
         reward_head: bool = False,
         dtype: torch.dtype = torch.float32,
         device: torch.device | str | None = None,
+        frame: StateFrame | dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
+        self.frame = make_frame(frame)
         hidden_sizes, drops = check_architecture(
             observation_dim, action_dim, hidden_sizes, dropout, activation, tuple(_ACTIVATIONS)
         )
@@ -155,8 +163,17 @@ class DropoutWorldModel(ConfigPersistence, nn.Module):
         next_observation: Tensor,
         reward: Tensor | None = None,
     ) -> None:
-        """Fits :attr:`normalizer` on transitions ``(..., dim)`` (see :meth:`Normalizer.fit`)."""
-        self.normalizer.fit(observation, action, next_observation, reward)
+        """Fits :attr:`normalizer` on transitions ``(..., dim)`` (see :meth:`Normalizer.fit`).
+
+        The statistics are those of the frame's features and deltas (:attr:`frame`).
+        """
+        features = self.frame.features(observation)
+        target = features + self.frame.delta(observation, next_observation)
+        self.normalizer.fit(features, action, target, reward)
+
+    def delta_target(self, observation: Tensor, next_observation: Tensor) -> Tensor:
+        """The normalised regression target of ``(s, s')`` (Eq. 5), in the model's frame."""
+        return self.normalizer.normalize("delta", self.frame.delta(observation, next_observation))
 
     def sample_masks(
         self, batch_shape: Sequence[int] | torch.Size, generator: torch.Generator | None = None
@@ -360,7 +377,8 @@ class DropoutWorldModel(ConfigPersistence, nn.Module):
         obs, act = self._broadcast(observation, action)
         out = self._network(obs, act, mode, masks, generator)
         norm = self.normalizer
-        next_obs = obs + (out[..., : self.observation_dim] * norm.delta_std + norm.delta_mean)
+        delta = out[..., : self.observation_dim] * norm.delta_std + norm.delta_mean
+        next_obs = self.frame.apply(obs, delta)
         check = self.check_finite if check_finite is None else check_finite
         if check and not bool(torch.isfinite(next_obs).all()):
             raise_non_finite(next_obs, observation, action)
@@ -397,7 +415,7 @@ class DropoutWorldModel(ConfigPersistence, nn.Module):
         norm = self.normalizer
         x = torch.cat(
             [
-                (obs - norm.observation_mean) / norm.observation_std,
+                (self.frame.features(obs) - norm.observation_mean) / norm.observation_std,
                 (act - norm.action_mean) / norm.action_std,
             ],
             dim=-1,
@@ -440,4 +458,5 @@ class DropoutWorldModel(ConfigPersistence, nn.Module):
             "activation": self.activation,
             "reward_head": self.reward_head,
             "dtype": self.dtype,
+            "frame": self.frame.config(),
         }

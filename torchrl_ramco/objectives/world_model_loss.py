@@ -156,7 +156,7 @@ class DropoutWorldModelLoss(LossModule):
         obs, act, next_obs = (t.to(model.dtype) for t in (obs, act, next_obs))
         norm = model.normalizer
         pred = model.normalized_output(obs, act, mode=self.mode, generator=self.generator)
-        target = norm.normalize("delta", next_obs - obs)
+        target = model.delta_target(obs, next_obs)
         d = model.observation_dim
         out = {"loss_model": self._reduce((pred[..., :d] - target).pow(2))}
         decay = sum(
