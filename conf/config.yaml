@@ -6,5 +6,6 @@
 # includes it too).
 defaults:
   - common
+  - optional ramco_env: ${env}   # per-env defaults of this recipe (ramco_env/antx.yaml)
   - _self_
   - experiment: null   # presets in conf/experiment/ (paper_antx, ..., smoke) override the above

@@ -19,6 +19,13 @@ from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.objectives.world_model_loss import DropoutWorldModelLoss
 
 
+@pytest.fixture(autouse=True)
+def _keep_global_rng():
+    """These tests seed and draw torch's global RNG; later test files see it untouched."""
+    with torch.random.fork_rng():
+        yield
+
+
 @pytest.fixture(scope="module")
 def antx_transitions():
     """Random-action AntX transitions, reset states (non-unit quaternions) included."""

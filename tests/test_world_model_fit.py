@@ -61,7 +61,10 @@ def test_learns_linear_system():
     step = _linear_system()
     train = random_rollouts(step, 20, 50, g, obs_dim=4)
     test = random_rollouts(step, 10, 100, g, obs_dim=4)
-    model = DropoutWorldModel(4, 2, hidden_sizes=(64, 64))
+    # the weights' init: the result must not depend on the tests before (nor change those after)
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        model = DropoutWorldModel(4, 2, hidden_sizes=(64, 64))
     result = fit_world_model(
         model, train, epochs=20, batch_size=64, lr=3e-3, generator=g, progress=False
     )
@@ -326,3 +329,51 @@ def test_normalizer_is_fit_on_the_training_split_only():
     train, holdout = _split(rows, 0.2, torch.Generator().manual_seed(7))
     torch.testing.assert_close(model.normalizer.observation_mean, train["observation"].mean(0))
     assert not torch.allclose(model.normalizer.observation_mean, rows["observation"].mean(0))
+
+
+def test_aggregated_fraction_repeats_only_the_aggregated_training_rows():
+    from torchrl_ramco.trainers.world_model_fit import _AGGREGATED, _balance
+
+    g = torch.Generator().manual_seed(0)
+    n = 120
+    rows = TensorDict(
+        {
+            "observation": torch.randn(n, 3, generator=g),
+            _AGGREGATED: torch.arange(n) >= 100,  # 100 warm-up rows, 20 aggregated
+        },
+        batch_size=[n],
+    )
+    out = _balance(rows, 0.5)
+    assert _AGGREGATED not in out.keys()
+    assert out.shape[0] == 100 + 5 * 20  # 5 copies: half of the rows
+    agg = rows["observation"][100:]
+    assert torch.equal(out["observation"][100:120], agg)
+    assert torch.equal(out["observation"][-20:], agg)
+    # no aggregated row yet (the first iteration): the plain fit
+    only_warm = rows[:100]
+    assert _balance(only_warm, 0.5).shape[0] == 100
+
+
+def test_aggregated_fraction_fits_and_checks_its_arguments():
+    with torch.random.fork_rng():  # later tests see the global RNG as without this test
+        _fit_with_aggregated_fraction()
+
+
+def _fit_with_aggregated_fraction():
+    g = torch.Generator().manual_seed(0)
+    obs, act = torch.randn(200, 3, generator=g), torch.rand(200, 2, generator=g) * 2 - 1
+    td = TensorDict(
+        {"observation": obs, "action": act, ("next", "observation"): 0.9 * obs},
+        batch_size=[200],
+    )
+    model = DropoutWorldModel(3, 2, hidden_sizes=(16, 16))
+    res = fit_world_model(
+        model, td, epochs=2, batch_size=64, generator=g, progress=False,
+        aggregated_fraction=0.5, aggregated_from=180,
+    )  # fmt: skip
+    assert res.num_holdout == 20 and res.num_train > 180
+    with pytest.raises(ValueError, match="aggregated_fraction"):
+        fit_world_model(model, td, epochs=1, aggregated_fraction=1.0, aggregated_from=0,
+                        progress=False)  # fmt: skip
+    with pytest.raises(ValueError, match="aggregated_from"):
+        fit_world_model(model, td, epochs=1, aggregated_fraction=0.5, progress=False)

@@ -13,6 +13,7 @@ trainer:
 world_model:
   hidden_sizes: [500, 500]
   dropout: 0.1
+  frame: null             # raw coordinates as the paper (env=antx's default is heading)
   dtype: float32          # original: float64 (world_model.dtype=float64); docs/reproduction.md measures both
   fit:
     epochs: 50
@@ -31,5 +32,5 @@ planner:
   optim_steps: 5
   num_candidates: 500
   num_particles: 10
-  alpha: 0.05
+  alpha: 0.05               # env=antx's default is 1.0 (docs/antx.md)
   discount: 0.95

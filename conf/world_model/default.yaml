@@ -19,6 +19,7 @@ fit:
   early_stopping_patience: null
   update_normalizer: null  # null: fit the normaliser once, on the warm-up data (original)
   restore_best: true
+  aggregated_fraction: null  # share of each epoch from the controlled rollouts (original: 0.5)
 # multi_step_validation arguments (Eq. 7-8), on each iteration's controlled rollouts.
 validation:
   horizons: [1, 5, 10, 50, 100]

@@ -289,6 +289,11 @@ class RAMCOTrainer:
         )
 
     def _iterate(self, iteration: int) -> None:
+        extra = {}
+        if self.fit_kwargs.get("aggregated_fraction") is not None:
+            # D is the warm-up data followed by the aggregated rollouts (the warm-up agent's
+            # updates add no rows): the first warmup_frames rows are the warm-up's.
+            extra["aggregated_from"] = min(self.warmup_frames, self.dataset.shape[0])
         fit = fit_world_model(
             self.world_model,
             self.dataset,
@@ -296,6 +301,7 @@ class RAMCOTrainer:
             generator=self.generator,
             progress=self.progress,
             **self.fit_kwargs,
+            **extra,
         )
         self._log(_prefixed("model/", fit.to_dict()))
 

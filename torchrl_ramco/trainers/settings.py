@@ -26,7 +26,7 @@ from torchrl_ramco.trainers.world_model_validation import multi_step_validation
 __all__ = ["check_settings"]
 
 # Arguments the loop passes itself, so a caller's kwargs may not set them.
-_FIT_RESERVED = ("model", "data", "optimizer", "generator", "progress")
+_FIT_RESERVED = ("model", "data", "optimizer", "generator", "progress", "aggregated_from")
 _VALIDATION_RESERVED = ("model", "trajectories", "generator")
 
 

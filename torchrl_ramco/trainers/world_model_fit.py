@@ -138,6 +138,8 @@ def fit_world_model(
     generator: torch.Generator | None = None,
     progress: bool = True,
     device: torch.device | str | None = None,
+    aggregated_fraction: float | None = None,
+    aggregated_from: int | None = None,
 ) -> FitResult:
     """Train a dropout world model (paper sec. 4.2, Eq. 5) or a Gaussian ensemble (PETS).
 
@@ -218,6 +220,15 @@ def fit_world_model(
             dropout masks.
         progress: show a tqdm bar over epochs.
         device: where to train (the model is moved there); default the model's device.
+        aggregated_fraction: the share of every epoch's training rows that comes from the
+            aggregated rows of D (rows ``aggregated_from:`` of ``data``, the controlled
+            rollouts of Algorithm 1), in ``(0, 1)``. The original code drew each minibatch
+            half from the warm-up data and half from the aggregated data (``0.5``); here the
+            aggregated training rows are repeated (the split is made first, so no held-out row
+            is repeated into training) until they make up about this share. ``None``
+            (default): every row once, the paper's plain fit on D.
+        aggregated_from: the first aggregated row of ``data`` (the warm-up size); with
+            ``aggregated_fraction`` only. Without any aggregated row the fit is the plain one.
 
     Returns:
         A :class:`FitResult`.
@@ -264,11 +275,21 @@ def fit_world_model(
     gen_device = _generator_device(generator)
     strategy = strategy_cls(model, weight_decay_l2, loss_kwargs, generator)
 
+    if aggregated_fraction is not None:
+        aggregated_fraction = check_float(
+            "aggregated_fraction", aggregated_fraction, 0.0, 1.0, low_open=True, high_open=True
+        )
+        aggregated_from = check_int("aggregated_from", aggregated_from, minimum=0)
     rows = _read_transitions(data, model).to(device)
+    if aggregated_fraction is not None:
+        rows.set(_AGGREGATED, torch.arange(rows.shape[0], device=device) >= aggregated_from)
     if holdout_data is not None:
         train, holdout = rows, _read_transitions(holdout_data, model, "holdout_data").to(device)
     else:
         train, holdout = _split(rows, holdout_fraction, generator)
+    if aggregated_fraction is not None:
+        train = _balance(train, aggregated_fraction)
+        holdout = holdout.exclude(_AGGREGATED) if _AGGREGATED in holdout.keys() else holdout
     if update_normalizer or (update_normalizer is None and not model.normalizer.fitted):
         # On the training split only: the holdout loss must not see its own statistics.
         reward = train.get(_REWARD) if model.reward_head else None
@@ -392,6 +413,25 @@ def _split(
     gen_device = _generator_device(generator)
     perm = torch.randperm(n, generator=generator, device=gen_device).to(rows.device)
     return rows[perm[num_holdout:]], rows[perm[:num_holdout]]
+
+
+_AGGREGATED = "_aggregated"
+
+
+def _balance(train: TensorDict, fraction: float) -> TensorDict:
+    """``train`` with its aggregated rows repeated to about ``fraction`` of all rows.
+
+    Repeats are whole copies (``k = round(f / (1 - f) * n_warm / n_agg)``, at least 1), so
+    every aggregated row weighs the same.
+    """
+    flag = train.get(_AGGREGATED)
+    train = train.exclude(_AGGREGATED)
+    n_agg = int(flag.sum())
+    n_warm = flag.numel() - n_agg
+    if n_agg == 0 or n_warm == 0:
+        return train
+    copies = max(1, round(fraction / (1 - fraction) * n_warm / n_agg))
+    return torch.cat([train[~flag], *([train[flag]] * copies)], 0)
 
 
 def _read_transitions(

@@ -1,0 +1,148 @@
+"""AntX levers (docs/antx.md): walking data from the true dynamics, then fit-once model variants.
+
+Two steps, each appending JSON lines to ``benchmarks/results/antx_levers.jsonl``:
+
+* ``oracle``: ``B`` parallel episodes of CVaRPlanner on the true dynamics (``AntXOracleEnv``,
+  M = 1, alpha = 1), optionally with Gaussian action noise on every real step; saves the
+  transitions (``--out``, a ``.pt`` tensordict) for ``fit --walking``.
+* ``fit``: fits a DropoutWorldModel (raw or heading frame, any dropout and epochs) on 2e4
+  random-action steps, optionally mixed with walking transitions (repeated ``--repeat`` times),
+  and runs ``--episodes`` controlled episodes of CVaRPlanner (N = 200, G = 5, H = 5, M = 10) on
+  it: return and forward metres per episode.
+
+Usage::
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/antx_levers.py oracle --noise 0.3 \\
+        --out /tmp/walk_noise.pt
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/antx_levers.py fit --frame heading \\
+        --dropout 0.03 --walking /tmp/walk_noise.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+from antx_model_gap import collect, episodes  # noqa: E402
+
+from torchrl_ramco.envs.antx import AntXEnv  # noqa: E402
+from torchrl_ramco.envs.oracle import AntXOracleEnv  # noqa: E402
+from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
+from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
+from torchrl_ramco.objectives import GaussianCVaR  # noqa: E402
+from torchrl_ramco.trainers.world_model_fit import fit_world_model  # noqa: E402
+
+OUT = Path(__file__).parent / "results" / "antx_levers.jsonl"
+
+
+def _write(row: dict) -> None:
+    print(json.dumps(row), flush=True)
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    with OUT.open("a") as f:
+        f.write(json.dumps(row) + "\n")
+
+
+def oracle(args: argparse.Namespace) -> None:
+    env = AntXEnv(batch_size=(args.batch,), num_threads=1, dtype=torch.float64)
+    env.set_seed(args.seed)
+    model = AntXOracleEnv(AntXEnv(num_threads=1, dtype=torch.float64), num_threads=1)
+    gen = torch.Generator().manual_seed(args.seed)
+    planner = CVaRPlanner(
+        model, planning_horizon=args.horizon, optim_steps=args.optim_steps,
+        num_candidates=args.candidates, num_particles=1, risk_measure=GaussianCVaR(1.0),
+        discount=1.0, generator=gen,
+    )  # fmt: skip
+    td = env.reset()
+    x0 = td["observation"][:, 0].clone()
+    steps: dict[str, list] = {"observation": [], "action": [], "next": [], "reward": []}
+    t0 = time.perf_counter()
+    for _ in range(args.steps):
+        td = planner(td)
+        if args.noise > 0:
+            noise = args.noise * torch.randn(td["action"].shape, generator=gen, dtype=torch.float64)
+            td["action"] = (td["action"] + noise).clamp(-1, 1)
+        nxt = env.step(td)["next"]
+        for key, value in (("observation", td["observation"]), ("action", td["action"]),
+                           ("next", nxt["observation"]), ("reward", nxt["reward"])):  # fmt: skip
+            steps[key].append(value)
+        td = nxt.select("observation")
+    data = TensorDict(
+        {"observation": torch.stack(steps["observation"], 1),
+         "action": torch.stack(steps["action"], 1),
+         ("next", "observation"): torch.stack(steps["next"], 1),
+         ("next", "reward"): torch.stack(steps["reward"], 1)},
+        batch_size=(args.batch, args.steps),
+    )  # fmt: skip
+    torch.save(data, args.out)
+    _write({
+        "step": "oracle", "seed": args.seed, "noise": args.noise, "batch": args.batch,
+        "candidates": args.candidates, "optim_steps": args.optim_steps, "horizon": args.horizon,
+        "returns": data["next", "reward"].sum((1, 2)).tolist(),
+        "forward_m": (td["observation"][:, 0] - x0).tolist(),
+        "s_per_step": (time.perf_counter() - t0) / args.steps, "out": args.out,
+    })  # fmt: skip
+
+
+def fit(args: argparse.Namespace) -> None:
+    parts = [collect(args.random_steps, 0).reshape(-1).to_tensordict()] if args.random_steps else []
+    for path in args.walking:
+        walk = torch.load(path, weights_only=False)
+        walk = walk.select("observation", "action", ("next", "observation")).reshape(-1)
+        parts += [walk] * args.repeat
+    data = torch.cat(parts).to(torch.float32)
+    torch.manual_seed(args.seed)
+    frame = AntXEnv.heading_frame() if args.frame == "heading" else None
+    dropout = tuple(args.dropout) if len(args.dropout) > 1 else args.dropout[0]
+    model = DropoutWorldModel(29, 8, hidden_sizes=(200, 200), dropout=dropout, frame=frame)
+    t0 = time.perf_counter()
+    fit_world_model(model, data, epochs=args.epochs, batch_size=256, progress=False,
+                    generator=torch.Generator().manual_seed(args.seed))  # fmt: skip
+    fit_s = time.perf_counter() - t0
+    ep = episodes(model, args.alpha, 10, 1, args.episodes, args.seed + 100)
+    _write({
+        "step": "fit", "seed": args.seed, "frame": args.frame, "dropout": dropout,
+        "epochs": args.epochs, "random_steps": args.random_steps, "walking": args.walking,
+        "repeat": args.repeat, "rows": data.shape[0], "alpha": args.alpha, "fit_s": fit_s,
+        "return_mean": ep["return_mean"], "returns": ep["returns"], "forward_m": ep["forward_m"],
+        "s_per_step": ep["s_per_step"],
+    })  # fmt: skip
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="step", required=True)
+    o = sub.add_parser("oracle", help="walking episodes of the planner on the true dynamics")
+    o.add_argument("--batch", type=int, default=4)
+    o.add_argument("--candidates", type=int, default=100)
+    o.add_argument("--optim-steps", type=int, default=3)
+    o.add_argument("--horizon", type=int, default=5)
+    o.add_argument("--noise", type=float, default=0.0)
+    o.add_argument("--steps", type=int, default=100)
+    o.add_argument("--seed", type=int, default=1)
+    o.add_argument("--out", required=True)
+    f = sub.add_parser("fit", help="fit a model variant once, then controlled episodes")
+    f.add_argument("--frame", choices=["raw", "heading"], default="heading")
+    f.add_argument("--dropout", type=float, nargs="+", default=[0.1])
+    f.add_argument("--epochs", type=int, default=50)
+    f.add_argument("--random-steps", type=int, default=20000)
+    f.add_argument("--walking", nargs="*", default=[])
+    f.add_argument("--repeat", type=int, default=1)
+    f.add_argument("--alpha", type=float, default=1.0)
+    f.add_argument("--episodes", type=int, default=4)
+    f.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    oracle(args) if args.step == "oracle" else fit(args)
+
+
+if __name__ == "__main__":
+    main()
