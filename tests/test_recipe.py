@@ -426,8 +426,8 @@ def test_default_run_beats_greedy_and_nears_the_oracle(tmp_path):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,  # only the bar itself may fail: a crash of the run is an error
-    reason="issue 8, not reached: the MC-dropout model does not learn which actions move the "
-    "ant (docs/recipes.md, 'AntX: why RAMCO does not walk'); remove this mark when it passes",
+    reason="not reached: the learned model does not yet plan a gait (docs/antx.md: the "
+    "heading-frame loop peaks at 134 per episode and 10 m); remove this mark when it passes",
 )
 def test_antx_walks_after_the_paper_warmup(tmp_path):
     """RAMCO on AntX with the paper's 2e4 random warm-up walks, over 3 seeds (issue 8's bar).
