@@ -172,3 +172,37 @@ def test_recipe_builds_the_heading_frame_only_for_a_floating_base():
         utils.make_model_frame("heading", EidosEnv())
     with pytest.raises(utils.ConfigError, match="world_model.frame must be"):
         utils.make_model_frame("polar", AntXEnv(num_threads=1))
+
+
+def test_ensemble_in_the_heading_frame(antx_transitions, tmp_path):
+    from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
+
+    obs, act, nxt = (t.float() for t in antx_transitions)
+    model = GaussianEnsembleWorldModel(
+        29, 8, ensemble_size=2, hidden_sizes=(16,), frame=AntXEnv.heading_frame()
+    )
+    model.fit_normalizer(obs, act, nxt)
+    # the exact normalised target, denormalised, is the next state in world coordinates
+    back, _ = model.denormalize(obs, model.delta_target(obs, nxt))
+    assert torch.allclose(back, nxt, atol=1e-4)
+    mean, std = model.predict(obs, act)
+    assert mean.shape == obs.shape and bool((std >= 0).all())
+    # a turned state gets the same step, turned: the members see heading-free features
+    turned = _turn(obs, 1.1, 2.0)
+    step, _ = model(obs, act, sample=False)
+    step_turned, _ = model(turned, act, sample=False)
+    assert torch.allclose(_turn(step, 1.1, 2.0), step_turned, atol=1e-4)
+    path = str(tmp_path / "ensemble.pt")
+    model.save(path)
+    assert isinstance(GaussianEnsembleWorldModel.load(path).frame, HeadingFrame)
+
+
+def test_heading_apply_std_is_the_std_of_apply(antx_transitions):
+    obs = antx_transitions[0][:5]
+    frame = AntXEnv.heading_frame()
+    g = torch.Generator().manual_seed(1)
+    std = torch.rand(29, generator=g, dtype=torch.float64) + 0.1
+    draws = torch.randn(20000, 29, generator=g, dtype=torch.float64) * std
+    out = frame.apply(obs[:, None], draws[None].expand(5, -1, -1))
+    empirical = out.std(1)
+    assert torch.allclose(frame.apply_std(obs, std.expand(5, -1)), empirical, rtol=0.03)

@@ -7,6 +7,5 @@ trainer:
   num_iterations: 20       # 20 x C = 2 controlled episodes: 24000 real steps
 world_model:
   frame: heading           # the torso's heading frame (paper: raw coordinates)
-  dropout: 0.03            # paper/original: 0.1
 planner:
   alpha: 1.0               # the mean objective (paper: CVaR at alpha = 0.05)

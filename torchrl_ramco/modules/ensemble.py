@@ -20,6 +20,7 @@ from torch import Tensor, nn
 from torchrl_ramco._checks import check_choice, check_float, check_int, check_int_sequence
 from torchrl_ramco.modules._persistence import ConfigPersistence
 from torchrl_ramco.modules._world_model_checks import broadcast_inputs
+from torchrl_ramco.modules.frames import StateFrame, make_frame
 from torchrl_ramco.modules.normalizer import Normalizer
 from torchrl_ramco.modules.world_model import _ACTIVATIONS
 
@@ -59,6 +60,9 @@ class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
         max_logvar: initial upper soft bound. Defaults to 0.5 (PETS).
         dtype: parameter dtype.
         device: parameter device.
+        frame: the coordinates the members work in (as
+            :class:`~torchrl_ramco.modules.world_model.DropoutWorldModel`'s ``frame``);
+            ``None``: the identity (``s' = s + delta``).
 
     Examples:
         >>> import torch
@@ -89,8 +93,10 @@ class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
         max_logvar: float = 0.5,
         dtype: torch.dtype = torch.float32,
         device: torch.device | str | None = None,
+        frame: StateFrame | dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
+        self.frame = make_frame(frame)
         self.observation_dim = check_int("observation_dim", observation_dim, minimum=1)
         self.action_dim = check_int("action_dim", action_dim, minimum=1)
         self.ensemble_size = check_int("ensemble_size", ensemble_size, minimum=1)
@@ -155,8 +161,17 @@ class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
         next_observation: Tensor,
         reward: Tensor | None = None,
     ) -> None:
-        """Fits :attr:`normalizer` on transitions ``(..., dim)`` (see :meth:`Normalizer.fit`)."""
-        self.normalizer.fit(observation, action, next_observation, reward)
+        """Fits :attr:`normalizer` on transitions ``(..., dim)`` (see :meth:`Normalizer.fit`).
+
+        The statistics are those of the frame's features and deltas (:attr:`frame`).
+        """
+        features = self.frame.features(observation)
+        target = features + self.frame.delta(observation, next_observation)
+        self.normalizer.fit(features, action, target, reward)
+
+    def delta_target(self, observation: Tensor, next_observation: Tensor) -> Tensor:
+        """The normalised regression target of ``(s, s')``, in the model's frame."""
+        return self.normalizer.normalize("delta", self.frame.delta(observation, next_observation))
 
     # the batched network ----------------------------------------------------------------
 
@@ -189,7 +204,7 @@ class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
         norm = self.normalizer
         x = torch.cat(
             [
-                (obs - norm.observation_mean) / norm.observation_std,
+                (self.frame.features(obs) - norm.observation_mean) / norm.observation_std,
                 (act - norm.action_mean) / norm.action_std,
             ],
             dim=-1,
@@ -353,7 +368,7 @@ class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
         obs, out = observation, output
         norm = self.normalizer
         d = self.observation_dim
-        next_obs = obs + out[..., :d] * norm.delta_std + norm.delta_mean
+        next_obs = self.frame.apply(obs, out[..., :d] * norm.delta_std + norm.delta_mean)
         if not self.reward_head:
             return next_obs, None
         return next_obs, out[..., d:] * norm.reward_std + norm.reward_mean
@@ -405,8 +420,8 @@ class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
         var = logvar.index_select(0, self.elite_indices)[..., :d].exp()
         mix_mean = mean.mean(0)
         mix_var = (var + mean.pow(2)).mean(0) - mix_mean.pow(2)
-        next_mean = obs + mix_mean * std_d + self.normalizer.delta_mean
-        return next_mean, mix_var.clamp_min(0).sqrt() * std_d
+        next_mean = self.frame.apply(obs, mix_mean * std_d + self.normalizer.delta_mean)
+        return next_mean, self.frame.apply_std(obs, mix_var.clamp_min(0).sqrt() * std_d)
 
     @torch.no_grad()
     def set_elites(self, holdout_loss: Tensor | Sequence[float]) -> Tensor:
@@ -463,4 +478,5 @@ class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
             "reward_head": self.reward_head,
             "num_elites": self.num_elites,
             "dtype": self.dtype,
+            "frame": self.frame.config(),
         }

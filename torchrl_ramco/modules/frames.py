@@ -55,6 +55,13 @@ class StateFrame:
         """The next observation from ``observation`` and a delta (inverse of :meth:`delta`)."""
         return observation + delta
 
+    def apply_std(self, observation: Tensor, std: Tensor) -> Tensor:
+        """The std of ``apply(s, d)`` for a delta of independent entries of std ``std``.
+
+        ``apply`` is affine in the delta for a fixed ``s``, so this is exact.
+        """
+        return std
+
     def config(self) -> dict[str, Any]:
         """Constructor arguments (with ``name``), enough to rebuild the frame."""
         return {"name": self.name}
@@ -210,6 +217,31 @@ class HeadingFrame(StateFrame):
         out[..., pos] = observation[..., pos] + _rotate(local[..., pos], cos_p, sin_p)
         out[..., quat] = _yaw_multiply(cos_h, sin_h, local[..., quat])
         out[..., vel] = _rotate(local[..., vel], cos_p, sin_p)
+        return out
+
+    def apply_std(self, observation: Tensor, std: Tensor) -> Tensor:
+        """The std of :meth:`apply` ``(s, d)`` for independent delta entries of std ``std``."""
+        self._check(observation)
+        pos, quat, vel = self._slices()
+        cos_p, sin_p, cos_h, sin_h = self._heading(observation)
+        out = std.clone()
+
+        def mixed(a: Tensor, b: Tensor, c: Tensor, s_: Tensor) -> Tensor:
+            return (c.square() * a.square() + s_.square() * b.square()).sqrt()
+
+        for span in (pos, vel):
+            x, y = std[..., span].unbind(-1)
+            out[..., span] = torch.stack([mixed(x, y, cos_p, sin_p), mixed(y, x, cos_p, sin_p)], -1)
+        w, x, y, z = std[..., quat].unbind(-1)
+        out[..., quat] = torch.stack(
+            [
+                mixed(w, z, cos_h, sin_h),
+                mixed(x, y, cos_h, sin_h),
+                mixed(y, x, cos_h, sin_h),
+                mixed(z, w, cos_h, sin_h),
+            ],
+            -1,
+        )
         return out
 
     def config(self) -> dict[str, Any]:

@@ -247,7 +247,7 @@ class GaussianEnsembleLoss(LossModule):
         dtype = model.max_logvar.dtype
         obs, act, next_obs = (t.to(dtype) for t in (obs, act, next_obs))
         norm = model.normalizer
-        target = norm.normalize("delta", next_obs - obs)
+        target = model.delta_target(obs, next_obs)
         if model.reward_head:
             reward = read_entry(tensordict, keys.reward, "reward").to(dtype)
             if reward.shape != (*lead, 1):
