@@ -30,6 +30,7 @@ trainer:
   baseline_episodes: 3         # real episodes of each baseline controller (not added to D)
   policy_updates: null         # gradient steps of the warm-up agent per iteration (null: its default)
   max_episode_steps: null      # null: the env's own episode length (100)
+  exploration_noise: 0.0       # std of Gaussian noise on every executed planned action (paper: 0)
 
 # Baseline controllers measured before the warm-up and reported next to RAMCO (summary table,
 # results.json, episodes.csv, learning curve): random, zero (action), greedy_h1 (the planner

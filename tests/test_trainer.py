@@ -215,6 +215,7 @@ def test_batched_env_plans_all_rows_in_one_call():
         ({"policy_updates": 1.5}, "policy_updates"),
         ({"validation_kwargs": {"horizon": [1]}}, "validation_kwargs"),
         ({"max_episode_steps": 0}, "max_episode_steps"),
+        ({"exploration_noise": -0.5}, "exploration_noise"),
     ],
 )
 def test_invalid_arguments_name_the_key(kwargs, key):
@@ -430,3 +431,38 @@ def test_each_phase_logs_one_line(caplog):
     assert lines[1].startswith("warm-up: 20 real transitions, 2 episodes, return ")
     assert lines[2].startswith("iteration 1/2: return ") and "10 fallbacks" in lines[2]
     assert lines[3].startswith("iteration 2/2: ") and len(lines) == 4
+
+
+def test_planner_policy_adds_exploration_noise_inside_the_box():
+    from tensordict import TensorDict
+    from torchrl.data import Bounded
+
+    from torchrl_ramco.trainers.rollout import PlannerPolicy
+
+    spec = Bounded(-1.0, 1.0, shape=(3,))
+
+    def planner(td):
+        return td.set("action", torch.full((*td.batch_size, 3), 0.5))
+
+    td = TensorDict({"observation": torch.zeros(2000, 4)}, batch_size=[2000])
+    quiet = PlannerPolicy(planner, spec)(td.clone())["action"]
+    assert torch.equal(quiet, torch.full((2000, 3), 0.5))
+    g = torch.Generator().manual_seed(0)
+    noisy = PlannerPolicy(planner, spec, action_noise=0.2, generator=g)(td.clone())["action"]
+    assert noisy.abs().max() <= 1.0
+    assert abs(float(noisy.mean()) - 0.5) < 0.02  # rarely clipped at 0.5 +- 0.2
+    assert abs(float(noisy.std()) - 0.2) < 0.02
+    with pytest.raises(ValueError, match="action_noise"):
+        PlannerPolicy(planner, spec, action_noise=-0.1)
+
+
+def test_exploration_noise_changes_the_executed_actions_reproducibly():
+    def run(noise):
+        trainer = make_trainer(iterations=1, exploration_noise=noise)
+        trainer.train()
+        return trainer.dataset["action"][40:]  # the controlled rollout after the warm-up
+
+    plain, noisy, again = run(0.0), run(0.3), run(0.3)
+    assert torch.equal(noisy, again)
+    assert not torch.allclose(plain, noisy, atol=1e-3)
+    assert noisy.abs().max() <= 1.0

@@ -168,6 +168,7 @@ class RAMCOTrainer:
         extra_state: Callable[[], Any] | None = None,
         checkpoint_path: str | os.PathLike | None = None,
         progress: bool = True,
+        exploration_noise: float = 0.0,
     ) -> None:
         check_protocol("planner", planner, PlannerProtocol)
         settings = self.check_arguments(
@@ -185,6 +186,7 @@ class RAMCOTrainer:
             algorithm=algorithm,
             env_name=env_name,
             seed=seed,
+            exploration_noise=exploration_noise,
         )
         # warmup_frames, num_iterations, ..., seed: the settings' names (see check_settings).
         vars(self).update(settings)
@@ -316,6 +318,8 @@ class RAMCOTrainer:
             fallback_policy=fallback,
             progress=self.progress,
             description=f"{self.algorithm} iteration {iteration}",
+            action_noise=self.exploration_noise,
+            generator=self.generator,
         )
         fallbacks = int(self.planner.num_fallbacks) - before + policy.num_fallbacks
         self.num_fallbacks += fallbacks

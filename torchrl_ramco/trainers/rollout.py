@@ -28,7 +28,7 @@ from tensordict import TensorDictBase, pad
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
-from torchrl_ramco._checks import check_int
+from torchrl_ramco._checks import check_float, check_int
 from torchrl_ramco.modules.world_model import NonFinitePredictionError
 from torchrl_ramco.trainers.baselines import UniformPolicy
 from torchrl_ramco.trainers.protocols import MPCPolicyProtocol
@@ -161,6 +161,9 @@ class PlannerPolicy:
             rows whose planned action is not finite; ``None`` falls back to the centre of the
             action box (zero for ``Bounded(-1, 1)``).
         progress: an optional tqdm bar advanced once per real step.
+        action_noise: std of Gaussian noise added to every planned action before the
+            projection onto the box (exploration in the real rollouts); ``0``: none.
+        generator: randomness of that noise.
 
     Attributes:
         planning_ms: wall-clock milliseconds of every planning call.
@@ -187,7 +190,11 @@ class PlannerPolicy:
         *,
         fallback_policy: Callable[[TensorDictBase], TensorDictBase] | None = None,
         progress: tqdm | None = None,
+        action_noise: float = 0.0,
+        generator: torch.Generator | None = None,
     ) -> None:
+        self.action_noise = check_float("action_noise", action_noise, 0.0)
+        self.generator = generator
         self.planner = planner
         self.action_spec = action_spec
         self.fallback_policy = fallback_policy
@@ -213,6 +220,11 @@ class PlannerPolicy:
         if bad.any():
             self.num_fallbacks += int(bad.sum())
             action = torch.where(bad.unsqueeze(-1), self._fallback(tensordict), action)
+        if self.action_noise > 0:
+            noise = torch.randn(
+                action.shape, generator=self.generator, dtype=action.dtype, device=action.device
+            )
+            action = action + self.action_noise * noise
         # The planner already projects, but a real actuator must never see an action outside
         # the box whatever planner is plugged in, so project again against the real spec.
         tensordict.set("action", self.action_spec.project(action))
@@ -245,6 +257,8 @@ def controlled_rollouts(
     fallback_policy: Callable[[TensorDictBase], TensorDictBase] | None = None,
     progress: bool = True,
     description: str = "controlled rollouts",
+    action_noise: float = 0.0,
+    generator: torch.Generator | None = None,
 ) -> tuple[TensorDictBase, PlannerPolicy]:
     """Run ``num_episodes`` real episodes with the planner choosing every action (MPC).
 
@@ -263,6 +277,8 @@ def controlled_rollouts(
         fallback_policy: see :class:`PlannerPolicy`.
         progress: show a tqdm bar of real steps.
         description: the bar's label.
+        action_noise: see :class:`PlannerPolicy`.
+        generator: randomness of the action noise.
 
     Returns:
         ``(rollouts, policy)``: ``rollouts`` of batch ``(num_rollouts * B, T)``, one episode
@@ -274,7 +290,10 @@ def controlled_rollouts(
     batch = max(1, math.prod(env.batch_size))
     num_rollouts = math.ceil(num_episodes / batch)
     bar = tqdm(total=num_rollouts * max_steps, desc=description, disable=not progress)
-    policy = PlannerPolicy(planner, env.action_spec, fallback_policy=fallback_policy, progress=bar)
+    policy = PlannerPolicy(
+        planner, env.action_spec, fallback_policy=fallback_policy, progress=bar,
+        action_noise=action_noise, generator=generator,
+    )  # fmt: skip
     episodes = []
     for _ in range(num_rollouts):
         if isinstance(planner, MPCPolicyProtocol):

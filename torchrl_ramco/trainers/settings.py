@@ -18,7 +18,7 @@ import inspect
 from collections.abc import Mapping
 from typing import Any
 
-from torchrl_ramco._checks import check_int, check_optional_int
+from torchrl_ramco._checks import check_float, check_int, check_optional_int
 from torchrl_ramco.trainers.protocols import WarmupAgentProtocol, check_protocol
 from torchrl_ramco.trainers.world_model_fit import fit_world_model
 from torchrl_ramco.trainers.world_model_validation import multi_step_validation
@@ -64,6 +64,7 @@ def check_settings(
     algorithm: str = "ramco",
     env_name: str | None = None,
     seed: int | None = None,
+    exploration_noise: float = 0.0,
 ) -> dict[str, Any]:
     """Check the loop's settings (the arguments of ``RAMCOTrainer`` of the same names).
 
@@ -95,6 +96,9 @@ def check_settings(
         algorithm: the run's name in its result rows (``ramco``, ``pets``, ``mbmf``, ...).
         env_name: the env's name in the result rows, or ``None``.
         seed: the run's seed in the result rows, or ``None`` (nothing is seeded by it).
+        exploration_noise: std of the Gaussian noise added to every planned action of the
+            controlled rollouts (then projected onto the box), ``>= 0``; ``0`` (the paper):
+            the planner's action as it is.
 
     Raises:
         ValueError: naming the argument (``policy_updates`` also when ``warmup_agent``
@@ -118,6 +122,7 @@ def check_settings(
         "algorithm": _check_name("algorithm", algorithm, optional=False),
         "env_name": _check_name("env_name", env_name, optional=True),
         "seed": check_optional_int("seed", seed),
+        "exploration_noise": check_float("exploration_noise", exploration_noise, 0.0),
     }
     if out["num_iterations"] is None and out["total_frames"] is None:
         raise ValueError("num_iterations and total_frames are both None: give at least one")
