@@ -7,5 +7,6 @@
 defaults:
   - common
   - optional ramco_env: ${env}   # per-env defaults of this recipe (ramco_env/antx.yaml)
+  - optional ramco_env_warmup: ${env}_${warmup}   # per env and warm-up (ramco_env_warmup/antx_sac.yaml)
   - _self_
   - experiment: null   # presets in conf/experiment/ (paper_antx, ..., smoke) override the above
