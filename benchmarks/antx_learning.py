@@ -98,8 +98,10 @@ def main() -> None:
     rows = [summarise(folders[s], args.min_return, args.min_forward) for s in args.seeds]
     key = args.warmup + ("," + ",".join(args.override) if args.override else "")
     results = json.loads(OUT.read_text()) if OUT.exists() else {}
+    kept = {r["seed"]: r for r in results.get(key, {}).get("runs", [])}  # other seeds' rows stay
+    kept.update({r["seed"]: r for r in rows})
     results[key] = {"bar": {"return": args.min_return, "forward_m": args.min_forward},
-                    "runs": rows}  # fmt: skip
+                    "runs": [kept[s] for s in sorted(kept)]}  # fmt: skip
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=1) + "\n")
     print("| warm-up | seed | real steps | wall min | zero action | last iteration | m | walks |")
