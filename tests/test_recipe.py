@@ -430,14 +430,17 @@ def test_default_run_beats_greedy_and_nears_the_oracle(tmp_path):
     "heading-frame loop peaks at 134 per episode and 10 m); remove this mark when it passes",
 )
 def test_antx_walks_after_the_paper_warmup(tmp_path):
-    """RAMCO on AntX with the paper's 2e4 random warm-up walks, over 3 seeds (issue 8's bar).
+    """RAMCO on AntX with the paper's 2e4 random warm-up walks, over 3 seeds.
 
     Margin: a zero-action policy scores 99.9 per 100-step episode (alive bonus, no control
     cost) and stays within 0.2 m; the planner on the true dynamics scores 771 and 148 m. Every
     seed's last-iteration mean must reach 150 per episode and 6 m forward, which standing
-    still cannot reach and a walking gait must. Budget: the issue's 10 iterations of C = 2
-    episodes (3 seeds, 2 at a time: ~6 min per seed here, ~12 min in all). Measured
-    (docs/recipes.md): last iterations 102.3, 102.2, 97.5 per episode, 1.2, 1.0, 0.0 m.
+    still cannot reach and a walking gait must. Budget: 10 iterations of C = 2 episodes after
+    2e4 warm-up steps, the rest of the env=antx defaults (heading frame, alpha 1). Measured
+    (docs/antx.md): the raw-frame model's last iterations 102.3, 102.2, 97.5 per episode;
+    the heading frame at alpha 1 (seed 0) 106.5-134.1 per iteration, 122.8 at the tenth. The
+    8e4-step warm-up that comes closer to walking is measured by benchmarks/antx_learning.py,
+    not here: one run costs over 20 minutes.
     """
     sweep = tmp_path / "sweep"
     args = [
