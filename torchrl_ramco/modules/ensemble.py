@@ -20,14 +20,14 @@ from torch import Tensor, nn
 from torchrl_ramco._checks import check_choice, check_float, check_int, check_int_sequence
 from torchrl_ramco.modules._persistence import ConfigPersistence
 from torchrl_ramco.modules._world_model_checks import broadcast_inputs
-from torchrl_ramco.modules.frames import StateFrame, make_frame
+from torchrl_ramco.modules.frames import FramedModel, StateFrame, make_frame
 from torchrl_ramco.modules.normalizer import Normalizer
 from torchrl_ramco.modules.world_model import _ACTIVATIONS
 
 __all__ = ["GaussianEnsembleWorldModel"]
 
 
-class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
+class GaussianEnsembleWorldModel(FramedModel, ConfigPersistence, nn.Module):
     """``E`` probabilistic MLPs ``s' = s + f_e(s, a)``, ``f_e ~ N(mu_e, sigma_e^2)`` (PETS).
 
     The aleatoric noise is each member's Gaussian, the epistemic spread the disagreement of
@@ -153,25 +153,6 @@ class GaussianEnsembleWorldModel(ConfigPersistence, nn.Module):
     def num_layers(self) -> int:
         """Dense layers per member (hidden layers + the output layer)."""
         return len(self.weights)
-
-    def fit_normalizer(
-        self,
-        observation: Tensor,
-        action: Tensor,
-        next_observation: Tensor,
-        reward: Tensor | None = None,
-    ) -> None:
-        """Fits :attr:`normalizer` on transitions ``(..., dim)`` (see :meth:`Normalizer.fit`).
-
-        The statistics are those of the frame's features and deltas (:attr:`frame`).
-        """
-        features = self.frame.features(observation)
-        target = features + self.frame.delta(observation, next_observation)
-        self.normalizer.fit(features, action, target, reward)
-
-    def delta_target(self, observation: Tensor, next_observation: Tensor) -> Tensor:
-        """The normalised regression target of ``(s, s')``, in the model's frame."""
-        return self.normalizer.normalize("delta", self.frame.delta(observation, next_observation))
 
     # the batched network ----------------------------------------------------------------
 

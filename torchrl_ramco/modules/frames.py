@@ -24,7 +24,7 @@ from torch import Tensor
 
 from torchrl_ramco._checks import check_int
 
-__all__ = ["FRAMES", "HeadingFrame", "StateFrame", "make_frame"]
+__all__ = ["FRAMES", "FramedModel", "HeadingFrame", "StateFrame", "make_frame"]
 
 
 class StateFrame:
@@ -252,6 +252,36 @@ class HeadingFrame(StateFrame):
             "quaternion_index": self.quaternion_index,
             "velocity_index": self.velocity_index,
         }
+
+
+class FramedModel:
+    """Mixin of the world models: their normaliser and regression target in :attr:`frame`.
+
+    The model sets ``frame`` (a :class:`StateFrame`) and ``normalizer`` (a
+    :class:`~torchrl_ramco.modules.normalizer.Normalizer`); its network reads
+    ``frame.features(s)`` and its step returns ``frame.apply(s, delta)``.
+    """
+
+    frame: StateFrame
+
+    def fit_normalizer(
+        self,
+        observation: Tensor,
+        action: Tensor,
+        next_observation: Tensor,
+        reward: Tensor | None = None,
+    ) -> None:
+        """Fits ``normalizer`` on transitions ``(..., dim)`` (see ``Normalizer.fit``).
+
+        The statistics are those of the frame's features and deltas.
+        """
+        features = self.frame.features(observation)
+        target = features + self.frame.delta(observation, next_observation)
+        self.normalizer.fit(features, action, target, reward)
+
+    def delta_target(self, observation: Tensor, next_observation: Tensor) -> Tensor:
+        """The normalised regression target of ``(s, s')`` (Eq. 5), in the model's frame."""
+        return self.normalizer.normalize("delta", self.frame.delta(observation, next_observation))
 
 
 #: Frame classes by name, for :func:`make_frame`.

@@ -21,7 +21,7 @@ from torchrl_ramco.modules._world_model_checks import (
     check_sample_masks,
     raise_non_finite,
 )
-from torchrl_ramco.modules.frames import StateFrame, make_frame
+from torchrl_ramco.modules.frames import FramedModel, StateFrame, make_frame
 from torchrl_ramco.modules.normalizer import Normalizer
 
 __all__ = ["DropoutWorldModel", "NonFinitePredictionError"]
@@ -36,7 +36,7 @@ _ACTIVATIONS = {
 }
 
 
-class DropoutWorldModel(ConfigPersistence, nn.Module):
+class DropoutWorldModel(FramedModel, ConfigPersistence, nn.Module):
     """MC-dropout MLP dynamics model ``s' = s + f(s, a)`` on normalised deltas (Eq. 1, 4, 5, 9).
 
     The network has three dense layers ``in -> hidden_sizes[0] -> hidden_sizes[1] -> out`` and
@@ -155,25 +155,6 @@ class DropoutWorldModel(ConfigPersistence, nn.Module):
     def device(self) -> torch.device:
         """Parameter device."""
         return self.layers[0].weight.device
-
-    def fit_normalizer(
-        self,
-        observation: Tensor,
-        action: Tensor,
-        next_observation: Tensor,
-        reward: Tensor | None = None,
-    ) -> None:
-        """Fits :attr:`normalizer` on transitions ``(..., dim)`` (see :meth:`Normalizer.fit`).
-
-        The statistics are those of the frame's features and deltas (:attr:`frame`).
-        """
-        features = self.frame.features(observation)
-        target = features + self.frame.delta(observation, next_observation)
-        self.normalizer.fit(features, action, target, reward)
-
-    def delta_target(self, observation: Tensor, next_observation: Tensor) -> Tensor:
-        """The normalised regression target of ``(s, s')`` (Eq. 5), in the model's frame."""
-        return self.normalizer.normalize("delta", self.frame.delta(observation, next_observation))
 
     def sample_masks(
         self, batch_shape: Sequence[int] | torch.Size, generator: torch.Generator | None = None
