@@ -131,8 +131,9 @@ class HeadingFrame(StateFrame):
         >>> frame = HeadingFrame(position_index=0, quaternion_index=3, velocity_index=7)
         >>> s = torch.tensor([1.0, 2.0, 0.5, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0])  # facing -x (psi = pi)
         >>> s2 = s.clone(); s2[0] -= 0.3                                      # moved 0.3 m forward
-        >>> frame.delta(s, s2)[:2]                                            # forward in its frame
-        tensor([0.3000, 0.0000])
+        >>> forward = torch.tensor([0.3, 0.0])                                # in its own frame
+        >>> torch.allclose(frame.delta(s, s2)[:2], forward, atol=1e-6)
+        True
         >>> torch.allclose(frame.apply(s, frame.delta(s, s2)), s2, atol=1e-6)
         True
     """
