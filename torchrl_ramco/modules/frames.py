@@ -189,8 +189,10 @@ class HeadingFrame(StateFrame):
         pos, quat, vel = self._slices()
         cos_p, sin_p, cos_h, sin_h = heading
         out = observation.clone()
-        rel = observation[..., pos] if origin is None else observation[..., pos] - origin
-        out[..., pos] = _rotate(rel, cos_p, -sin_p) if origin is not None else 0.0
+        if origin is None:  # the reference state itself: it stands at the origin
+            out[..., pos] = 0.0
+        else:
+            out[..., pos] = _rotate(observation[..., pos] - origin, cos_p, -sin_p)
         out[..., quat] = _yaw_multiply(cos_h, -sin_h, observation[..., quat])
         out[..., vel] = _rotate(observation[..., vel], cos_p, -sin_p)
         return out
