@@ -8,7 +8,9 @@ Two steps, each appending JSON lines to ``benchmarks/results/antx_levers.jsonl``
 * ``fit``: fits a DropoutWorldModel (raw or heading frame, any dropout and epochs) on 2e4
   random-action steps, optionally mixed with walking transitions (repeated ``--repeat`` times),
   and runs ``--episodes`` controlled episodes of CVaRPlanner (N = 200, G = 5, H = 5, M = 10) on
-  it: return and forward metres per episode.
+  it: return and forward metres per episode. ``--plans H:N:G ...`` runs several planner
+  configs (horizon, candidates, CMA-ES generations) on the same model; ``--save`` / ``--load``
+  keep a fitted model for later configs.
 
 Usage::
 
@@ -93,29 +95,53 @@ def oracle(args: argparse.Namespace) -> None:
     })  # fmt: skip
 
 
+def _plans(specs: list[str]) -> list[tuple[int, int, int]]:
+    """``H:N:G`` strings (horizon, candidates, CMA-ES generations) as integer triples."""
+    out = []
+    for spec in specs:
+        parts = spec.split(":")
+        if len(parts) != 3 or not all(p.isdigit() and int(p) > 0 for p in parts):
+            raise SystemExit(f"--plans: {spec!r} is not H:N:G with three positive integers")
+        out.append(tuple(int(p) for p in parts))
+    return out
+
+
 def fit(args: argparse.Namespace) -> None:
-    parts = [collect(args.random_steps, 0).reshape(-1).to_tensordict()] if args.random_steps else []
-    for path in args.walking:
-        walk = torch.load(path, weights_only=False)
-        walk = walk.select("observation", "action", ("next", "observation")).reshape(-1)
-        parts += [walk] * args.repeat
-    data = torch.cat(parts).to(torch.float32)
-    torch.manual_seed(args.seed)
+    plans = _plans(args.plans)
     frame = AntXEnv.heading_frame() if args.frame == "heading" else None
     dropout = tuple(args.dropout) if len(args.dropout) > 1 else args.dropout[0]
     model = DropoutWorldModel(29, 8, hidden_sizes=(200, 200), dropout=dropout, frame=frame)
-    t0 = time.perf_counter()
-    fit_world_model(model, data, epochs=args.epochs, batch_size=256, progress=False,
-                    generator=torch.Generator().manual_seed(args.seed))  # fmt: skip
-    fit_s = time.perf_counter() - t0
-    ep = episodes(model, args.alpha, 10, 1, args.episodes, args.seed + 100)
-    _write({
-        "step": "fit", "seed": args.seed, "frame": args.frame, "dropout": dropout,
-        "epochs": args.epochs, "random_steps": args.random_steps, "walking": args.walking,
-        "repeat": args.repeat, "rows": data.shape[0], "alpha": args.alpha, "fit_s": fit_s,
-        "return_mean": ep["return_mean"], "returns": ep["returns"], "forward_m": ep["forward_m"],
-        "s_per_step": ep["s_per_step"],
-    })  # fmt: skip
+    if args.load:
+        model.load_state_dict(torch.load(args.load, weights_only=True))
+        rows, fit_s = None, 0.0
+    else:
+        parts = (
+            [collect(args.random_steps, 0).reshape(-1).to_tensordict()] if args.random_steps else []
+        )
+        for path in args.walking:
+            walk = torch.load(path, weights_only=False)
+            walk = walk.select("observation", "action", ("next", "observation")).reshape(-1)
+            parts += [walk] * args.repeat
+        data = torch.cat(parts).to(torch.float32)
+        rows = data.shape[0]
+        torch.manual_seed(args.seed)
+        t0 = time.perf_counter()
+        fit_world_model(model, data, epochs=args.epochs, batch_size=256, progress=False,
+                        generator=torch.Generator().manual_seed(args.seed))  # fmt: skip
+        fit_s = time.perf_counter() - t0
+        if args.save:
+            torch.save(model.state_dict(), args.save)
+    for horizon, candidates, generations in plans:
+        ep = episodes(model, args.alpha, 10, 1, args.episodes, args.seed + 100, n=candidates,
+                      g_steps=generations, horizon=horizon)  # fmt: skip
+        _write({
+            "step": "fit", "seed": args.seed, "frame": args.frame, "dropout": dropout,
+            "epochs": args.epochs, "random_steps": args.random_steps, "walking": args.walking,
+            "repeat": args.repeat, "rows": rows, "alpha": args.alpha, "fit_s": fit_s,
+            "loaded": args.load, "horizon": horizon, "candidates": candidates,
+            "optim_steps": generations, "return_mean": ep["return_mean"],
+            "returns": ep["returns"], "forward_m": ep["forward_m"], "s_per_step": ep["s_per_step"],
+        })  # fmt: skip
 
 
 def main() -> None:
@@ -140,6 +166,12 @@ def main() -> None:
     f.add_argument("--alpha", type=float, default=1.0)
     f.add_argument("--episodes", type=int, default=4)
     f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--save", help="write the fitted model's state_dict here")
+    f.add_argument("--load", help="plan on this saved state_dict instead of fitting")
+    f.add_argument(
+        "--plans", nargs="+", default=["5:200:5"],
+        help="planner configs H:N:G (horizon, candidates, generations), each run on the model",
+    )  # fmt: skip
     args = p.parse_args()
     oracle(args) if args.step == "oracle" else fit(args)
 

@@ -583,11 +583,13 @@ def consistency_check(model, probe: dict, seed: int) -> dict:
     }
 
 
-def episodes(model, alpha, m, k, num, seed, n=200, g_steps=5, steps=100, ctrl=0.5) -> dict:
+def episodes(
+    model, alpha, m, k, num, seed, n=200, g_steps=5, steps=100, ctrl=0.5, horizon=5
+) -> dict:
     """``num`` controlled episodes of ``steps`` in parallel (one planner call per step)."""
     env = AntXEnv(batch_size=(num,), num_threads=1)
     env.set_seed(seed)
-    planner = make_planner(model, alpha, n, g_steps, m, k, seed, ctrl=ctrl)
+    planner = make_planner(model, alpha, n, g_steps, m, k, seed, horizon=horizon, ctrl=ctrl)
     td = env.reset()
     x0 = td["observation"][:, X].double().clone()
     ret = torch.zeros(num, dtype=torch.float64)

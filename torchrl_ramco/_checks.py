@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import torch
 
 __all__ = [
     "check_batch_size",
+    "check_action",
     "check_bool",
     "check_choice",
     "check_device",
@@ -244,7 +245,9 @@ def check_device(device: Any, name: str = "device") -> torch.device:
     return device
 
 
-def check_entries(tensordict: Any, spec: Any, keys: Iterable[Any], what: str) -> None:
+def check_entries(
+    tensordict: Any, spec: Any, keys: Iterable[Any], what: str, finite: bool = False
+) -> None:
     """Every ``key`` of ``spec`` is in ``tensordict`` with the spec's trailing shape and dtype.
 
     The planners and model envs call this on observations before any model step, so a wrong
@@ -255,10 +258,11 @@ def check_entries(tensordict: Any, spec: Any, keys: Iterable[Any], what: str) ->
         spec: a ``Composite`` spec holding ``keys`` (unbatched leaves).
         keys: the entries to check, e.g. ``env.observation_keys``.
         what: who needs them, for the message (e.g. ``"CVaRPlanner"``).
+        finite: also require every floating entry to be finite (no NaN or infinity).
 
     Raises:
         ValueError: naming the entry, the expected ``(*batch, ...)`` shape and dtype, and what
-            was found.
+            was found; with ``finite``, naming a non-finite entry and how many values are.
     """
     present = tensordict.keys(True, True)
     for key in keys:
@@ -277,3 +281,50 @@ def check_entries(tensordict: Any, spec: Any, keys: Iterable[Any], what: str) ->
         ):
             raise ValueError(f"{what}: observation {key!r} must have {expected}, got shape "
                              f"{shape} and dtype {value.dtype}")  # fmt: skip
+        if finite and value.is_floating_point():
+            bad = int((~torch.isfinite(value)).sum())
+            if bad:
+                raise ValueError(f"{what}: observation {key!r} has {bad} non-finite value(s) "
+                                 f"(NaN or infinity) of {value.numel()}")  # fmt: skip
+
+
+def check_action(action: Any, shape: Sequence[int], what: str) -> torch.Tensor:
+    """An env's incoming action: a floating tensor of exactly ``shape``, every value finite.
+
+    Every env of the package calls this first in ``_step``, so a wrong action names itself
+    instead of failing in a matmul or being copied, as NaN, into a simulator.
+
+    Args:
+        action: the ``"action"`` entry given to ``step``.
+        shape: the expected shape, ``(*batch_size, action_dim)``.
+        what: the env, for the message (e.g. ``"AntXEnv"``).
+
+    Returns:
+        ``action`` unchanged.
+
+    Raises:
+        ValueError: naming the action, the expected shape and what was found.
+
+    Examples:
+        >>> check_action(torch.zeros(2, 3), (2, 3), "MyEnv").shape
+        torch.Size([2, 3])
+        >>> check_action(torch.zeros(3), (2, 3), "MyEnv")
+        Traceback (most recent call last):
+        ...
+        ValueError: MyEnv.step: the action must have shape (2, 3) (batch_size + (action_dim,)), got shape (3,)
+    """  # noqa: E501
+    want = tuple(int(n) for n in shape)
+    if not isinstance(action, torch.Tensor):
+        raise ValueError(f"{what}.step: the action must be a tensor of shape {want}, got "
+                         f"{type(action).__name__}")  # fmt: skip
+    if tuple(action.shape) != want:
+        raise ValueError(f"{what}.step: the action must have shape {want} (batch_size + "
+                         f"(action_dim,)), got shape {tuple(action.shape)}")  # fmt: skip
+    if not action.is_floating_point():
+        raise ValueError(f"{what}.step: the action must be a floating-point tensor of shape "
+                         f"{want}, got dtype {action.dtype}")  # fmt: skip
+    bad = int((~torch.isfinite(action)).sum())
+    if bad:
+        raise ValueError(f"{what}.step: the action of shape {want} has {bad} non-finite "
+                         f"value(s) (NaN or infinity)")  # fmt: skip
+    return action

@@ -15,6 +15,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_ramco._checks import (
+    check_action,
     check_batch_size,
     check_device,
     check_float,
@@ -260,7 +261,8 @@ class AntXEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self._obs is None:
             raise RuntimeError("AntXEnv.step called before reset")
-        action = tensordict.get("action").to(self.dtype)
+        action = check_action(tensordict.get("action"), self.action_spec.shape, "AntXEnv")
+        action = action.to(self.dtype)
         self._ctrl[:] = action.detach().reshape(self.num_envs, ACTION_DIM).cpu().numpy()
         self._batch.step(nstep=NUM_SUBSTEPS)
         self._step_count += 1

@@ -12,6 +12,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_ramco._checks import (
+    check_action,
     check_batch_size,
     check_device,
     check_float,
@@ -227,7 +228,8 @@ class EidosEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state = self._true_state
-        action = tensordict.get("action").clamp(-1.0, 1.0)  # the action box (class docstring)
+        action = check_action(tensordict.get("action"), self.action_spec.shape, "EidosEnv")
+        action = action.clamp(-1.0, 1.0)  # the action box (class docstring)
         next_state, reward = self.world.step(state, action)
         next_state = self._noisy(next_state, self._state_noise)
         reward = self._noisy(reward, self._reward_noise)

@@ -12,7 +12,12 @@ from torchrl.data import Bounded
 from torchrl.envs import DoubleToFloat, GymEnv, TransformedEnv
 
 import torchrl_ramco.envs.registration  # noqa: F401  (the package's own gymnasium ids)
-from torchrl_ramco._checks import check_batch_size, check_device, check_optional_int
+from torchrl_ramco._checks import (
+    check_action,
+    check_batch_size,
+    check_device,
+    check_optional_int,
+)
 from torchrl_ramco.envs.rewards import (
     REWARD_FNS,
     TERMINATION_FNS,
@@ -141,6 +146,10 @@ class GymTaskEnv(TransformedEnv):
         raise ValueError(
             f"max_steps: id {id!r} has no registered max_episode_steps; pass max_steps"
         )
+
+    def _step(self, tensordict):
+        check_action(tensordict.get("action"), self.action_spec.shape, f"GymTaskEnv[{self.env_id}]")
+        return super()._step(tensordict)
 
     def reward_fn(self, observation: Tensor, action: Tensor, next_observation: Tensor) -> Tensor:
         """The env's reward from a transition, ``(*batch, 1)``, if the registry knows it.

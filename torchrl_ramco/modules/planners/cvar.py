@@ -278,12 +278,18 @@ class CVaRPlanner(MPCPlannerBase):
 
         Args:
             td: tensordict of batch size ``(*B)`` with the env's observation entries (checked
-                against its spec: shape and dtype). Never modified.
+                against its spec: shape, dtype, finite values). Never modified.
 
         Returns:
             the first action of the solution, ``(*B, action_dim)``.
+
+        Raises:
+            ValueError: an observation entry is missing, has the wrong shape or dtype, or holds
+                NaN or infinity.
         """
-        check_entries(td, self.env.observation_spec, self.observation_keys, type(self).__name__)
+        check_entries(
+            td, self.env.observation_spec, self.observation_keys, type(self).__name__, finite=True
+        )
         _cuda_sync(self.action_spec.device)
         start = time.perf_counter()
         with torch.no_grad():
