@@ -279,7 +279,7 @@ def main(cfg: DictConfig) -> float:
             run_dir,
         )
     with logging_redirect_tqdm():
-        trainer.train()
+        utils.train_or_exit(trainer, log)
 
     results = outputs.write_outputs(trainer, cfg, run_dir)
     log.info("%s\nrun folder: %s", outputs.format_summary(results, trainer.episodes), run_dir)

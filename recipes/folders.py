@@ -8,22 +8,34 @@ line, ``resume=<folder>`` that folder. Hydra creates the folder (its ``.hydra/``
 ``ramco.log`` of its job logging) before the recipe's ``main`` runs; a run that stops on a
 configuration error removes it again when it holds nothing else (:func:`remove_stub`).
 
+A new run *claims* its folder when the command line is resolved: the folder is created with
+a ``.claimed`` file naming the process (``host:pid``), under an exclusive lock on the
+``outputs/`` folder. Two identical command lines started at once therefore get two
+folders; a folder that holds only Hydra's files and the claim of a process that is gone (a run
+killed before it wrote anything) is claimed again.
+
 The resolvers ``run_name`` and ``run_folder`` of ``conf/config.yaml`` are registered on import.
 """
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import hashlib
+import os
 import re
 import shutil
+import socket
+from collections.abc import Iterator
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
 #: What Hydra writes into a run folder before ``main`` runs (``.hydra/`` and the job log, named
 #: after the recipe: recipes/ramco.py, recipes/baselines.py).
-HYDRA_FILES = (".hydra", "ramco.log", "baselines.log")
+HYDRA_FILES = (".hydra", "ramco.log", "baselines.log", ".claimed")
+#: The claim file of a run folder: ``host:pid`` of the process that resolved it.
+CLAIM = ".claimed"
 #: Where single runs live, relative to the working directory.
 OUTPUTS = Path("outputs")
 _NUMBERED = re.compile(r",run=(\d+)$")
@@ -57,22 +69,33 @@ def run_folder(overrides: str, resume: bool | str | None, overwrite: bool | str 
     """Hydra's run folder for a command line (``hydra.run.dir``).
 
     * ``resume=<folder>``: that folder.
-    * ``resume=true`` or ``overwrite=true``: the latest folder of this command line (to
-      continue or to start over; ``outputs/<name>`` if there is none yet).
-    * otherwise a new run: ``outputs/<name>`` the first time, then the next number. A latest
-      folder that holds only Hydra's files (a run that never started) is used again, so
-      resolving twice gives the same folder.
+    * ``resume=true`` or ``overwrite=true``: the latest folder of this command line that holds
+      more than Hydra's files (to continue or to start over; a new run as below if there is
+      none yet).
+    * otherwise a new run, claimed (module docstring): ``outputs/<name>`` the first time, then
+      the next number. A latest folder that holds only Hydra's files and no live claim of
+      another process (a run that never started) is used again, so resolving twice in one
+      process gives the same folder.
     """
     if isinstance(resume, str) and resume.lower() not in ("true", "false"):
         return resume
     name = run_name(overrides)
-    runs = runs_of(name)
-    if not runs:
-        return str(OUTPUTS / name)
-    latest = runs[-1]
-    if _true(resume) or _true(overwrite) or is_stub(latest):
-        return str(latest)
-    return str(OUTPUTS / f"{name},run={_number(name, latest) + 1}")
+    with _claims_lock():
+        runs = runs_of(name)
+        started = [run for run in runs if not is_stub(run)]
+        if started and (_true(resume) or _true(overwrite)):
+            return str(started[-1])
+        number = 1
+        if runs:
+            latest = runs[-1]
+            number = _number(name, latest) + (0 if _claimable(latest) else 1)
+        while True:  # a folder past the latest can be claimed by a process that started later
+            folder = OUTPUTS / (name if number == 1 else f"{name},run={number}")
+            if _claimable(folder):
+                folder.mkdir(parents=True, exist_ok=True)
+                (folder / CLAIM).write_text(_me())
+                return str(folder)
+            number += 1
 
 
 def remove_stub(folder: str | Path, root: str | Path = ".") -> bool:
@@ -93,6 +116,51 @@ def remove_stub(folder: str | Path, root: str | Path = ".") -> bool:
             break
         parent.rmdir()
     return True
+
+
+def _me() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _claimable(folder: Path) -> bool:
+    """Missing, or only Hydra's files and no claim of another live process on this host."""
+    if not folder.exists():
+        return True
+    if not is_stub(folder):
+        return False
+    claim = folder / CLAIM
+    if not claim.is_file():
+        return True
+    owner = claim.read_text().strip()
+    host, _, pid = owner.rpartition(":")
+    if owner == _me():
+        return True
+    if host != socket.gethostname() or not pid.isdigit():
+        return False  # another machine's process (a shared file system): assume it is alive
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+@contextlib.contextmanager
+def _claims_lock() -> Iterator[None]:
+    """An exclusive lock on the ``outputs/`` folder while a folder is chosen and claimed."""
+    OUTPUTS.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:  # Windows: no lock, claims only
+        yield
+        return
+    fd = os.open(OUTPUTS, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def _number(name: str, folder: Path) -> int:

@@ -58,8 +58,8 @@ from torchrl_ramco._checks import (
     check_int_sequence,
     check_optional_int,
 )
-from torchrl_ramco._io import write_json
-from torchrl_ramco.trainers.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_ramco._io import remove_stale_temporaries, write_json
+from torchrl_ramco.trainers.checkpoint import CheckpointError, save_checkpoint
 from torchrl_ramco.trainers.results import mean, results_summary, write_episodes_csv
 from torchrl_ramco.trainers.rollout import valid_steps
 from torchrl_ramco_recipes import components, folders, outputs, utils  # noqa: F401  (folders)
@@ -123,7 +123,7 @@ def run_state(cfg: DictConfig, run_dir: Path) -> tuple[str, dict | None]:
         )
     if finished:
         return "skip", None
-    return "resume", load_checkpoint(checkpoint)
+    return "resume", utils.read_checkpoint(checkpoint)
 
 
 def config_difference(cfg: DictConfig, saved: Path) -> list[str]:
@@ -322,20 +322,25 @@ def main(cfg: DictConfig) -> None:
     # draws do not depend on how often the model is validated.
     generators["validation"] = torch.Generator(cfg.device).manual_seed(1000 * cfg.seed + 500)
     run_dir.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(run_dir)  # a checkpoint write killed midway
     t_start = time.perf_counter()
 
     def save(optimizer: torch.optim.Optimizer | None) -> None:
         wall = state["wall_before"] + time.perf_counter() - t_start
-        save_checkpoint(
-            run_dir / CHECKPOINT,
-            {
-                **state,
-                "wall_before": wall,
-                "model": model.state_dict(),
-                "optimizer": None if optimizer is None else optimizer.state_dict(),
-                "generators": {k: generators[k].get_state() for k in ("fit", "validation")},
-            },
-        )
+        try:
+            save_checkpoint(
+                run_dir / CHECKPOINT,
+                {
+                    **state,
+                    "wall_before": wall,
+                    "model": model.state_dict(),
+                    "optimizer": None if optimizer is None else optimizer.state_dict(),
+                    "generators": {k: generators[k].get_state() for k in ("fit", "validation")},
+                },
+            )
+        except CheckpointError as err:
+            log.error("%s; free space or fix the folder's permissions, then resume=true", err)
+            raise SystemExit(1) from err
 
     with logging_redirect_tqdm():
         optimizer = None

@@ -66,7 +66,7 @@ def main(cfg: DictConfig) -> float:
     else:
         log.info("run folder: %s", run_dir)
     with logging_redirect_tqdm():  # log lines above the progress bars, not through them
-        trainer.train()
+        utils.train_or_exit(trainer, log)
 
     results = outputs.write_outputs(trainer, cfg, run_dir)
     log.info("%s\nrun folder: %s", outputs.format_summary(results), run_dir)

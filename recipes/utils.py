@@ -26,6 +26,7 @@ from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger, generate_exp_name, get_logger
 
 from torchrl_ramco._checks import check_device, check_int, check_optional_int
+from torchrl_ramco._io import remove_stale_temporaries
 from torchrl_ramco._registry import Registry
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -34,7 +35,12 @@ from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.frames import StateFrame
 from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME, find_checkpoint, load_checkpoint
+from torchrl_ramco.trainers.checkpoint import (
+    CHECKPOINT_NAME,
+    CheckpointError,
+    find_checkpoint,
+    load_checkpoint,
+)
 from torchrl_ramco.warmup import WARMUP_AGENTS
 
 T = TypeVar("T")
@@ -160,10 +166,32 @@ def resolve_resume(
     (``run_config``: ``ramco_config.yaml``, ``baselines_config.yaml``; Hydra's own
     ``.hydra/config.yaml`` is rewritten on every call).
 
+    The run folder's stale temporary files (a checkpoint write killed midway) are removed.
+
     Returns:
         ``(config, run_dir, checkpoint state or None)``.
+
+    Raises:
+        ConfigError: a refused folder, or a checkpoint that cannot be read (naming the file;
+            the file is left as it is).
     """
     resume = cfg.get("resume", False)
+    run_dir, cfg, state = _resolve(cfg, output_dir, overrides, run_config, resume)
+    remove_stale_temporaries(run_dir)
+    return cfg, run_dir, state
+
+
+def read_checkpoint(path: Path) -> dict:
+    """:func:`load_checkpoint`, an unreadable file a :class:`ConfigError` naming it (exit 2)."""
+    try:
+        return load_checkpoint(path)
+    except CheckpointError as err:
+        raise ConfigError(str(err)) from err
+
+
+def _resolve(
+    cfg: DictConfig, output_dir: str, overrides: Any, run_config: str, resume: Any
+) -> tuple[Path, DictConfig, dict | None]:
     if resume is False or resume is None:
         run_dir = Path(output_dir)
         if find_checkpoint(run_dir) is not None:
@@ -172,23 +200,36 @@ def resolve_resume(
                     f"{run_dir} already holds a run ({CHECKPOINT_NAME}): pass resume=true to "
                     "continue it, overwrite=true to start it over, or hydra.run.dir=<new folder>"
                 )
-            warnings.warn(f"overwrite=true: starting {run_dir} over", stacklevel=2)
-        return cfg, run_dir, None
+            warnings.warn(f"overwrite=true: starting {run_dir} over", stacklevel=3)
+        return run_dir, cfg, None
     if resume is True:
         run_dir = Path(output_dir)
         ckpt = find_checkpoint(run_dir)
-        return cfg, run_dir, None if ckpt is None else load_checkpoint(ckpt)
+        return run_dir, cfg, None if ckpt is None else read_checkpoint(ckpt)
     run_dir = Path(str(resume))
     ckpt = find_checkpoint(run_dir)
     if ckpt is None:
         raise ConfigError(f"resume: no {CHECKPOINT_NAME} in {run_dir}")
     ignored = [o for o in overrides if not o.startswith("resume=")]
     if ignored:
-        warnings.warn(f"resume={run_dir} uses that run's config; ignoring {ignored}", stacklevel=2)
+        warnings.warn(f"resume={run_dir} uses that run's config; ignoring {ignored}", stacklevel=3)
     saved = run_dir / run_config
     if saved.is_file():
         cfg = OmegaConf.merge(OmegaConf.load(saved), {"resume": str(run_dir)})
-    return cfg, run_dir, load_checkpoint(ckpt)
+    return run_dir, cfg, read_checkpoint(ckpt)
+
+
+def train_or_exit(trainer: Any, log: Any) -> None:
+    """``trainer.train()``; a checkpoint that cannot be written exits with status 1.
+
+    The message names the file and says that the previous checkpoint is intact, so the run
+    continues from it with ``resume=true`` once the disk or permissions are fixed.
+    """
+    try:
+        trainer.train()
+    except CheckpointError as err:
+        log.error("%s; free space or fix the folder's permissions, then resume=true", err)
+        raise SystemExit(1) from err
 
 
 def build(

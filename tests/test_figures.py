@@ -36,7 +36,6 @@ from torchrl_ramco.trainers.results import (
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
-HAZARD = "hazard_steps" in EPISODE_COLUMNS  # the column another change adds
 
 
 def write_run(
@@ -65,7 +64,7 @@ def write_run(
             )
     for phase, iteration, ret, *hazard in training:
         steps += length
-        extra = {"hazard_steps": hazard[0]} if hazard and HAZARD else {}
+        extra = {"hazard_steps": hazard[0]} if hazard else {}
         rows.append(
             episode_row(
                 algorithm=algorithm,
@@ -247,10 +246,11 @@ def test_labels_and_run_discovery(curve_runs, tmp_path):
     assert run.eval_returns() == {"random": [1.0, 3.0], "oracle": [51.0]}
     assert seeds_text([run, load_run(curve_runs / "ramco_ppo_2")]) == "2 seeds"
     assert seeds_text([run, run]) == "2 runs (1 seed)"
-    if not HAZARD:  # older files have no hazard column: no hazard information
-        from torchrl_ramco.figures.runs import hazard_of
+    # Rows written without a hazard value carry no hazard information (NaN, not 0).
+    from torchrl_ramco.figures.runs import hazard_of
 
-        assert all(math.isnan(hazard_of(r)) for r in run.rows)
+    assert "hazard_steps" in EPISODE_COLUMNS
+    assert run.rows and all(math.isnan(hazard_of(r)) for r in run.rows)
 
 
 def test_figures_registry_names_every_figure():
@@ -415,7 +415,8 @@ def test_alpha_study_numbers(alpha_runs, tmp_path):
     md = paths["md"].read_text()
     config = "RAMCO (random): dropout model, gaussian_cvar, H=10"
     assert f"| Eidos-10 | {config} | 1 | 3 | 3 | 12 | 8.500 [" in md
-    assert "no hazard info" in md or HAZARD
+    # These runs record no hazard entries: both rows say so instead of claiming 0 entries.
+    assert md.count("| no hazard info |") == 2
 
 
 def test_alpha_study_keeps_planner_configurations_apart(alpha_runs, tmp_path):
@@ -444,7 +445,6 @@ def test_alpha_study_keeps_planner_configurations_apart(alpha_runs, tmp_path):
     ]
 
 
-@pytest.mark.skipif(not HAZARD, reason="episodes.csv has no hazard_steps column yet")
 def test_alpha_study_counts_hazard_entries(tmp_path):
     root = tmp_path / "hazard"
     for k in range(2):

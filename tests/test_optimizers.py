@@ -41,6 +41,11 @@ from torchrl_ramco.optimizers import (
     make_optimizer,
 )
 
+try:  # pycma is a hard requirement of the dev extra: its comparisons never become skips
+    import cma
+except ImportError as err:  # the message is the point
+    raise ImportError("tests/test_optimizers.py compares with pycma: pip install '.[dev]'") from err
+
 SEEDS = (0, 1, 2)
 TARGET = 1e-8
 NAMES = ("cmaes", "sep_cmaes", "cem", "random_shooting")
@@ -85,7 +90,6 @@ def _ours(name, dim, seed, covariance="full", max_evals=200_000):
 
 
 def _pycma(name, dim, seed, diagonal=False, max_evals=200_000):
-    cma = pytest.importorskip("cma")
     f = PROBLEMS[name]
     opts = {
         "seed": seed + 1,

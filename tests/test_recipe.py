@@ -488,7 +488,7 @@ def test_run_folder_policy(tmp_path, monkeypatch):
     default = Path("outputs/default")
     assert folders.run_folder("", False) == str(default)  # the README command, first time
     assert folders.run_folder("", True) == str(default)  # nothing to resume: a new run there
-    default.mkdir(parents=True)
+    assert (default / folders.CLAIM).is_file()  # claimed by this process on resolution
     (default / ".hydra").mkdir()
     assert folders.run_folder("", False) == str(default)  # Hydra's files only: not a run
     (default / "checkpoint.pt").write_bytes(b"")
@@ -496,7 +496,7 @@ def test_run_folder_policy(tmp_path, monkeypatch):
     assert folders.run_folder("", False) == second
     assert folders.run_folder("", "false") == second
     assert folders.run_folder("", True) == folders.run_folder("", "true") == str(default)
-    Path(second).mkdir()
+    assert Path(second).is_dir()
     assert folders.run_folder("", False) == second  # resolved again while Hydra starts it
     (Path(second) / "results.json").write_text("{}")
     assert folders.run_folder("", False) == "outputs/default,run=3"
@@ -506,7 +506,8 @@ def test_run_folder_policy(tmp_path, monkeypatch):
     Path("outputs/baselines=[zero]").mkdir()
     (Path("outputs/baselines=[zero]") / "results.json").write_text("{}")
     assert folders.run_folder("baselines=[zero]", False) == "outputs/baselines=[zero],run=2"
-    assert folders.runs_of("default") == [default, Path(second)]
+    third = Path("outputs/default,run=3")  # claimed above, still a stub
+    assert folders.runs_of("default") == [default, Path(second), third]
 
 
 def test_remove_stub_removes_only_hydra_files(tmp_path):

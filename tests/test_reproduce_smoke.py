@@ -51,6 +51,12 @@ def root(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("reproduce")
 
 
+@pytest.fixture(scope="module")
+def fig10(root) -> subprocess.CompletedProcess:
+    """Fig. 10's smoke runs, once per module: the tests that read them start from here."""
+    return reproduce(root, "10")
+
+
 @pytest.mark.slow
 def test_fig5_then_figs6_and_7_reuse_its_runs(root):
     proc = reproduce(root, "5")
@@ -62,8 +68,8 @@ def test_fig5_then_figs6_and_7_reuse_its_runs(root):
         _figure_files(root, figure)
 
 
-def test_fig10_curves_with_every_algorithm_and_a_rerun_starts_nothing(root):
-    reproduce(root, "10")
+def test_fig10_curves_with_every_algorithm_and_a_rerun_starts_nothing(root, fig10):
+    assert "runs to launch" in fig10.stdout
     files = _figure_files(root, "10")
     md = files["md"].read_text()
     for label in ("RAMCO (random)", "RAMCO (sac)", "RAMCO (ppo)", "PETS", "MBMF", "MBPO", "SAC",
@@ -79,11 +85,10 @@ def test_fig10_curves_with_every_algorithm_and_a_rerun_starts_nothing(root):
     assert {p: p.stat().st_mtime_ns for p in runs} == stamps  # no run was touched
 
 
-def test_an_interrupted_run_is_resumed(root):
+def test_an_interrupted_run_is_resumed(root, fig10):
     """A job without results.json (killed) is launched again with resume=true, alone."""
     runs = sorted((root / "smoke").glob("eidos_ppo/*/results.json"))
-    if not runs:
-        pytest.skip("needs the Fig. 10 smoke runs")
+    assert runs, fig10.stdout[-2000:]
     runs[0].unlink()
     proc = reproduce(root, "10")
     assert proc.stdout.count("runs to launch") == 1

@@ -14,12 +14,17 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import secrets
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any, Literal
 
-__all__ = ["atomic_write", "write_json"]
+__all__ = ["atomic_write", "remove_stale_temporaries", "write_json"]
+
+
+#: The name :func:`atomic_write` gives its temporary file: ``.<name>.<8 hex digits>.tmp``.
+_TEMPORARY = re.compile(r"^\..+\.[0-9a-f]{8}\.tmp$")
 
 
 @contextlib.contextmanager
@@ -83,3 +88,32 @@ def write_json(path: str | os.PathLike, data: Any, *, indent: int | None = 2) ->
     with atomic_write(path, "w") as handle:
         handle.write(text)
     return path
+
+
+def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files :func:`atomic_write` leaves behind when killed mid-write.
+
+    Only call it on a folder no other process is writing into (a run folder on the run's own
+    start): a live writer's temporary file has the same name pattern.
+
+    Args:
+        folder: the folder to clean (missing: nothing to do).
+
+    Returns:
+        The files removed.
+
+    Examples:
+        >>> import tempfile
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> _ = (folder / ".checkpoint.pt.0a1b2c3d.tmp").write_bytes(b"half")
+        >>> _ = (folder / "checkpoint.pt").write_bytes(b"whole")
+        >>> [p.name for p in remove_stale_temporaries(folder)], sorted(p.name for p in folder.iterdir())
+        (['.checkpoint.pt.0a1b2c3d.tmp'], ['checkpoint.pt'])
+    """  # noqa: E501
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    stale = [p for p in folder.iterdir() if p.is_file() and _TEMPORARY.match(p.name)]
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return stale

@@ -24,6 +24,7 @@ from torchrl_ramco._io import atomic_write
 
 __all__ = [
     "CHECKPOINT_NAME",
+    "CheckpointError",
     "capture_object_rngs",
     "capture_rng_state",
     "find_checkpoint",
@@ -35,6 +36,14 @@ __all__ = [
 
 #: File name of the checkpoint inside a run folder.
 CHECKPOINT_NAME = "checkpoint.pt"
+
+
+class CheckpointError(OSError):
+    """A checkpoint that cannot be read back (corrupt, truncated) or written (disk, permissions).
+
+    The message names the file and says what is left: a failed write never touches the
+    previous checkpoint, a failed read never modifies the file.
+    """
 
 
 def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> Path:
@@ -53,6 +62,10 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> Path:
     Returns:
         The destination path.
 
+    Raises:
+        CheckpointError: the write failed (disk full, read-only folder, ...); the previous
+            checkpoint at ``path``, if any, is intact and no temporary file is left.
+
     Examples:
         >>> import tempfile, torch
         >>> folder = tempfile.mkdtemp()
@@ -61,8 +74,12 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> Path:
         3
     """
     path = Path(path)
-    with atomic_write(path) as handle:
-        torch.save(dict(state), handle)
+    try:
+        with atomic_write(path) as handle:
+            torch.save(dict(state), handle)
+    except OSError as err:
+        kept = f"the previous checkpoint {path} is intact" if path.is_file() else "none written"
+        raise CheckpointError(f"could not write the checkpoint {path}: {err} ({kept})") from err
     return path
 
 
@@ -83,11 +100,23 @@ def load_checkpoint(
 
     Raises:
         FileNotFoundError: if ``path`` does not exist.
+        CheckpointError: if the file is not a readable checkpoint (truncated, corrupt, not a
+            mapping); the file is left as it is.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    return torch.load(path, map_location=map_location, weights_only=False)
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as err:  # torch raises RuntimeError, EOFError, UnpicklingError, ...
+        raise CheckpointError(
+            f"the checkpoint {path} is corrupt or truncated and cannot be resumed "
+            f"({type(err).__name__}: {err}); move it away to start the run over"
+        ) from err
+    if not isinstance(state, dict):
+        raise CheckpointError(f"the checkpoint {path} holds a {type(state).__name__}, not the "
+                              f"mapping save_checkpoint writes")  # fmt: skip
+    return state
 
 
 def find_checkpoint(run_dir: str | os.PathLike) -> Path | None:
