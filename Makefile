@@ -24,7 +24,7 @@ test-slow: setup
 	$(BIN)/python -m pytest -m slow -q
 
 demo: setup
-	$(BIN)/python recipes/ramco.py
+	$(BIN)/python recipes/ramco.py experiment=demo
 
 lint: setup
 	$(BIN)/ruff check .

@@ -39,6 +39,7 @@ from antx_model_gap import collect, episodes  # noqa: E402
 
 from torchrl_ramco.envs.antx import AntXEnv  # noqa: E402
 from torchrl_ramco.envs.oracle import AntXOracleEnv  # noqa: E402
+from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
 from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
 from torchrl_ramco.objectives import GaussianCVaR  # noqa: E402
@@ -110,7 +111,13 @@ def fit(args: argparse.Namespace) -> None:
     plans = _plans(args.plans)
     frame = AntXEnv.heading_frame() if args.frame == "heading" else None
     dropout = tuple(args.dropout) if len(args.dropout) > 1 else args.dropout[0]
-    model = DropoutWorldModel(29, 8, hidden_sizes=(200, 200), dropout=dropout, frame=frame)
+    if args.model == "ensemble":  # PETS' ensemble (conf/world_model/ensemble.yaml's network)
+        model = GaussianEnsembleWorldModel(29, 8, ensemble_size=5, frame=frame)
+        dropout = None
+    else:
+        model = DropoutWorldModel(
+            29, 8, hidden_sizes=tuple(args.hidden), dropout=dropout, frame=frame
+        )
     if args.load:
         model.load_state_dict(torch.load(args.load, weights_only=True))
         rows, fit_s = None, 0.0
@@ -135,7 +142,8 @@ def fit(args: argparse.Namespace) -> None:
         ep = episodes(model, args.alpha, 10, 1, args.episodes, args.seed + 100, n=candidates,
                       g_steps=generations, horizon=horizon)  # fmt: skip
         _write({
-            "step": "fit", "seed": args.seed, "frame": args.frame, "dropout": dropout,
+            "step": "fit", "seed": args.seed, "model": args.model, "frame": args.frame,
+            "dropout": dropout, "hidden": args.hidden if args.model == "dropout" else None,
             "epochs": args.epochs, "random_steps": args.random_steps, "walking": args.walking,
             "repeat": args.repeat, "rows": rows, "alpha": args.alpha, "fit_s": fit_s,
             "loaded": args.load, "horizon": horizon, "candidates": candidates,
@@ -157,8 +165,10 @@ def main() -> None:
     o.add_argument("--seed", type=int, default=1)
     o.add_argument("--out", required=True)
     f = sub.add_parser("fit", help="fit a model variant once, then controlled episodes")
+    f.add_argument("--model", choices=["dropout", "ensemble"], default="dropout")
     f.add_argument("--frame", choices=["raw", "heading"], default="heading")
     f.add_argument("--dropout", type=float, nargs="+", default=[0.1])
+    f.add_argument("--hidden", type=int, nargs="+", default=[200, 200], help="dropout model widths")
     f.add_argument("--epochs", type=int, default=50)
     f.add_argument("--random-steps", type=int, default=20000)
     f.add_argument("--walking", nargs="*", default=[])

@@ -37,7 +37,9 @@ from tensordict import TensorDict  # noqa: E402
 
 from torchrl_ramco._io import write_json  # noqa: E402
 from torchrl_ramco.envs.antx import DT, AntXEnv, antx_reward  # noqa: E402
+from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv  # noqa: E402
 from torchrl_ramco.envs.model_based import DropoutModelEnv  # noqa: E402
+from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel  # noqa: E402
 from torchrl_ramco.modules.planners import _rollout  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
 from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
@@ -517,9 +519,14 @@ def make_planner(model, alpha, n, g_steps, m, k, seed, horizon=5, ctrl=0.5):
     def reward_fn(o, a, o2):  # antx_reward with the control weight ``ctrl`` (0.5: the env's)
         return antx_reward(o, a, o2) + (0.5 - ctrl) * a.pow(2).sum(-1, keepdim=True)
 
-    menv = DropoutModelEnv.from_env(
-        ref, model, generator=gen, num_samples=k, reward_fn=reward_fn if ctrl != 0.5 else None
-    )
+    if isinstance(model, GaussianEnsembleWorldModel):  # PETS' TS-inf, sampled members
+        menv = EnsembleModelEnv.from_env(
+            ref, model, generator=gen, reward_fn=reward_fn if ctrl != 0.5 else None
+        )
+    else:
+        menv = DropoutModelEnv.from_env(
+            ref, model, generator=gen, num_samples=k, reward_fn=reward_fn if ctrl != 0.5 else None
+        )
     return CVaRPlanner(
         menv,
         planning_horizon=horizon,

@@ -282,7 +282,8 @@ def main(cfg: DictConfig) -> float:
         utils.train_or_exit(trainer, log)
 
     results = outputs.write_outputs(trainer, cfg, run_dir)
-    log.info("%s\nrun folder: %s", outputs.format_summary(results, trainer.episodes), run_dir)
+    summary = outputs.format_summary(results, trainer.episodes)
+    log.info("%s\nrun folder: %s\nlearning curve: %s", summary, run_dir, run_dir / outputs.CURVE)
     if logger is not None:
         logger.close()
     return results["final_return"]

@@ -23,6 +23,8 @@ from torchrl_ramco.plots import plot_learning_curve, plot_multi_step_error, plot
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
 from torchrl_ramco.trainers.results import mean, phase_returns, std, write_episodes_csv
 
+#: The learning curve's file in a run folder (the recipes print its path last).
+CURVE = "learning_curve.png"
 #: Controllers of no skill: the verdict compares the algorithm with the best of them.
 TRIVIAL_BASELINES = ("random", "zero", "greedy_h1")
 #: How the summary table names a baseline controller (others: ``<name> (baseline)``).
@@ -134,7 +136,7 @@ def write_outputs(trainer: Any, cfg: DictConfig, run_dir: Path) -> dict[str, Any
     plot_learning_curve(
         [e["real_steps_end"] for e in training],
         [e["return"] for e in training],
-        run_dir / "learning_curve.png",
+        run_dir / CURVE,
         warmup_steps=warmup_steps(rows),
         baselines={n: b["return_mean"] for n, b in results["eval"].items() if n != own},
         title=title,

@@ -69,7 +69,12 @@ def main(cfg: DictConfig) -> float:
         utils.train_or_exit(trainer, log)
 
     results = outputs.write_outputs(trainer, cfg, run_dir)
-    log.info("%s\nrun folder: %s", outputs.format_summary(results), run_dir)
+    log.info(
+        "%s\nrun folder: %s\nlearning curve: %s",
+        outputs.format_summary(results),
+        run_dir,
+        run_dir / outputs.CURVE,
+    )
     if logger is not None:
         logger.close()
     return results["details"]["iterations"][-1]["return_mean"]

@@ -159,7 +159,8 @@ def test_summary_table_and_log_name_the_algorithm(tmp_path):
     assert "| MBMF iteration 0 |" in proc.stdout and "| oracle (baseline) |" in proc.stdout
     log = (folder / "baselines.log").read_text()
     assert f"[baselines][INFO] - mbmf on eidos, 80000 real steps: run folder {folder}" in log
-    assert log.rstrip().endswith(f"run folder: {folder}")
+    curve = folder / "learning_curve.png"
+    assert log.rstrip().endswith(f"run folder: {folder}\nlearning curve: {curve}")
 
 
 def test_mbpo_summary_table_plots_and_log(tmp_path):

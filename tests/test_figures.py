@@ -9,12 +9,11 @@ write.
 
 import csv
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from recipe_runs import run_recipe
 
 from torchrl_ramco._io import write_json
 from torchrl_ramco.figures import FIGURES, draw_figure, figure_function
@@ -516,12 +515,7 @@ def test_alpha_study_refuses_runs_without_alpha(tmp_path):
 
 # ------------------------------------------------------------------------------ the CLI
 def cli(*args):
-    return subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "figures.py"), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    return run_recipe(ROOT / "recipes" / "figures.py", args, ROOT, check=False)
 
 
 def test_cli_draws_from_folders_end_to_end(curve_runs, tmp_path):

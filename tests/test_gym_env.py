@@ -2,9 +2,6 @@
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium
@@ -12,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from recipe_runs import run_recipe
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_ramco.envs import ENVS, DropoutModelEnv, EidosEnv, EnsembleModelEnv, GymTaskEnv
@@ -351,7 +349,6 @@ def test_recipe_picks_reward_head_for_unknown_reward(env_id, learned):
 def test_recipe_smoke_known_and_learned_reward(tmp_path):
     """Pendulum-v1 plans with its known reward; InvertedDoublePendulum-v5 (unknown) learns one."""
     sweep = tmp_path / "sweep"
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     args = [
         "-m",
         "hydra/launcher=basic",
@@ -361,14 +358,8 @@ def test_recipe_smoke_known_and_learned_reward(tmp_path):
         "env.id=Pendulum-v1,InvertedDoublePendulum-v5",
         "logger=none",
     ]
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "ramco.py"), *args],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=env,
-    )
+    # Hydra's basic launcher runs the jobs one after the other in this process.
+    proc = run_recipe(ROOT / "recipes" / "ramco.py", args, tmp_path, check=False, subprocess_=False)
     assert proc.returncode == 0, f"{proc.stdout}\n{proc.stderr}"
     summaries = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/results.json"))]
     assert len(summaries) == 2

@@ -127,7 +127,9 @@ def test_default_folder_and_summary_table(tmp_path):
     assert "[torchrl_ramco.trainers.ramco][INFO] - baseline oracle: return " in log
     assert "[torchrl_ramco.trainers.ramco][INFO] - warm-up: 200 real transitions" in log
     assert "[torchrl_ramco.trainers.ramco][INFO] - iteration 1/1: return " in log
-    assert "| RAMCO iteration 0 |" in log and log.rstrip().endswith(f"run folder: {folder}")
+    curve = folder / "learning_curve.png"  # printed last: the one thing to open
+    assert "| RAMCO iteration 0 |" in log
+    assert log.rstrip().endswith(f"run folder: {folder}\nlearning curve: {curve}")
     assert "iteration 1/1: return " in proc.stdout and "[INFO]" not in proc.stdout
 
 
@@ -399,27 +401,28 @@ def test_resume_after_sigkill_equals_uninterrupted_run(tmp_path):
 
 
 @pytest.mark.slow
-def test_default_run_beats_greedy_and_nears_the_oracle(tmp_path):
-    """`python recipes/ramco.py` (the `make demo` defaults) on Eidos-10 against the baselines.
+def test_demo_shows_what_the_learned_model_adds(tmp_path):
+    """`make demo` (`experiment=demo`: Eidos-100) against the controllers that learn nothing.
 
-    The planner knows Eidos' reward network, so a controller that learns nothing can already
-    plan greedily on it: ``greedy_h1`` (H = 1, no model in the return) scored 61.8 and the same
-    planner on the true dynamics (``oracle``, H = 5) 62.7 (3 episodes each, std <= 0.2). What
-    the learned model adds is the gap between the two, so the test asks for both: the mean of
-    the last iteration's episodes beats ``greedy_h1``'s mean (the model must help, not hurt: an
-    untrained model at H = 5 scores below greedy, see docs/recipes.md) and lies within 5 % of
-    the oracle's (the model's error costs at most 5 %). Random actions score about 0 and are
-    checked as before. The margins are those of issue 8; measured: RAMCO 62.8 at iteration 2.
+    The planner knows Eidos' reward network, so it plans without any model: greedily
+    (``greedy_h1``, 45.3 here) or at H = 5 on the untrained model (``untrained``, 44.4); on
+    Eidos-100 the model is what lifts it to the true dynamics' 64.2 (``oracle``). Measured:
+    RAMCO's last iteration 62.3 (seed 0; 62.7 +- 0.7 over 3 seeds at the quick scale,
+    docs/reproduction.md, Fig. 11), where the two no-model controllers' seed spread is under 7.
+    The bar: the last iteration beats both by 10 or more and reaches 90 % of the oracle; the
+    verdict line says what the model adds and the learning curve's path is printed last.
     """
-    proc = run(["hydra.run.dir=demo", "progress=false"], tmp_path, timeout=1500)
+    proc = run(["experiment=demo", "hydra.run.dir=demo", "progress=false"], tmp_path)
     res = results(tmp_path / "demo")
     base = res["eval"]
     last = res["details"]["iterations"][-1]["return_mean"]
-    control = phase_returns(res, "control")
-    assert len(control) == 6 and len(base["random"]["returns"]) == 3
-    assert min(control) > max(base["random"]["returns"]), proc.stdout
-    assert last > base["greedy_h1"]["return_mean"], proc.stdout
-    assert last >= 0.95 * base["oracle"]["return_mean"], proc.stdout
+    for name in ("greedy_h1", "untrained"):
+        assert last >= base[name]["return_mean"] + 10.0, (name, proc.stdout)
+    assert last >= 0.9 * base["oracle"]["return_mean"], proc.stdout
+    untrained = base["untrained"]["return_mean"]
+    assert f"so the learned model adds ({last - untrained:+.1f})" in proc.stdout
+    curve = tmp_path / "demo" / "learning_curve.png"
+    assert proc.stdout.rstrip().endswith(f"learning curve: {curve}") and curve.is_file()
 
 
 @pytest.mark.slow

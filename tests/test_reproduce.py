@@ -6,12 +6,11 @@ The end-to-end smoke runs of every figure are in tests/test_reproduce_smoke.py.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from omegaconf import OmegaConf
+from recipe_runs import run_recipe
 
 from torchrl_ramco_recipes import reproduce
 
@@ -179,22 +178,15 @@ def test_estimate_counts_each_pending_job_at_its_configurations_rate(tmp_path):
     ],
 )
 def test_bad_arguments_exit_2(args, message):
-    result = subprocess.run(
-        [sys.executable, str(REPO / "recipes" / "reproduce.py"), *args],
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-    )
+    result = run_recipe(REPO / "recipes" / "reproduce.py", args, REPO, check=False)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
 
 
 def test_dry_run_prints_the_plan_and_launches_nothing(tmp_path):
-    result = subprocess.run(
-        [sys.executable, str(REPO / "recipes" / "reproduce.py"), "figure=10", "scale=paper",
-         f"root={tmp_path}", "dry_run=true"],
-        capture_output=True, text=True, cwd=REPO,
-    )  # fmt: skip
+    result = run_recipe(REPO / "recipes" / "reproduce.py",
+                        ["figure=10", "scale=paper", f"root={tmp_path}", "dry_run=true"],
+                        REPO, check=False)  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "CPU hours" in result.stdout and "experiment=paper_eidos10" in result.stdout
     assert "total_frames=80000" in result.stdout

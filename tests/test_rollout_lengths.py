@@ -6,13 +6,11 @@ their real steps (trainers/rollout.py); every consumer counts those only.
 """
 
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from recipe_runs import run_recipe
 from rollout_data import random_rollouts as system_rollouts
 from tensordict import TensorDict
 from torchrl.envs import SerialEnv
@@ -316,7 +314,6 @@ def test_ramco_loop_on_an_env_that_terminates_early():
 def test_pets_recipe_smoke_on_a_terminating_env(tmp_path):
     out = tmp_path / "run"
     cmd = [
-        sys.executable,
         str(ROOT / "recipes" / "baselines.py"),
         "algo=pets",
         "env=gym",
@@ -326,8 +323,7 @@ def test_pets_recipe_smoke_on_a_terminating_env(tmp_path):
         "trainer.baseline_episodes=2",
         f"hydra.run.dir={out}",
     ]
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
+    proc = run_recipe(cmd[0], cmd[1:], tmp_path, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = read_episodes_csv(out / "episodes.csv")
     control = [r for r in rows if r["phase"] == "control"]

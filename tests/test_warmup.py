@@ -381,3 +381,69 @@ def test_ppo_stream_cut_marks_the_last_kept_step_done():
     assert bool(pending["next", "done"][0, -1]) and bool(pending["next", "truncated"][0, -1])
     assert not bool(pending["next", "done"][0, :-1].any())
     assert not bool(data["next", "done"].any())  # the caller's data are left as they were
+
+
+# ------------------------------------------------------------------ one update, right way
+SMALL_LR = {"sac": {"lr": 1e-4}, "ddpg": {"lr_actor": 1e-4, "lr_critic": 1e-4}}
+
+
+def _total_loss(a, state, batch, generator_state, terms):
+    """The optimised loss of ``a`` at parameters ``state`` on ``batch``, with fixed draws."""
+    a.loss_module.load_state_dict(state)
+    a.generator.set_state(generator_state)
+    with torch.no_grad(), a.rng_scope():
+        td = a.loss_module(batch)
+    return float(sum(td[key] for key in terms))
+
+
+@pytest.mark.parametrize("name", ["sac", "ddpg"])
+def test_one_off_policy_update_lowers_its_loss_on_a_fixed_batch(name):
+    """One gradient step of the agent's own update (``gradient_steps``) on one fixed batch.
+
+    With a small step, the loss must fall: ``L(theta_1) < L(theta_0)`` on the same batch and
+    the same draws (the agent's generator restored). A sign-flipped term, a maximising
+    optimiser or a missing ``backward`` fails here; "parameters changed" does not catch them.
+    """
+    import copy
+
+    a = agent(name, init_random_frames=1000, **SMALL_LR[name])  # no update while collecting
+    a.collect(80, progress=False)
+    assert a.num_updates == 0
+    with a.rng_scope():
+        batch = a.replay_buffer.sample()
+    before = copy.deepcopy(a.loss_module.state_dict())
+    draws = a.generator.get_state()
+    a.gradient_steps(1, sample=lambda: batch)
+    after = copy.deepcopy(a.loss_module.state_dict())
+    terms = type(a).OPTIMISED_TERMS
+    loss0 = _total_loss(a, before, batch, draws, terms)
+    loss1 = _total_loss(a, after, batch, draws, terms)
+    assert loss1 < loss0 - 1e-6 * abs(loss0), (name, loss0, loss1)
+
+
+def test_one_ppo_update_lowers_its_loss_on_a_fixed_batch():
+    """One PPO epoch of one minibatch (the whole on-policy batch): the clipped loss falls."""
+    import copy
+
+    from torchrl_ramco.warmup.ppo import _LOSS_KEYS
+
+    a = agent("ppo", lr=1e-4, num_epochs=1, minibatch_size=40, frames_per_batch=40)
+    seen = {}
+    learn = a._learn_pending
+
+    def spy():
+        seen["batch"] = torch.cat(a._pending, dim=-1).clone()
+        seen["before"] = copy.deepcopy(a.loss_module.state_dict())
+        learn()
+
+    a._learn_pending = spy
+    a.collect(40, progress=False)
+    assert a.num_updates == 1
+    after = copy.deepcopy(a.loss_module.state_dict())
+    a.loss_module.load_state_dict(seen["before"])
+    with torch.no_grad():
+        batch = a.advantage(seen["batch"]).reshape(-1)  # GAE with the critic the step used
+    draws = a.generator.get_state()
+    loss0 = _total_loss(a, seen["before"], batch, draws, _LOSS_KEYS)
+    loss1 = _total_loss(a, after, batch, draws, _LOSS_KEYS)
+    assert loss1 < loss0 - 1e-6 * abs(loss0), (loss0, loss1)
