@@ -17,8 +17,9 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/pip install -q -c constraints.txt -e ".[dev]"
 	touch $(STAMP)
 
+# Two workers (pytest-xdist); a module whose tests share module-scoped runs is one xdist_group.
 test: setup
-	$(BIN)/python -m pytest -m "not slow" -q
+	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadgroup
 
 test-slow: setup
 	$(BIN)/python -m pytest -m slow -q

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+#: One xdist worker runs this module's tests: they share the module-scoped smoke runs.
+pytestmark = pytest.mark.xdist_group("reproduce_smoke")
 REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "recipes" / "reproduce.py"
 

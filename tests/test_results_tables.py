@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
+
+from recipe_runs import run_recipe
 
 from torchrl_ramco.trainers.results import episode_row, results_summary
 from torchrl_ramco_recipes import results_tables
@@ -39,20 +39,23 @@ def test_table_is_the_mean_and_std_over_the_matched_runs(tmp_path):
     for seed, last in enumerate((1.0, 2.0, 3.0)):  # mean 2, sample std 1
         _run_folder(tmp_path / "runs" / f"seed={seed}", seed, last, random=-last)
     doc = _doc(tmp_path, '[{"label": "three seeds", "runs": "runs/seed=*"}]')
-    cmd = [sys.executable, str(SCRIPT), "--root", str(tmp_path), str(doc)]
-    assert subprocess.run([*cmd, "--check"], capture_output=True).returncode == 1  # stale
-    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    cmd = ["--root", tmp_path, doc]
+
+    def status(*extra):
+        return run_recipe(SCRIPT, [*cmd, *extra], tmp_path, check=False).returncode
+
+    assert status("--check") == 1  # stale
+    assert status() == 0
     text = doc.read_text()
     assert "old, typed by hand" not in text and text.endswith("text after\n")
     assert "| three seeds | 3 | 100 | 11.0 | -2.0 ± 1.0 | **2.0 ± 1.0** |" in text
     assert "| run | runs | real steps | wall s | random | final return |" in text
-    assert subprocess.run([*cmd, "--check"], capture_output=True).returncode == 0  # fresh
+    assert status("--check") == 0  # fresh
 
 
 def test_a_row_without_runs_is_an_error_naming_it(tmp_path):
     doc = _doc(tmp_path, '[{"label": "demo", "runs": "outputs/nothing"}]')
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--root", str(tmp_path), str(doc)],
-                          capture_output=True, text=True)  # fmt: skip
+    proc = run_recipe(SCRIPT, ["--root", tmp_path, doc], tmp_path, check=False)
     assert proc.returncode == 2
     assert "'outputs/nothing' (row 'demo') matches no run folder" in proc.stderr
     assert "old, typed by hand" in doc.read_text()  # untouched
