@@ -139,14 +139,15 @@ def fit(args: argparse.Namespace) -> None:
         if args.save:
             torch.save(model.state_dict(), args.save)
     for horizon, candidates, generations in plans:
-        ep = episodes(model, args.alpha, 10, 1, args.episodes, args.seed + 100, n=candidates,
-                      g_steps=generations, horizon=horizon)  # fmt: skip
+        ep = episodes(model, args.alpha, args.particles, 1, args.episodes, args.seed + 100,
+                      n=candidates, g_steps=generations, horizon=horizon)  # fmt: skip
         _write({
             "step": "fit", "seed": args.seed, "model": args.model, "frame": args.frame,
             "dropout": dropout, "hidden": args.hidden if args.model == "dropout" else None,
             "epochs": args.epochs, "random_steps": args.random_steps, "walking": args.walking,
             "repeat": args.repeat, "rows": rows, "alpha": args.alpha, "fit_s": fit_s,
             "loaded": args.load, "horizon": horizon, "candidates": candidates,
+            "particles": args.particles,
             "optim_steps": generations, "return_mean": ep["return_mean"],
             "returns": ep["returns"], "forward_m": ep["forward_m"], "s_per_step": ep["s_per_step"],
         })  # fmt: skip
@@ -174,6 +175,9 @@ def main() -> None:
     f.add_argument("--walking", nargs="*", default=[])
     f.add_argument("--repeat", type=int, default=1)
     f.add_argument("--alpha", type=float, default=1.0)
+    f.add_argument(
+        "--particles", type=int, default=10, help="M: imagined trajectories per candidate"
+    )
     f.add_argument("--episodes", type=int, default=4)
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--save", help="write the fitted model's state_dict here")
