@@ -28,9 +28,23 @@ from torchrl_ramco_recipes.utils import (
 __all__ = ["make_baselines", "make_oracle_env"]
 
 
-def make_oracle_env(env_name: str, env: EnvBase) -> EnvBase:
-    """The env's oracle model env ``ORACLE_ENVS[env_name]`` (its true dynamics), for baselines."""
+def make_oracle_env(
+    env_name: str, env: EnvBase, generator: torch.Generator | None = None
+) -> EnvBase:
+    """The env's oracle model env ``ORACLE_ENVS[env_name]`` (its true dynamics), for baselines.
+
+    An Eidos with process noise (``state_snr_db``) gets an oracle that draws that noise on
+    every imagined step, from ``generator`` (:class:`~torchrl_ramco.envs.oracle.EidosOracleEnv`,
+    ``process_noise``): the planner on the true dynamics then sees the risk a plan runs.
+    """
+    if stochastic_oracle(env_name, env):
+        return ORACLE_ENVS.build(env_name, env, process_noise=True, generator=generator)
     return ORACLE_ENVS.build(env_name, env)
+
+
+def stochastic_oracle(env_name: str, env: EnvBase) -> bool:
+    """Whether the env's oracle draws process noise (an Eidos with ``state_snr_db``)."""
+    return env_name == "eidos" and getattr(env, "state_snr_db", None) is not None
 
 
 def make_baselines(
@@ -46,7 +60,9 @@ def make_baselines(
     (so they follow every planner change), on the env's oracle model env, each with its own
     generator; ``greedy_h1`` with ``planning_horizon=1``. Both plan with one particle: the
     oracle's dynamics are deterministic, so ``M`` particles would be ``M`` identical copies (the
-    same scores for ``M`` times the cost). ``untrained`` is the same planner, with all its
+    same scores for ``M`` times the cost), except on an Eidos with process noise, whose
+    oracle draws it (:func:`make_oracle_env`): there they plan with the planner's ``M``.
+    ``untrained`` is the same planner, with all its
     particles, on a model env of a deep copy of ``world_model`` as built (initial weights,
     normaliser unfitted: no data): it needs ``world_model`` and is left out of the env's
     defaults without one. The copy draws no random number, so adding it changes no other draw.
@@ -63,16 +79,18 @@ def make_baselines(
     on_oracle = ("greedy_h1", "oracle")
     oracle_env = None
     if any(n in on_oracle for n in names):
+        noise = generators["oracle_noise"]
         if not default:
-            oracle_env = build("baselines", make_oracle_env, env_name, env)
+            oracle_env = build("baselines", make_oracle_env, env_name, env, noise)
         else:
             try:  # a partially observed Eidos has no oracle: the defaults then go without
-                oracle_env = make_oracle_env(env_name, env)
+                oracle_env = make_oracle_env(env_name, env, noise)
             except ValueError:
                 names = [n for n in names if n not in on_oracle]
 
     def planner_on_oracle(name: str, overrides: dict[str, Any]) -> Any:
-        planner_cfg = OmegaConf.merge(cfg.planner, {"num_particles": 1, **overrides})
+        particles = {} if stochastic_oracle(env_name, env) else {"num_particles": 1}
+        planner_cfg = OmegaConf.merge(cfg.planner, {**particles, **overrides})
         return build(
             f"baselines.{name}", make_planner, planner_cfg, oracle_env, agent, generators[name]
         )

@@ -57,6 +57,7 @@ GENERATORS = (
     "oracle",
     "untrained",
     "untrained_model_env",
+    "oracle_noise",
 )
 #: Baseline controllers by name: built by controllers.make_baselines, run before the warm-up,
 #: not in D.

@@ -18,6 +18,7 @@ from torchrl_ramco.modules.planners.cvar import CVaRPlanner
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.objectives import Mean
 from torchrl_ramco.optimizers import CEM, RandomShooting
+from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy
 from torchrl_ramco.trainers.mbpo import MBPOTrainer
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
 from torchrl_ramco.warmup.random_agent import RandomWarmup
@@ -91,9 +92,10 @@ def test_mbpo_beats_sac_on_pendulum():
 #: PETS: the mean return of episodes 13-15 of its first 15 (one random, then 14 planned).
 PETS_EPISODES = 15
 PETS_MIN_RETURN = -400.0
-#: MBMF: episodes after its one random episode; it must beat the random policy by this much.
+#: MBMF: episodes after its one random episode; it must beat the best of the random and the
+#: zero-action policies by this much.
 MBMF_EPISODES = 8
-MBMF_MARGIN = 200.0
+MBMF_MARGIN = 300.0
 #: Pendulum-v1's episodes are 200 steps (gymnasium's TimeLimit).
 PENDULUM_STEPS = 200
 
@@ -101,8 +103,11 @@ PENDULUM_STEPS = 200
 def _mpc_run(algorithm, env, model, planner, fit_kwargs, episodes, seed, baseline_episodes=0):
     """``episodes`` real episodes of RAMCO's loop: one random, then one planned per iteration.
 
-    ``baseline_episodes`` episodes of uniformly random actions are measured first (not in D).
+    ``baseline_episodes`` episodes of each trivial controller (uniformly random actions, the
+    zero action) are measured first (not in D).
     """
+    gen = torch.Generator().manual_seed(seed + 3)
+    trivial = {"random": UniformPolicy(env.action_spec, gen), "zero": ZeroPolicy(env.action_spec)}
     trainer = RAMCOTrainer(
         env,
         model,
@@ -113,6 +118,7 @@ def _mpc_run(algorithm, env, model, planner, fit_kwargs, episodes, seed, baselin
         max_episode_steps=PENDULUM_STEPS,
         rollouts_per_iteration=1,
         baseline_episodes=baseline_episodes,
+        baselines=trivial,
         policy_updates=0,
         fit_kwargs=fit_kwargs,
         validation_kwargs={"horizons": [1, 10], "num_samples": 2},
@@ -168,13 +174,15 @@ def test_pets_swings_up_pendulum():
 
 @pytest.mark.slow
 def test_mbmf_beats_random_on_pendulum():
-    """MBMF's model-based part (Nagabandi et al. 2018) beats random actions on Pendulum-v1.
+    """MBMF's model-based part (Nagabandi et al. 2018) beats the trivial controllers on Pendulum.
 
     A deterministic 2 x 500 ReLU MLP on normalised deltas (``DropoutWorldModel`` with dropout
     0, MSE), random shooting (1000 uniform candidates, horizon 10, the best sequence's first
     action), one random episode, then data aggregation with a refit after every episode. The
-    mean return of its last 3 planned episodes must beat the mean of 3 episodes of uniformly
-    random actions by ``MBMF_MARGIN``.
+    mean return of its last 3 planned episodes must beat the better of 3 episodes of uniformly
+    random actions and 3 of the zero action by ``MBMF_MARGIN``. Measured (seed 0, 2 shared
+    cores): -1047 (random warm-up), -1142, -1016, -1, -774, -649, -770, -132; last 3 -517
+    against random -1268 (zero action about -1130, issue 25), 143 s.
     """
     torch.set_num_threads(1)
     seed = 0
@@ -200,10 +208,10 @@ def test_mbmf_beats_random_on_pendulum():
     start = time.perf_counter()
     summary = _mpc_run("mbmf", env, model, planner, fit, MBMF_EPISODES, seed, baseline_episodes=3)
     returns = summary["returns"]
-    random_return = summary["eval"]["random"]["return_mean"]
+    trivial = {name: summary["eval"][name]["return_mean"] for name in ("random", "zero")}
     print(
-        f"MBMF {[round(r) for r in returns]}, random {random_return:.0f} "
+        f"MBMF {[round(r) for r in returns]}, trivial {trivial} "
         f"({time.perf_counter() - start:.0f} s)"
     )
     last = sum(returns[-3:]) / 3
-    assert last >= random_return + MBMF_MARGIN, returns
+    assert last >= max(trivial.values()) + MBMF_MARGIN, (returns, trivial)

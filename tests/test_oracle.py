@@ -175,3 +175,35 @@ def test_cvar_planner_runs_on_oracle(kind):
     assert action.shape == real.action_spec.shape
     assert oracle.action_spec.is_in(action) and real.action_spec.is_in(action)
     assert torch.isfinite(planner.last_info["return_mean"]).all()
+
+
+def test_eidos_oracle_draws_the_envs_process_noise_per_row():
+    """``process_noise=True``: each row draws EidosEnv's state noise (RMS = signal RMS / SNR)."""
+    env = EidosEnv(state_dim=8, action_dim=2, hidden_dim=16, state_snr_db=20.0,
+                   observation_snr_db=None)  # fmt: skip
+    quiet = EidosOracleEnv(env)
+    noisy = EidosOracleEnv(env, process_noise=True, generator=torch.Generator().manual_seed(0))
+    start = env.reset().select("observation").expand(4000).clone()
+    action = torch.full((4000, 2), 0.3)
+    exact = quiet.step(quiet.reset(start).set("action", action))["next", "observation"]
+    drawn = noisy.step(noisy.reset(start).set("action", action))["next", "observation"]
+    assert torch.equal(exact[0], exact[-1])  # deterministic without the option
+    noise = drawn - exact
+    assert not torch.equal(drawn[0], drawn[1])  # every row its own draw
+    rms = float(exact[0].pow(2).mean().sqrt())
+    # 20 dB: noise RMS = signal RMS / 10
+    assert float(noise.pow(2).mean().sqrt()) == pytest.approx(0.1 * rms, rel=0.03)
+    assert float(noise.mean(0).abs().max()) < 0.01 * rms  # zero mean (4000 rows)
+    again = EidosOracleEnv(env, process_noise=True, generator=torch.Generator().manual_seed(0))
+    same = again.step(again.reset(start).set("action", action))["next", "observation"]
+    assert torch.equal(same, drawn)  # the generator decides the draws
+
+
+def test_eidos_oracle_process_noise_needs_state_noise_to_matter():
+    env = EidosEnv(state_dim=4, action_dim=2, hidden_dim=8, observation_snr_db=None)
+    oracle = EidosOracleEnv(env, process_noise=True)
+    assert oracle.noise_factor is None  # no state noise in this env: nothing to draw
+    with pytest.raises(ValueError, match="generator must be None or a torch.Generator"):
+        EidosOracleEnv(env, process_noise=True, generator=0)
+    with pytest.raises(ValueError, match="process_noise"):
+        EidosOracleEnv(env, process_noise="yes")

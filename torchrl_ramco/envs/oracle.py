@@ -21,7 +21,7 @@ from torch import nn
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from torchrl_ramco._checks import check_optional_int
+from torchrl_ramco._checks import check_bool, check_optional_int
 from torchrl_ramco.envs._antx_model import NUM_SUBSTEPS, antx_model
 from torchrl_ramco.envs.antx import AntXEnv, _default_num_threads, antx_reward
 from torchrl_ramco.envs.eidos import EidosEnv
@@ -78,12 +78,23 @@ class EidosOracleEnv(_OracleEnvBase):
     (``hazard_penalty`` where the imagined next state lies in the hazard), as the real env
     and ``EidosEnv.reward_fn`` charge it.
 
+    Process noise. An Eidos with ``state_snr_db`` draws noise on every next state, so the
+    outcome of a plan is uncertain and a plan close to the hazard may cross it. With
+    ``process_noise=True`` the oracle draws that noise too, in the env's form (Gaussian, RMS
+    the next state's RMS over the SNR factor), independently for every row: a planner's M
+    particles of one candidate then see M outcomes, as they would on the real env, and a risk
+    measure has something to weigh. The hazard penalty is charged on the noisy next state, as
+    in the real env. Without state noise the option changes nothing.
+
     Args:
         env: the real :class:`~torchrl_ramco.envs.eidos.EidosEnv` (its world, specs and
             device; any batch size).
+        process_noise: draw the env's state noise on every imagined step (see above).
+        generator: the noise's generator (``None``: a new one seeded from the global RNG).
 
     Raises:
-        ValueError: for a partially observed Eidos.
+        ValueError: for a partially observed Eidos, or a ``generator`` that is not a
+            ``torch.Generator``.
 
     Examples:
         >>> env = EidosEnv(state_dim=4, action_dim=2, hidden_dim=8, observation_snr_db=None)
@@ -98,7 +109,17 @@ class EidosOracleEnv(_OracleEnvBase):
         True
     """
 
-    def __init__(self, env: EidosEnv) -> None:
+    def __init__(
+        self,
+        env: EidosEnv,
+        process_noise: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        process_noise = check_bool("process_noise", process_noise)
+        if generator is not None and not isinstance(generator, torch.Generator):
+            raise ValueError(
+                f"generator must be None or a torch.Generator, got {type(generator).__name__}"
+            )
         if not isinstance(env, EidosEnv):
             raise ValueError(f"env must be an EidosEnv, got {type(env).__name__}")
         if env.observation_dim != env.state_dim:
@@ -108,6 +129,12 @@ class EidosOracleEnv(_OracleEnvBase):
             )
         super().__init__(env, env.world)
         self.hazard = env.hazard  # None without a hazard
+        #: The env's state-noise factor when this oracle draws it, else None.
+        self.noise_factor = env._state_noise if process_noise else None
+        if generator is None:
+            generator = torch.Generator(device=env.device)
+            generator.manual_seed(int(torch.randint(0, 2**62, ()).item()))
+        self.generator = generator
 
     def _next(
         self, observation: torch.Tensor, action: torch.Tensor
@@ -115,9 +142,20 @@ class EidosOracleEnv(_OracleEnvBase):
         world = self.world_model
         state = world.unobserve(observation.to(world.dynamics_w1.dtype))
         next_state, reward = world.step(state, action.to(state.dtype).clamp(-1.0, 1.0))
+        if self.noise_factor is not None:  # EidosEnv's state noise, one draw per row
+            rms = torch.linalg.vector_norm(next_state, dim=-1, keepdim=True)
+            noise = torch.randn(next_state.shape, generator=self.generator,
+                                device=next_state.device, dtype=next_state.dtype)  # fmt: skip
+            scale = self.noise_factor / math.sqrt(next_state.shape[-1])
+            next_state = torch.addcmul(next_state, noise, rms, value=scale)
         if self.hazard is not None:
             reward = self.hazard.penalise(reward, next_state)
         return world.observe(next_state), reward
+
+    def _set_seed(self, seed: int | None) -> None:
+        """Seeds the process noise's generator (nothing else is random)."""
+        if seed is not None:
+            self.generator.manual_seed(seed)
 
 
 class AntXOracleEnv(_OracleEnvBase):
