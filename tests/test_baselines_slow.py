@@ -181,8 +181,9 @@ def test_mbmf_beats_random_on_pendulum():
     action), one random episode, then data aggregation with a refit after every episode. The
     mean return of its last 3 planned episodes must beat the better of 3 episodes of uniformly
     random actions and 3 of the zero action by ``MBMF_MARGIN``. Measured (seed 0, 2 shared
-    cores): -1047 (random warm-up), -1142, -1016, -1, -774, -649, -770, -132; last 3 -517
-    against random -1268 (zero action about -1130, issue 25), 143 s.
+    cores): -1047 (random warm-up), -1155, -1033, -1, -517, -777, -773, -769; last 3 -773
+    against zero -1130 and random -1214 (+357), 227 s; with the random baseline drawing from
+    the trainer's generator (before issue 25) the last 3 were -517 (+613).
     """
     torch.set_num_threads(1)
     seed = 0
