@@ -9,7 +9,8 @@ standard error. The same start states and noise seeds for every alpha. Writes
 ``benchmarks/results/hazard_calibration.json`` (rows appended per call) and prints a table.
 
 The planner is ``conf/planner/cvar.yaml``'s (N = 200, G = 5, H = 5, M = 10, discount 0.95,
-CMA-ES) unless ``--candidates`` / ``--particles`` say otherwise.
+CMA-ES) unless ``--candidates`` / ``--optim-steps`` / ``--particles`` say otherwise (the alpha
+study's quick scale plans with N = 100, G = 3).
 
 Usage::
 
@@ -59,7 +60,7 @@ def run(snr_db, offset, penalty, alpha, args) -> dict:
         generator=torch.Generator().manual_seed(args.seed + 1),
     )  # fmt: skip
     planner = CVaRPlanner(
-        oracle, planning_horizon=5, optim_steps=5, num_candidates=args.candidates,
+        oracle, planning_horizon=5, optim_steps=args.optim_steps, num_candidates=args.candidates,
         num_particles=args.particles, risk_measure=GaussianCVaR(alpha=alpha), discount=0.95,
         generator=torch.Generator().manual_seed(args.seed + 2),
     )  # fmt: skip
@@ -78,7 +79,8 @@ def run(snr_db, offset, penalty, alpha, args) -> dict:
     return {
         "state_snr_db": snr_db, "hazard_offset": offset, "hazard_penalty": penalty,
         "alpha": alpha, "episodes": args.episodes, "seed": args.seed,
-        "candidates": args.candidates, "particles": args.particles,
+        "candidates": args.candidates, "optim_steps": args.optim_steps,
+        "particles": args.particles,
         "entered": entered, "entered_fraction": entered / args.episodes,
         "entered_ci": [low, high], "hazard_steps_mean": float(hazard_steps.mean()),
         "return_mean": float(ret.mean()),
@@ -95,6 +97,7 @@ def main() -> None:
     p.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.05])
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--candidates", type=int, default=200)
+    p.add_argument("--optim-steps", type=int, default=5, help="CMA-ES generations G")
     p.add_argument("--particles", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()

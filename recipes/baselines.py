@@ -45,7 +45,7 @@ from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME
 from torchrl_ramco.trainers.mbpo import MBPOTrainer
 from torchrl_ramco.trainers.model_free import ModelFreeTrainer
-from torchrl_ramco_recipes import components, controllers, folders, outputs, utils
+from torchrl_ramco_recipes import components, controllers, folders, outputs, resume, utils
 from torchrl_ramco_recipes.utils import _container
 
 log = logging.getLogger("baselines")
@@ -247,7 +247,7 @@ def main(cfg: DictConfig) -> float:
     # Check every value and build every component before any work (no real step, no file): a
     # bad value exits with status 2 and one message naming the key; Hydra's folder is removed.
     try:
-        cfg, run_dir, state = utils.resolve_resume(
+        cfg, run_dir, state = resume.resolve_resume(
             cfg, output_dir, list(hydra_cfg.overrides.task), run_config=RUN_CONFIG
         )
         utils.check_config(cfg)
@@ -279,7 +279,7 @@ def main(cfg: DictConfig) -> float:
             run_dir,
         )
     with logging_redirect_tqdm():
-        utils.train_or_exit(trainer, log)
+        resume.train_or_exit(trainer, log)
 
     results = outputs.write_outputs(trainer, cfg, run_dir)
     summary = outputs.format_summary(results, trainer.episodes)

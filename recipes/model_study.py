@@ -62,7 +62,7 @@ from torchrl_ramco._io import remove_stale_temporaries, write_json
 from torchrl_ramco.trainers.checkpoint import CheckpointError, save_checkpoint
 from torchrl_ramco.trainers.results import mean, results_summary, write_episodes_csv
 from torchrl_ramco.trainers.rollout import valid_steps
-from torchrl_ramco_recipes import components, folders, outputs, utils  # noqa: F401  (folders)
+from torchrl_ramco_recipes import components, folders, outputs, resume, utils  # noqa: F401  (folders)
 from torchrl_ramco_recipes.model_study_stages import (
     ALGORITHM,
     collect,
@@ -123,7 +123,7 @@ def run_state(cfg: DictConfig, run_dir: Path) -> tuple[str, dict | None]:
         )
     if finished:
         return "skip", None
-    return "resume", utils.read_checkpoint(checkpoint)
+    return "resume", resume.read_checkpoint(checkpoint)
 
 
 def config_difference(cfg: DictConfig, saved: Path) -> list[str]:

@@ -25,7 +25,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from torchrl_ramco_recipes import components, folders, outputs, utils
+from torchrl_ramco_recipes import components, folders, outputs, resume, utils
 
 log = logging.getLogger("ramco")
 
@@ -39,7 +39,7 @@ def main(cfg: DictConfig) -> float:
     # a bad value exits with status 2 and one message naming the key, and the folder Hydra
     # created for the run is removed again.
     try:
-        cfg, run_dir, state = utils.resolve_resume(cfg, output_dir, list(hydra_cfg.overrides.task))
+        cfg, run_dir, state = resume.resolve_resume(cfg, output_dir, list(hydra_cfg.overrides.task))
         utils.check_config(cfg)
         arguments = components.build_components(cfg)  # shared with recipes/baselines.py
     except utils.ConfigError as err:
@@ -52,7 +52,7 @@ def main(cfg: DictConfig) -> float:
     run_dir.mkdir(parents=True, exist_ok=True)
     if state is None:
         # The run's own config (Hydra's .hydra/config.yaml is rewritten by every invocation).
-        OmegaConf.save(cfg, run_dir / utils.RUN_CONFIG)
+        OmegaConf.save(cfg, run_dir / resume.RUN_CONFIG)
     logger = utils.make_logger(cfg.logger, run_dir, state)
     if logger is not None and state is None:
         logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
@@ -66,7 +66,7 @@ def main(cfg: DictConfig) -> float:
     else:
         log.info("run folder: %s", run_dir)
     with logging_redirect_tqdm():  # log lines above the progress bars, not through them
-        utils.train_or_exit(trainer, log)
+        resume.train_or_exit(trainer, log)
 
     results = outputs.write_outputs(trainer, cfg, run_dir)
     log.info(

@@ -5,7 +5,7 @@ class in its registry (``ENVS``, ``WARMUP_AGENTS``, ``WORLD_MODELS``, ``PLANNERS
 every other key to the constructor unchanged: YAML keys are constructor argument names, so a
 typo or a bad value fails at construction, before any real step, and :func:`build` names the
 key. Shapes come from the env specs. :func:`check_config` checks only what no constructor can
-(logger, run flags), :func:`resolve_resume` which run a command continues. How a run is
+(logger, run flags); which run a command continues is :mod:`resume`. How a run is
 assembled from these factories (``build_base``, ``build_components``, ``make_trainer``, the
 global RNG states) is :mod:`components`; the baseline controllers (``make_baselines``) are
 :mod:`controllers`.
@@ -14,7 +14,6 @@ global RNG states) is :mod:`components`; the baseline controllers (``make_baseli
 from __future__ import annotations
 
 import re
-import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +25,6 @@ from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger, generate_exp_name, get_logger
 
 from torchrl_ramco._checks import check_device, check_int, check_optional_int
-from torchrl_ramco._io import remove_stale_temporaries
 from torchrl_ramco._registry import Registry
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -35,12 +33,6 @@ from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.frames import StateFrame
 from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.trainers.checkpoint import (
-    CHECKPOINT_NAME,
-    CheckpointError,
-    find_checkpoint,
-    load_checkpoint,
-)
 from torchrl_ramco.warmup import WARMUP_AGENTS
 
 T = TypeVar("T")
@@ -73,7 +65,6 @@ DEFAULT_BASELINES = {
     "eidos": ("random", "zero", "greedy_h1", "oracle", "untrained"),
     "antx": ("random", "zero"),
 }
-RUN_CONFIG = "ramco_config.yaml"  # the config a run started with, for resume=<run folder>
 
 
 @dataclass(frozen=True)
@@ -150,87 +141,6 @@ def check_config(cfg: DictConfig) -> None:
         )
     if errors:
         raise ConfigError("invalid configuration: " + "; ".join(errors))
-
-
-def resolve_resume(
-    cfg: DictConfig,
-    output_dir: str,
-    overrides: list[str] | tuple[str, ...] = (),
-    run_config: str = RUN_CONFIG,
-) -> tuple[DictConfig, Path, dict | None]:
-    """Pick the run folder and the checkpoint to continue from.
-
-    ``resume=false``: a new run in Hydra's output folder, refused if that folder holds a
-    checkpoint unless ``overwrite=true``. ``resume=true``: the checkpoint of the
-    output folder (the same command line names the same folder), or a new run if it has none.
-    ``resume=<run folder>``: that folder's checkpoint and the config the run started with
-    (``run_config``: ``ramco_config.yaml``, ``baselines_config.yaml``; Hydra's own
-    ``.hydra/config.yaml`` is rewritten on every call).
-
-    The run folder's stale temporary files (a checkpoint write killed midway) are removed.
-
-    Returns:
-        ``(config, run_dir, checkpoint state or None)``.
-
-    Raises:
-        ConfigError: a refused folder, or a checkpoint that cannot be read (naming the file;
-            the file is left as it is).
-    """
-    resume = cfg.get("resume", False)
-    run_dir, cfg, state = _resolve(cfg, output_dir, overrides, run_config, resume)
-    remove_stale_temporaries(run_dir)
-    return cfg, run_dir, state
-
-
-def read_checkpoint(path: Path) -> dict:
-    """:func:`load_checkpoint`, an unreadable file a :class:`ConfigError` naming it (exit 2)."""
-    try:
-        return load_checkpoint(path)
-    except CheckpointError as err:
-        raise ConfigError(str(err)) from err
-
-
-def _resolve(
-    cfg: DictConfig, output_dir: str, overrides: Any, run_config: str, resume: Any
-) -> tuple[Path, DictConfig, dict | None]:
-    if resume is False or resume is None:
-        run_dir = Path(output_dir)
-        if find_checkpoint(run_dir) is not None:
-            if not cfg.get("overwrite", False):
-                raise ConfigError(
-                    f"{run_dir} already holds a run ({CHECKPOINT_NAME}): pass resume=true to "
-                    "continue it, overwrite=true to start it over, or hydra.run.dir=<new folder>"
-                )
-            warnings.warn(f"overwrite=true: starting {run_dir} over", stacklevel=3)
-        return run_dir, cfg, None
-    if resume is True:
-        run_dir = Path(output_dir)
-        ckpt = find_checkpoint(run_dir)
-        return run_dir, cfg, None if ckpt is None else read_checkpoint(ckpt)
-    run_dir = Path(str(resume))
-    ckpt = find_checkpoint(run_dir)
-    if ckpt is None:
-        raise ConfigError(f"resume: no {CHECKPOINT_NAME} in {run_dir}")
-    ignored = [o for o in overrides if not o.startswith("resume=")]
-    if ignored:
-        warnings.warn(f"resume={run_dir} uses that run's config; ignoring {ignored}", stacklevel=3)
-    saved = run_dir / run_config
-    if saved.is_file():
-        cfg = OmegaConf.merge(OmegaConf.load(saved), {"resume": str(run_dir)})
-    return run_dir, cfg, read_checkpoint(ckpt)
-
-
-def train_or_exit(trainer: Any, log: Any) -> None:
-    """``trainer.train()``; a checkpoint that cannot be written exits with status 1.
-
-    The message names the file and says that the previous checkpoint is intact, so the run
-    continues from it with ``resume=true`` once the disk or permissions are fixed.
-    """
-    try:
-        trainer.train()
-    except CheckpointError as err:
-        log.error("%s; free space or fix the folder's permissions, then resume=true", err)
-        raise SystemExit(1) from err
 
 
 def build(

@@ -13,7 +13,7 @@ import torch
 from omegaconf import OmegaConf
 
 from torchrl_ramco.trainers import checkpoint as ckpt
-from torchrl_ramco_recipes import folders, utils
+from torchrl_ramco_recipes import folders, resume, utils
 
 
 def _good(path):
@@ -38,10 +38,10 @@ def test_resume_of_a_corrupt_checkpoint_is_a_config_error_naming_the_file(tmp_pa
     path.write_bytes(path.read_bytes()[:100])
     cfg = OmegaConf.create({"resume": True, "overwrite": False})
     with pytest.raises(utils.ConfigError, match=rf"{path}.*corrupt or truncated"):
-        utils.resolve_resume(cfg, str(tmp_path))
+        resume.resolve_resume(cfg, str(tmp_path))
     cfg = OmegaConf.create({"resume": str(tmp_path), "overwrite": False})
     with pytest.raises(utils.ConfigError, match="corrupt or truncated"):
-        utils.resolve_resume(cfg, "elsewhere")
+        resume.resolve_resume(cfg, "elsewhere")
 
 
 def test_recipe_exits_2_on_a_corrupt_checkpoint(tmp_path, monkeypatch, capsys):
@@ -69,7 +69,7 @@ def test_stale_temporaries_are_removed_on_the_next_start(tmp_path):
     other = tmp_path / "notes.tmp"  # not one of atomic_write's names: kept
     other.write_text("mine")
     cfg = OmegaConf.create({"resume": True, "overwrite": False})
-    _, _, state = utils.resolve_resume(cfg, str(tmp_path))
+    _, _, state = resume.resolve_resume(cfg, str(tmp_path))
     assert state["iteration"] == 3
     assert not stale.exists() and other.exists()
 
@@ -97,7 +97,7 @@ def test_failing_write_exits_1_with_a_message(tmp_path, caplog):
             raise ckpt.CheckpointError(f"could not write the checkpoint {ckpt_path}: disk full")
 
     with caplog.at_level(logging.ERROR), pytest.raises(SystemExit) as info:
-        utils.train_or_exit(Trainer(), logging.getLogger("ramco"))
+        resume.train_or_exit(Trainer(), logging.getLogger("ramco"))
     assert info.value.code == 1
     assert "could not write the checkpoint" in caplog.text and "resume=true" in caplog.text
 

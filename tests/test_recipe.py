@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 from recipe_runs import episodes, recipe_env, results, run_recipe
 
 from torchrl_ramco.trainers.results import phase_returns, read_episodes_csv
-from torchrl_ramco_recipes import components, controllers, folders, utils
+from torchrl_ramco_recipes import components, controllers, folders, resume, utils
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "ramco.py"
@@ -267,11 +267,11 @@ def test_existing_run_folder_is_not_overwritten(tmp_path):
     (tmp_path / "checkpoint.pt").write_bytes(b"")
     cfg = _compose([])
     with pytest.raises(utils.ConfigError, match="resume=true .* overwrite=true"):
-        utils.resolve_resume(cfg, str(tmp_path))
+        resume.resolve_resume(cfg, str(tmp_path))
     with pytest.warns(UserWarning, match="overwrite=true"):
-        _, run_dir, state = utils.resolve_resume(_compose(["overwrite=true"]), str(tmp_path))
+        _, run_dir, state = resume.resolve_resume(_compose(["overwrite=true"]), str(tmp_path))
     assert run_dir == tmp_path and state is None
-    _, _, state = utils.resolve_resume(cfg, str(tmp_path / "fresh"))
+    _, _, state = resume.resolve_resume(cfg, str(tmp_path / "fresh"))
     assert state is None
 
 

@@ -1,0 +1,111 @@
+"""Which run a command continues, and how a run's checkpoint faults end it.
+
+:func:`resolve_resume` picks the run folder and the checkpoint of a command line
+(``resume=false|true|<folder>``, ``overwrite``), removing the temporary files a killed
+checkpoint write left there; :func:`read_checkpoint` turns an unreadable checkpoint into a
+:class:`~torchrl_ramco_recipes.utils.ConfigError` naming it (the recipes exit 2 on it);
+:func:`train_or_exit` ends a run whose checkpoint cannot be written with status 1 and a message
+saying the previous checkpoint is intact.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_ramco._io import remove_stale_temporaries
+from torchrl_ramco.trainers.checkpoint import (
+    CHECKPOINT_NAME,
+    CheckpointError,
+    find_checkpoint,
+    load_checkpoint,
+)
+from torchrl_ramco_recipes.utils import ConfigError
+
+__all__ = ["RUN_CONFIG", "read_checkpoint", "resolve_resume", "train_or_exit"]
+
+RUN_CONFIG = "ramco_config.yaml"  # the config a run started with, for resume=<run folder>
+
+
+def resolve_resume(
+    cfg: DictConfig,
+    output_dir: str,
+    overrides: list[str] | tuple[str, ...] = (),
+    run_config: str = RUN_CONFIG,
+) -> tuple[DictConfig, Path, dict | None]:
+    """Pick the run folder and the checkpoint to continue from.
+
+    ``resume=false``: a new run in Hydra's output folder, refused if that folder holds a
+    checkpoint unless ``overwrite=true``. ``resume=true``: the checkpoint of the
+    output folder (the same command line names the same folder), or a new run if it has none.
+    ``resume=<run folder>``: that folder's checkpoint and the config the run started with
+    (``run_config``: ``ramco_config.yaml``, ``baselines_config.yaml``; Hydra's own
+    ``.hydra/config.yaml`` is rewritten on every call).
+
+    The run folder's stale temporary files (a checkpoint write killed midway) are removed.
+
+    Returns:
+        ``(config, run_dir, checkpoint state or None)``.
+
+    Raises:
+        ConfigError: a refused folder, or a checkpoint that cannot be read (naming the file;
+            the file is left as it is).
+    """
+    resume = cfg.get("resume", False)
+    run_dir, cfg, state = _resolve(cfg, output_dir, overrides, run_config, resume)
+    remove_stale_temporaries(run_dir)
+    return cfg, run_dir, state
+
+
+def read_checkpoint(path: Path) -> dict:
+    """:func:`load_checkpoint`, an unreadable file a :class:`ConfigError` naming it (exit 2)."""
+    try:
+        return load_checkpoint(path)
+    except CheckpointError as err:
+        raise ConfigError(str(err)) from err
+
+
+def _resolve(
+    cfg: DictConfig, output_dir: str, overrides: Any, run_config: str, resume: Any
+) -> tuple[Path, DictConfig, dict | None]:
+    if resume is False or resume is None:
+        run_dir = Path(output_dir)
+        if find_checkpoint(run_dir) is not None:
+            if not cfg.get("overwrite", False):
+                raise ConfigError(
+                    f"{run_dir} already holds a run ({CHECKPOINT_NAME}): pass resume=true to "
+                    "continue it, overwrite=true to start it over, or hydra.run.dir=<new folder>"
+                )
+            warnings.warn(f"overwrite=true: starting {run_dir} over", stacklevel=3)
+        return run_dir, cfg, None
+    if resume is True:
+        run_dir = Path(output_dir)
+        ckpt = find_checkpoint(run_dir)
+        return run_dir, cfg, None if ckpt is None else read_checkpoint(ckpt)
+    run_dir = Path(str(resume))
+    ckpt = find_checkpoint(run_dir)
+    if ckpt is None:
+        raise ConfigError(f"resume: no {CHECKPOINT_NAME} in {run_dir}")
+    ignored = [o for o in overrides if not o.startswith("resume=")]
+    if ignored:
+        warnings.warn(f"resume={run_dir} uses that run's config; ignoring {ignored}", stacklevel=3)
+    saved = run_dir / run_config
+    if saved.is_file():
+        cfg = OmegaConf.merge(OmegaConf.load(saved), {"resume": str(run_dir)})
+    return run_dir, cfg, read_checkpoint(ckpt)
+
+
+def train_or_exit(trainer: Any, log: Any) -> None:
+    """``trainer.train()``; a checkpoint that cannot be written exits with status 1.
+
+    The message names the file and says that the previous checkpoint is intact, so the run
+    continues from it with ``resume=true`` once the disk or permissions are fixed.
+    """
+    try:
+        trainer.train()
+    except CheckpointError as err:
+        log.error("%s; free space or fix the folder's permissions, then resume=true", err)
+        raise SystemExit(1) from err
