@@ -7,19 +7,20 @@
 
 ``figure`` is one of :data:`FIGURE_NAMES` (the paper's Figs 5-12, ``alpha``, ``ablation``),
 ``scale`` one of :data:`SCALES`: ``smoke`` (seconds; the fast tests run it), ``quick`` (each figure
-within 2 hours on 2 CPU cores, the Eidos-10 ones within 1 hour) and ``paper`` (the paper's
-budgets; the compute estimate is printed first). Every run is a job of a Hydra multirun of
+within 2 hours on 2 CPU cores, the Eidos-10 ones within 1 hour) and ``paper`` (the paper's budgets;
+the compute estimate is printed first). Every run is a job of a Hydra multirun of
 ``recipes/ramco.py``, ``recipes/baselines.py`` or ``recipes/model_study.py`` (the joblib launcher
 here, ``launcher=slurm`` for the submitit SLURM launcher, ``launcher=submitit_local`` for the same
-code path on this machine), in ``<root>/<scale>/<group>/<overrides>``. A job whose folder holds a
-``results.json`` is finished and is not launched again; every other job is launched with
-``resume=true``, so an interrupted one continues from its last checkpoint. Then the figure is
-drawn from the run folders (``torchrl_ramco.figures.FIGURES``, which reads only ``results.json``
-and ``episodes.csv``; ``recipes/figures.py`` draws the same from any folders) into
+code path on this machine, ``launcher=basic`` for Hydra's own: the jobs one after the other in the
+multirun's process, no worker to start), in ``<root>/<scale>/<group>/<overrides>``. A job whose
+folder holds a ``results.json`` is finished and is not launched again; every other job is launched
+with ``resume=true``, so an interrupted one continues from its last checkpoint. Then the figure is
+drawn from the run folders (``torchrl_ramco.figures.FIGURES``, which reads only ``results.json`` and
+``episodes.csv``; ``recipes/figures.py`` draws the same from any folders) into
 ``<root>/<scale>/figures/``: ``fig<figure>.png``, ``.csv`` and ``.md``.
 
-Arguments (``key=value``): ``figure``, ``scale``, ``root`` (default ``reproduce``),
-``launcher`` (``local``, ``submitit_local``, ``slurm``), ``jobs`` (parallel local jobs, default 2),
+Arguments (``key=value``): ``figure``, ``scale``, ``root`` (default ``reproduce``), ``launcher``
+(``local``, ``basic``, ``submitit_local``, ``slurm``), ``jobs`` (parallel local jobs, default 2),
 ``dry_run`` (print the plan and the commands only), ``draw`` (``false``: runs only), ``only``
 (comma-separated group names: launch only those, e.g. ``only=alpha_eidos_hazard``; while other
 groups of the figure are unfinished, their part is drawn as ``fig<figure>_<groups>``); any other
@@ -246,8 +247,8 @@ def parse(argv: Sequence[str]) -> tuple[dict[str, str], list[str]]:
             extra.append(arg)
     if own["figure"] is None:
         raise UsageError(f"figure=... is required: one of {', '.join(FIGURE_NAMES)}")
-    if own["launcher"] not in ("local", "submitit_local", "slurm"):
-        raise UsageError(f"launcher={own['launcher']!r}: local, submitit_local or slurm")
+    if own["launcher"] not in ("local", "basic", "submitit_local", "slurm"):
+        raise UsageError(f"launcher={own['launcher']!r}: local, basic, submitit_local or slurm")
     if not own["jobs"].isdigit() or int(own["jobs"]) < 1:
         raise UsageError(f"jobs={own['jobs']!r}: a positive integer")
     for key in ("dry_run", "draw"):

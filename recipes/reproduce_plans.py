@@ -66,11 +66,11 @@ def _split_values(values: str) -> list[str]:
 
 
 # ------------------------------------------------------------------------------------- scales
-#: Seeds per scale (the paper averages three trials; the alpha study asks for five).
-SEEDS = {"smoke": "0,1", "quick": "0,1,2", "paper": "0,1,2"}
+#: Seeds per scale (the paper averages three trials; the alpha study asks for five). One at
+#: smoke: it checks the pipeline (launch, collect, resume, draw), the fast suite pays for it, and
+#: tests/test_figures.py checks the statistics over seeds on synthetic runs.
+SEEDS = {"smoke": "0", "quick": "0,1,2", "paper": "0,1,2"}
 ALPHA_SEEDS = {"smoke": "0,1", "quick": "0,1,2,3,4", "paper": "0,1,2,3,4"}
-#: Figs 5-7 at smoke: one seed (36 runs of every env and warm-up are the smoke test's cost).
-MODEL_SEEDS = {**SEEDS, "smoke": "0"}
 #: Real steps of every algorithm of a learning-curve figure (paper: 8e4).
 TOTAL = {"smoke": 200, "quick": 2000, "paper": 80000}
 #: The paper's preset of each env (conf/experiment/paper_*.yaml).
@@ -157,7 +157,7 @@ def model_groups(scale: str, warmups: str) -> list[RunGroup]:
               "quick": ("model_study_experiment=quick",), "paper": ()}[scale]  # fmt: skip
     return [
         RunGroup(f"model_{name}", "model_study", (*env, *preset),
-                 (f"warmup={warmups}", f"seed={MODEL_SEEDS[scale]}"), seconds_per_step=0.02,
+                 (f"warmup={warmups}", f"seed={SEEDS[scale]}"), seconds_per_step=0.02,
                  steps_per_run={"smoke": 200, "quick": 5000, "paper": 100000}[scale])
         for name, env in MODEL_ENVS
     ]  # fmt: skip

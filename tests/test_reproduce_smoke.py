@@ -1,12 +1,12 @@
 """recipes/reproduce.py end to end at ``scale=smoke``: real multiruns, then the figure.
 
-Fast: Fig. 10 (every algorithm, a rerun that starts nothing, an interrupted run resumed), about
-3 min on 2 loaded cores. ``slow``: the alpha study (AntX, Eidos-10 and the hazard Eidos, 24
-runs), Fig. 5 (36 runs, whose random warm-ups Figs 6 and 7 reuse), the ablation grid, and
-Figs 8, 9, 11 and 12 (the same code as Fig. 10 on AntX and the 100- and 1000-dimensional
+Fast: Fig. 10 (every algorithm, a rerun that starts nothing, an interrupted run resumed), on Hydra's
+basic launcher (no worker processes to start). ``slow``: the alpha study (AntX, Eidos-10 and the
+hazard Eidos, 24 runs), Fig. 5 (36 runs, whose random warm-ups Figs 6 and 7 reuse), the ablation
+grid, and Figs 8, 9, 11 and 12 (the same code as Fig. 10 on AntX and the 100- and 1000-dimensional
 Eidos). Every figure is also drawn from synthetic runs by the fast tests/test_figures.py and
-tests/test_model_study.py. Each run is a ``recipes/*.py -m`` job of
-Hydra's joblib launcher, two at a time, so this also covers the local launcher path.
+tests/test_model_study.py. Each run is a ``recipes/*.py -m`` job; the slow figures run on the joblib
+launcher, two at a time, as a user's command does.
 """
 
 from __future__ import annotations
@@ -26,10 +26,13 @@ REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "recipes" / "reproduce.py"
 
 
-def reproduce(root: Path, figure: str, timeout: int = 900) -> subprocess.CompletedProcess:
+def reproduce(
+    root: Path, figure: str, timeout: int = 900, launcher: str = "local"
+) -> subprocess.CompletedProcess:
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    args = [f"figure={figure}", "scale=smoke", f"root={root}", f"launcher={launcher}"]
     proc = subprocess.run(
-        [sys.executable, str(SCRIPT), f"figure={figure}", "scale=smoke", f"root={root}"],
+        [sys.executable, str(SCRIPT), *args],
         capture_output=True, text=True, cwd=REPO, env=env, timeout=timeout,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -55,8 +58,13 @@ def root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def fig10(root) -> subprocess.CompletedProcess:
-    """Fig. 10's smoke runs, once per module: the tests that read them start from here."""
-    return reproduce(root, "10")
+    """Fig. 10's smoke runs, once per module: the tests that read them start from here.
+
+    Hydra's basic launcher (the jobs in the multirun's own process): the joblib launcher's
+    path is tested by tests/test_recipe.py::test_joblib_multirun_and_sweep_collection, and its
+    two workers per multirun would cost the fast suite their imports.
+    """
+    return reproduce(root, "10", launcher="basic")
 
 
 @pytest.mark.slow
@@ -79,9 +87,9 @@ def test_fig10_curves_with_every_algorithm_and_a_rerun_starts_nothing(root, fig1
         assert f"| {label} |" in md, label
     assert "untrained" in md
     runs = list((root / "smoke").glob("eidos_*/*/results.json"))
-    assert len(runs) == 9 * 2
+    assert len(runs) == 9  # one seed at smoke
     stamps = {p: p.stat().st_mtime_ns for p in runs}
-    again = reproduce(root, "10")
+    again = reproduce(root, "10", launcher="basic")
     assert "runs to launch" not in again.stdout
     assert again.stdout.count("none launched") == 4
     assert {p: p.stat().st_mtime_ns for p in runs} == stamps  # no run was touched
@@ -92,7 +100,7 @@ def test_an_interrupted_run_is_resumed(root, fig10):
     runs = sorted((root / "smoke").glob("eidos_ppo/*/results.json"))
     assert runs, fig10.stdout[-2000:]
     runs[0].unlink()
-    proc = reproduce(root, "10")
+    proc = reproduce(root, "10", launcher="basic")
     assert proc.stdout.count("runs to launch") == 1
     assert "eidos_ppo: 1 runs to launch, 1 resumed" in proc.stdout
     assert runs[0].is_file()
@@ -117,7 +125,7 @@ def test_ablation_grid_and_untrained_rows(root):
     md = _figure_files(root, "ablation")["md"].read_text()
     assert "untrained" in md and "ensemble" in md and "mean" in md
     runs = list((root / "smoke").glob("ablation_*/*/results.json"))
-    assert len(runs) == 2 * (4 + 1) * 2
+    assert len(runs) == 2 * (4 + 1)
 
 
 @pytest.mark.slow
