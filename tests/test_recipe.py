@@ -405,10 +405,11 @@ def test_demo_shows_what_the_learned_model_adds(tmp_path):
     """`make demo` (`experiment=demo`: Eidos-100) against the controllers that learn nothing.
 
     The planner knows Eidos' reward network, so it plans without any model: greedily
-    (``greedy_h1``, 45.3 here) or at H = 5 on the untrained model (``untrained``, 44.4); on
-    Eidos-100 the model is what lifts it to the true dynamics' 64.2 (``oracle``). Measured:
-    RAMCO's last iteration 62.3 (seed 0; 62.7 +- 0.7 over 3 seeds at the quick scale,
-    docs/reproduction.md, Fig. 11), where the two no-model controllers' seed spread is under 7.
+    (``greedy_h1``, 43.2 here) or at H = 5 on the untrained model (``untrained``, 44.3); on
+    Eidos-100 the model is what lifts it to the true dynamics' 61.8 (``oracle``). Measured:
+    RAMCO's last iteration 59.3 (seed 0; with the 200 x 5 planner 62.3, and 62.7 +- 0.7 over 3
+    seeds at the quick scale, docs/reproduction.md, Fig. 11), where the two no-model
+    controllers' seed spread is under 7.
     The bar: the last iteration beats both by 10 or more and reaches 90 % of the oracle; the
     verdict line says what the model adds and the learning curve's path is printed last.
     """
