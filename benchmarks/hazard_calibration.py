@@ -6,7 +6,8 @@ noise per particle, ``process_noise=True``) in the hazard Eidos (Eidos-10, ``env
 otherwise), at each alpha. Per row: the fraction of episodes that enter the hazard at least
 once (with its Wilson 95 % interval), the hazard steps per episode, the mean return and its
 standard error. The same start states and noise seeds for every alpha. Writes
-``benchmarks/results/hazard_calibration.json`` (rows appended per call) and prints a table.
+``benchmarks/results/hazard_calibration.json`` (each row appended as it is measured) and prints
+a table.
 
 The planner is ``conf/planner/cvar.yaml``'s (N = 200, G = 5, H = 5, M = 10, discount 0.95,
 CMA-ES) unless ``--candidates`` / ``--optim-steps`` / ``--particles`` say otherwise (the alpha
@@ -89,6 +90,12 @@ def run(snr_db, offset, penalty, alpha, args) -> dict:
     }  # fmt: skip
 
 
+def _save(row: dict) -> None:
+    old = json.loads(OUT.read_text()) if OUT.is_file() else []
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps([*old, row], indent=1) + "\n")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--snr-db", type=float, nargs="+", default=[20.0])
@@ -110,14 +117,12 @@ def main() -> None:
             for alpha in args.alphas:
                 row = run(snr_db, offset, args.penalty, alpha, args)
                 rows.append(row)
+                _save(row)  # each row as it comes: a long calibration can be stopped
                 lo, hi = row["entered_ci"]
                 print(f"| {snr_db:g} | {offset:g} | {alpha:g} | {row['entered']}/{row['episodes']} "
                       f"({lo:.2f}-{hi:.2f}) | {row['hazard_steps_mean']:.2f} | "
                       f"{row['return_mean']:.2f} ± {row['return_se']:.2f} | "
                       f"{row['s_per_step']:.2f} |", flush=True)  # fmt: skip
-    old = json.loads(OUT.read_text()) if OUT.is_file() else []
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(old + rows, indent=1) + "\n")
 
 
 if __name__ == "__main__":
