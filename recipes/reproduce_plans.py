@@ -90,8 +90,8 @@ def _ramco_budget(scale: str) -> tuple[str, ...]:
 
 
 #: CPU seconds per real step assumed for a group with no finished run, RAMCO and the
-#: model-based baselines, per env. ``quick``: measured at quick scale on 2 cores (issue 12;
-#: AntX RAMCO 0.04-0.06; Eidos-10 RAMCO 0.2-0.5 and PETS / MBMF / MBPO up to 0.6, its planner
+#: model-based baselines, per env. ``quick``: measured at quick scale on 2 cores
+#: (AntX RAMCO 0.04-0.06; Eidos-10 RAMCO 0.2-0.5 and PETS / MBMF / MBPO up to 0.6, its planner
 #: scoring the reward network, on a loaded machine; Eidos-100 RAMCO 0.10-0.17, PETS 0.35-0.37;
 #: Eidos-1000 RAMCO 1.12-1.15: the model and the reward network grow with the state, and the
 #: planner steps them 50000 times per real step). ``paper``: AntX from ``paper_antx`` (3.8 s per

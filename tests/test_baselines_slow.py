@@ -183,7 +183,7 @@ def test_mbmf_beats_random_on_pendulum():
     random actions and 3 of the zero action by ``MBMF_MARGIN``. Measured (seed 0, 2 shared
     cores): -1047 (random warm-up), -1155, -1033, -1, -517, -777, -773, -769; last 3 -773
     against zero -1130 and random -1214 (+357), 227 s; with the random baseline drawing from
-    the trainer's generator (before issue 25) the last 3 were -517 (+613).
+    the trainer's generator instead of its own the last 3 were -517 (+613).
     """
     torch.set_num_threads(1)
     seed = 0

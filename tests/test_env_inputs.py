@@ -1,4 +1,4 @@
-"""Bad input to the package's envs and planners gets a ValueError naming it (issue 25, item 4)."""
+"""Bad input to the package's envs and planners gets a ValueError naming it."""
 
 from __future__ import annotations
 

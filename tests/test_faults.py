@@ -1,4 +1,4 @@
-"""Runs survive faults (issue 25, item 5): corrupt checkpoints, stale temporaries, two runs
+"""Runs survive faults: corrupt checkpoints, stale temporaries, two runs
 started at once, failing writes."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""A fitted world model plans better than the same model untrained (fast; issue 25)."""
+"""A fitted world model plans better than the same model untrained (fast)."""
 
 from __future__ import annotations
 

@@ -461,7 +461,7 @@ class RAMCOTrainer:
         self.real_steps, self.num_fallbacks = counters["real_steps"], counters["num_fallbacks"]
         self.wall_time = counters["wall_time"]
         self.dataset = state["dataset"]
-        self.episode_log.rows = complete_rows(state["episodes"])  # older: no hazard_steps
+        self.episode_log.rows = complete_rows(state["episodes"])  # no hazard_steps: NaN
         self.baseline_ms = dict(state["baseline_ms"])
         self.iterations = [dict(r) for r in state["iterations"]]
         self.validation = state["validation"]

@@ -306,7 +306,7 @@ class StreamedLoop:
         self.wall_time = float(counters["wall_time"])
         # A checkpoint without the flag predates the baselines: none are to run.
         self.baselines_done = bool(counters.get("baselines_done", True))
-        self.episode_log.rows = complete_rows(state["episodes"])  # older: no hazard_steps
+        self.episode_log.rows = complete_rows(state["episodes"])  # no hazard_steps: NaN
         self.agent.load_state_dict(state["agent"])
         restore_rng_state(state["rng"], self.generators)
         restore_object_rngs(self.env, state["env_rng"])
