@@ -267,6 +267,7 @@ def main(cfg: DictConfig) -> float:
     trainer = loop.make_trainer(arguments, logger, run_dir)
 
     if state is not None:
+        components.complete_generator_states(state, trainer.generators)
         trainer.load_state_dict(state)
         components.restore_global_rng(state)
         log.info("resuming %s after %d real steps", run_dir, trainer.real_steps)

@@ -223,6 +223,21 @@ def capture_global_rng() -> dict[str, Any]:
     return state
 
 
+def complete_generator_states(checkpoint: dict[str, Any], generators: dict[str, Any]) -> None:
+    """Give a checkpoint the states of generators appended to ``GENERATORS`` after it was written.
+
+    Such a generator did not exist in the run that wrote the checkpoint, so that run never drew
+    from it: its fresh, seeded state is the state to continue from. Without this, a run
+    checkpointed before the name was appended could not be resumed (``restore_rng_state``
+    refuses a generator the checkpoint does not hold).
+    """
+    saved = checkpoint.get("rng", {}).get("generators")
+    if saved is None:
+        return
+    for name, generator in generators.items():
+        saved.setdefault(name, generator.get_state())
+
+
 def restore_global_rng(checkpoint: dict[str, Any]) -> None:
     """Restore the states :func:`capture_global_rng` saved in a checkpoint's ``"extra"``."""
     state = checkpoint.get("extra")

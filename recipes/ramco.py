@@ -60,6 +60,7 @@ def main(cfg: DictConfig) -> float:
 
     # Algorithm 1, resumable: checkpoint after the warm-up and after every iteration.
     if state is not None:
+        components.complete_generator_states(state, trainer.generators)
         trainer.load_state_dict(state)
         components.restore_global_rng(state)
         log.info("resuming %s after iteration %d", run_dir, trainer.iteration)

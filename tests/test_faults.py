@@ -134,3 +134,24 @@ def test_a_dead_process_claim_on_an_empty_folder_is_taken_over(tmp_path, monkeyp
     assert folders.run_folder("", False) == "outputs/default"
     (folder / folders.CLAIM).write_text("another-host:1")  # alive as far as we can tell
     assert folders.run_folder("", False) == "outputs/default,run=2"
+
+
+def test_a_checkpoint_older_than_a_generator_resumes_with_its_fresh_state():
+    """A generator appended to GENERATORS after a run's checkpoint: the run never drew from it."""
+    import torch
+
+    from torchrl_ramco.trainers.checkpoint import capture_rng_state, restore_rng_state
+    from torchrl_ramco_recipes import components
+
+    old = {"fit": torch.Generator().manual_seed(1)}
+    torch.rand(3, generator=old["fit"])
+    checkpoint = {"rng": capture_rng_state(old, include_global=False)}
+    now = {"fit": torch.Generator().manual_seed(1)}
+    now["oracle_noise"] = torch.Generator().manual_seed(7)
+    fresh = now["oracle_noise"].get_state()
+    with pytest.raises(KeyError, match="oracle_noise"):
+        restore_rng_state(checkpoint["rng"], now)
+    components.complete_generator_states(checkpoint, now)
+    restore_rng_state(checkpoint["rng"], now)
+    assert torch.equal(now["fit"].get_state(), old["fit"].get_state())
+    assert torch.equal(now["oracle_noise"].get_state(), fresh)
