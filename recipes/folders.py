@@ -31,11 +31,11 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-#: What Hydra writes into a run folder before ``main`` runs (``.hydra/`` and the job log, named
-#: after the recipe: recipes/ramco.py, recipes/baselines.py).
-HYDRA_FILES = (".hydra", "ramco.log", "baselines.log", ".claimed")
 #: The claim file of a run folder: ``host:pid`` of the process that resolved it.
 CLAIM = ".claimed"
+#: What a run folder holds before ``main`` runs: Hydra's ``.hydra/`` and job log (named after
+#: the recipe: recipes/ramco.py, recipes/baselines.py), and the claim.
+HYDRA_FILES = (".hydra", "ramco.log", "baselines.log", CLAIM)
 #: Where single runs live, relative to the working directory.
 OUTPUTS = Path("outputs")
 _NUMBERED = re.compile(r",run=(\d+)$")

@@ -59,7 +59,7 @@ from torchrl_ramco._checks import (
     check_optional_int,
 )
 from torchrl_ramco._io import remove_stale_temporaries, write_json
-from torchrl_ramco.trainers.checkpoint import CheckpointError, save_checkpoint
+from torchrl_ramco.trainers.checkpoint import save_checkpoint
 from torchrl_ramco.trainers.results import mean, results_summary, write_episodes_csv
 from torchrl_ramco.trainers.rollout import valid_steps
 from torchrl_ramco_recipes import components, folders, outputs, resume, utils  # noqa: F401  (folders)
@@ -327,7 +327,7 @@ def main(cfg: DictConfig) -> None:
 
     def save(optimizer: torch.optim.Optimizer | None) -> None:
         wall = state["wall_before"] + time.perf_counter() - t_start
-        try:
+        with resume.exit_on_checkpoint_error(log):
             save_checkpoint(
                 run_dir / CHECKPOINT,
                 {
@@ -338,9 +338,6 @@ def main(cfg: DictConfig) -> None:
                     "generators": {k: generators[k].get_state() for k in ("fit", "validation")},
                 },
             )
-        except CheckpointError as err:
-            log.error("%s; free space or fix the folder's permissions, then resume=true", err)
-            raise SystemExit(1) from err
 
     with logging_redirect_tqdm():
         optimizer = None

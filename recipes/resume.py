@@ -10,7 +10,9 @@ saying the previous checkpoint is intact.
 
 from __future__ import annotations
 
+import contextlib
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +27,13 @@ from torchrl_ramco.trainers.checkpoint import (
 )
 from torchrl_ramco_recipes.utils import ConfigError
 
-__all__ = ["RUN_CONFIG", "read_checkpoint", "resolve_resume", "train_or_exit"]
+__all__ = [
+    "RUN_CONFIG",
+    "exit_on_checkpoint_error",
+    "read_checkpoint",
+    "resolve_resume",
+    "train_or_exit",
+]
 
 RUN_CONFIG = "ramco_config.yaml"  # the config a run started with, for resume=<run folder>
 
@@ -98,14 +106,21 @@ def _resolve(
     return run_dir, cfg, read_checkpoint(ckpt)
 
 
-def train_or_exit(trainer: Any, log: Any) -> None:
-    """``trainer.train()``; a checkpoint that cannot be written exits with status 1.
+@contextlib.contextmanager
+def exit_on_checkpoint_error(log: Any) -> Iterator[None]:
+    """A checkpoint that cannot be written inside the block exits with status 1.
 
     The message names the file and says that the previous checkpoint is intact, so the run
     continues from it with ``resume=true`` once the disk or permissions are fixed.
     """
     try:
-        trainer.train()
+        yield
     except CheckpointError as err:
         log.error("%s; free space or fix the folder's permissions, then resume=true", err)
         raise SystemExit(1) from err
+
+
+def train_or_exit(trainer: Any, log: Any) -> None:
+    """``trainer.train()`` inside :func:`exit_on_checkpoint_error`."""
+    with exit_on_checkpoint_error(log):
+        trainer.train()

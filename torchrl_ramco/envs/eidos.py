@@ -28,6 +28,20 @@ def _snr_factor(name: str, snr_db: float | None) -> float | None:
     return None if snr_db is None else 10.0 ** (-snr_db / 20.0)
 
 
+def add_snr_noise(signal: Tensor, factor: float | None, generator: torch.Generator) -> Tensor:
+    """``signal`` plus Gaussian noise of RMS ``factor`` x the signal's RMS, per vector.
+
+    The noise of :class:`EidosEnv` (``*_snr_db``; ``factor`` from the SNR) and of the oracle
+    that draws it; ``None`` returns ``signal`` unchanged.
+    """
+    if factor is None:
+        return signal
+    # factor * RMS = factor / sqrt(n) * ||signal||_2, per vector.
+    std = torch.linalg.vector_norm(signal, dim=-1, keepdim=True)
+    noise = torch.randn(signal.shape, generator=generator, device=signal.device, dtype=signal.dtype)
+    return torch.addcmul(signal, noise, std, value=factor / math.sqrt(signal.shape[-1]))
+
+
 class EidosEnv(EnvBase):
     """Eidos, a pseudo-environment of two random neural networks (Yu & Rosendo 2021, sec. 5.2).
 
@@ -217,14 +231,7 @@ class EidosEnv(EnvBase):
         return self._true_state.clone()
 
     def _noisy(self, signal: Tensor, factor: float | None) -> Tensor:
-        if factor is None:
-            return signal
-        # factor * RMS = factor / sqrt(n) * ||signal||_2, per vector.
-        std = torch.linalg.vector_norm(signal, dim=-1, keepdim=True)
-        noise = torch.randn(
-            signal.shape, generator=self._generator, device=signal.device, dtype=signal.dtype
-        )
-        return torch.addcmul(signal, noise, std, value=factor / math.sqrt(signal.shape[-1]))
+        return add_snr_noise(signal, factor, self._generator)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state = self._true_state

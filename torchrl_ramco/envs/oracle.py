@@ -24,7 +24,7 @@ from torchrl.envs import EnvBase
 from torchrl_ramco._checks import check_bool, check_optional_int
 from torchrl_ramco.envs._antx_model import NUM_SUBSTEPS, antx_model
 from torchrl_ramco.envs.antx import AntXEnv, _default_num_threads, antx_reward
-from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.envs.eidos import EidosEnv, add_snr_noise
 from torchrl_ramco.envs.imagined import ImaginedEnvBase
 
 
@@ -142,12 +142,7 @@ class EidosOracleEnv(_OracleEnvBase):
         world = self.world_model
         state = world.unobserve(observation.to(world.dynamics_w1.dtype))
         next_state, reward = world.step(state, action.to(state.dtype).clamp(-1.0, 1.0))
-        if self.noise_factor is not None:  # EidosEnv's state noise, one draw per row
-            rms = torch.linalg.vector_norm(next_state, dim=-1, keepdim=True)
-            noise = torch.randn(next_state.shape, generator=self.generator,
-                                device=next_state.device, dtype=next_state.dtype)  # fmt: skip
-            scale = self.noise_factor / math.sqrt(next_state.shape[-1])
-            next_state = torch.addcmul(next_state, noise, rms, value=scale)
+        next_state = add_snr_noise(next_state, self.noise_factor, self.generator)  # one per row
         if self.hazard is not None:
             reward = self.hazard.penalise(reward, next_state)
         return world.observe(next_state), reward
