@@ -39,11 +39,11 @@ from antx_model_gap import collect, episodes  # noqa: E402
 
 from torchrl_ramco.envs.antx import AntXEnv  # noqa: E402
 from torchrl_ramco.envs.oracle import AntXOracleEnv  # noqa: E402
+from torchrl_ramco.fitting.fit import fit_world_model  # noqa: E402
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
 from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
 from torchrl_ramco.objectives import GaussianCVaR  # noqa: E402
-from torchrl_ramco.trainers.world_model_fit import fit_world_model  # noqa: E402
 
 OUT = Path(__file__).parent / "results" / "antx_levers.jsonl"
 
@@ -107,6 +107,50 @@ def _plans(specs: list[str]) -> list[tuple[int, int, int]]:
     return out
 
 
+def multi_step_finetune(
+    model: DropoutWorldModel, episodes: TensorDict, k: int, epochs: int, lr: float, seed: int
+) -> float:
+    """Fine-tune ``model`` on its own ``k``-step open-loop predictions of real episodes.
+
+    Windows of ``k`` consecutive steps of ``episodes`` (``(B, T)``, one episode per row); each
+    window rolls the model ``k`` steps from its first real state under one dropout mask per
+    window (as the planner's particles), and the loss is the mean over the ``k`` steps of the
+    squared state error scaled by the normaliser's delta std, summed over the state dims. The
+    normaliser is kept. Returns the wall seconds.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    obs = episodes["observation"].to(torch.float32)
+    act = episodes["action"].to(torch.float32)
+    nxt = episodes["next", "observation"].to(torch.float32)
+    b, t = obs.shape[:2]
+    starts = torch.stack(torch.meshgrid(torch.arange(b), torch.arange(t - k + 1), indexing="ij"),
+                         -1).reshape(-1, 2)  # fmt: skip
+    scale = model.normalizer.delta_std.to(torch.float32)
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    model.train()
+    t0 = time.perf_counter()
+    for epoch in range(epochs):
+        order = starts[torch.randperm(starts.shape[0], generator=gen)]
+        total = 0.0
+        for chunk in order.split(256):
+            rows, cols = chunk[:, 0], chunk[:, 1]
+            state = obs[rows, cols]
+            masks = model.sample_masks((chunk.shape[0],), generator=gen)
+            loss = 0.0
+            for j in range(k):
+                state = model(state, act[rows, cols + j], mode="fixed", masks=masks,
+                              check_finite=False)  # fmt: skip
+                loss = loss + ((state - nxt[rows, cols + j]) / scale).pow(2).sum(-1).mean()
+            loss = loss / k
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += float(loss) * chunk.shape[0]
+        print(f"multi-step epoch {epoch + 1}/{epochs}: loss {total / starts.shape[0]:.4f}",
+              flush=True)  # fmt: skip
+    return time.perf_counter() - t0
+
+
 def fit(args: argparse.Namespace) -> None:
     plans = _plans(args.plans)
     frame = AntXEnv.heading_frame() if args.frame == "heading" else None
@@ -118,13 +162,12 @@ def fit(args: argparse.Namespace) -> None:
         model = DropoutWorldModel(
             29, 8, hidden_sizes=tuple(args.hidden), dropout=dropout, frame=frame
         )
+    random = collect(args.random_steps, 0) if args.random_steps else None
     if args.load:
         model.load_state_dict(torch.load(args.load, weights_only=True))
         rows, fit_s = None, 0.0
     else:
-        parts = (
-            [collect(args.random_steps, 0).reshape(-1).to_tensordict()] if args.random_steps else []
-        )
+        parts = [random.reshape(-1).to_tensordict()] if random is not None else []
         for path in args.walking:
             walk = torch.load(path, weights_only=False)
             walk = walk.select("observation", "action", ("next", "observation")).reshape(-1)
@@ -138,6 +181,13 @@ def fit(args: argparse.Namespace) -> None:
         fit_s = time.perf_counter() - t0
         if args.save:
             torch.save(model.state_dict(), args.save)
+    ms_s = 0.0
+    if args.multi_step:
+        if random is None or args.model != "dropout":
+            raise SystemExit("--multi-step needs --random-steps and the dropout model")
+        torch.manual_seed(args.seed)
+        ms_s = multi_step_finetune(model, random, args.multi_step, args.ms_epochs, args.ms_lr,
+                                   args.seed)  # fmt: skip
     for horizon, candidates, generations in plans:
         ep = episodes(model, args.alpha, args.particles, 1, args.episodes, args.seed + 100,
                       n=candidates, g_steps=generations, horizon=horizon)  # fmt: skip
@@ -147,7 +197,9 @@ def fit(args: argparse.Namespace) -> None:
             "epochs": args.epochs, "random_steps": args.random_steps, "walking": args.walking,
             "repeat": args.repeat, "rows": rows, "alpha": args.alpha, "fit_s": fit_s,
             "loaded": args.load, "horizon": horizon, "candidates": candidates,
-            "particles": args.particles,
+            "particles": args.particles, "multi_step": args.multi_step,
+            "ms_epochs": args.ms_epochs if args.multi_step else None,
+            "ms_lr": args.ms_lr if args.multi_step else None, "ms_s": ms_s,
             "optim_steps": generations, "return_mean": ep["return_mean"],
             "returns": ep["returns"], "forward_m": ep["forward_m"], "s_per_step": ep["s_per_step"],
         })  # fmt: skip
@@ -181,6 +233,14 @@ def main() -> None:
     f.add_argument("--episodes", type=int, default=4)
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--save", help="write the fitted model's state_dict here")
+    f.add_argument(
+        "--multi-step",
+        type=int,
+        default=0,
+        help="then fine-tune on K-step open-loop predictions of the random episodes",
+    )
+    f.add_argument("--ms-epochs", type=int, default=10, help="epochs of the multi-step fine-tune")
+    f.add_argument("--ms-lr", type=float, default=1e-4, help="Adam lr of the multi-step fine-tune")
     f.add_argument("--load", help="plan on this saved state_dict instead of fitting")
     f.add_argument(
         "--plans", nargs="+", default=["5:200:5"],

@@ -39,12 +39,12 @@ from torchrl_ramco._io import write_json  # noqa: E402
 from torchrl_ramco.envs.antx import DT, AntXEnv, antx_reward  # noqa: E402
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv  # noqa: E402
 from torchrl_ramco.envs.model_based import DropoutModelEnv  # noqa: E402
+from torchrl_ramco.fitting.fit import fit_world_model  # noqa: E402
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel  # noqa: E402
 from torchrl_ramco.modules.planners import _rollout  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
 from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
 from torchrl_ramco.objectives import GaussianCVaR  # noqa: E402
-from torchrl_ramco.trainers.world_model_fit import fit_world_model  # noqa: E402
 
 X, VX = 0, 15  # qpos x, qvel x
 OUT = Path(__file__).parent / "results" / "antx_model_gap.json"

@@ -81,7 +81,9 @@ from torchrl.objectives import SACLoss, SoftUpdate  # noqa: E402
 
 from torchrl_ramco._io import write_json  # noqa: E402
 from torchrl_ramco.envs.antx import AntXEnv  # noqa: E402
+from torchrl_ramco.trainers.context import RunContext  # noqa: E402
 from torchrl_ramco.trainers.model_free import ModelFreeTrainer  # noqa: E402
+from torchrl_ramco.trainers.settings import ModelFreeSettings  # noqa: E402
 from torchrl_ramco.warmup.sac import SACWarmup  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -168,8 +170,8 @@ def run_ours(cfg: dict[str, Any], seed: int) -> dict[str, float]:
     clock = _Clock()
     clock.wrap_agent(agent)
     trainer = ModelFreeTrainer(
-        env, agent, total_frames=cfg["total"], progress=False, checkpoint_every=None,
-        algorithm="sac", seed=seed,
+        env, agent, ModelFreeSettings(total_frames=cfg["total"], checkpoint_every=None),
+        RunContext(algorithm="sac", seed=seed, progress=False),
     )  # fmt: skip
     clock.start()
     summary = trainer.train()

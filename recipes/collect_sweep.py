@@ -33,7 +33,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from torchrl_ramco.plots import save_figure
-from torchrl_ramco.trainers.results import phase_returns
+from torchrl_ramco.results.summary import phase_returns
 
 # Overrides that do not split groups: seeds are pooled; alpha and H are the table's own columns.
 _POOLED = ("seed", "planner.alpha", "planner.planning_horizon", "resume", "overwrite", "progress")

@@ -3,17 +3,19 @@
 :func:`build_env_and_agent` seeds the process once and builds what every run shares (the env and
 a learning agent: RAMCO's warm-up agent, MBPO's SAC, a model-free baseline's learner);
 :func:`build_base` adds the world model; :func:`build_components` adds the model env, planner
-and baselines and returns the checked arguments of a ``RAMCOTrainer`` run (RAMCO, PETS, MBMF;
-:func:`trainer_arguments`); :func:`make_trainer` builds it, checkpointing the process-global RNG
-states (:func:`capture_global_rng`, :func:`restore_global_rng`) with it. Nothing here takes a
-real step or writes a file. ``recipes/ramco.py`` and ``recipes/baselines.py`` (MBPO:
-:func:`build_base`, the model-free baselines: :func:`build_env_and_agent`) share it; each
-config section's own ``make_*`` factory is in :mod:`utils`.
+and baselines and returns the checked :class:`RunPlan` of a ``RAMCOTrainer`` run (RAMCO, PETS,
+MBMF; :func:`ramco_plan`); :func:`make_trainer` builds any plan's loop, checkpointing the
+process-global RNG states (:func:`capture_global_rng`, :func:`restore_global_rng`) with it;
+:func:`run_context` is every run's ``RunContext``. Nothing here takes a real step or writes a
+file. ``recipes/ramco.py`` and ``recipes/baselines.py`` (MBPO: :func:`build_base`, the
+model-free baselines: :func:`build_env_and_agent`) share it; each config section's own
+``make_*`` factory is in :mod:`utils`.
 """
 
 from __future__ import annotations
 
 import random
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -24,11 +26,15 @@ from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
 from torchrl_ramco.trainers.checkpoint import CHECKPOINT_NAME
+from torchrl_ramco.trainers.context import RunContext
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
+from torchrl_ramco.trainers.settings import RAMCOSettings
 from torchrl_ramco_recipes.controllers import make_baselines
 from torchrl_ramco_recipes.utils import (
+    CONTEXT_KEYS,
     _container,
     build,
+    check_components,
     env_label,
     forward_displacement_fn,
     hazard_steps_fn,
@@ -36,12 +42,63 @@ from torchrl_ramco_recipes.utils import (
     make_generators,
     make_model_env,
     make_planner,
+    make_settings,
     make_warmup_agent,
     make_world_model,
 )
 
 
-def trainer_arguments(
+class RunPlan(NamedTuple):
+    """A run, checked and not yet built: its loop class, components, settings and context.
+
+    :func:`make_trainer` builds the loop once the run folder and logger exist:
+    ``loop(**components, settings=settings, context=context)`` with the logger and checkpoint
+    added to the context.
+
+    Attributes:
+        loop: ``RAMCOTrainer``, ``MBPOTrainer`` or ``ModelFreeTrainer``.
+        components: the loop's component arguments (env, models, planner, agent, ...).
+        settings: the loop's settings dataclass, checked.
+        context: the run's ``RunContext`` without logger and checkpoint, checked.
+    """
+
+    loop: type
+    components: dict[str, Any]
+    settings: Any
+    context: RunContext
+
+
+def run_context(
+    cfg: DictConfig,
+    env: EnvBase,
+    baselines: dict[str, Any],
+    generators: dict[str, torch.Generator],
+    algorithm: str,
+    max_episode_steps: int | None = None,
+) -> RunContext:
+    """The run's ``RunContext`` from the config: labels, baselines, episode cap, metrics.
+
+    ``max_episode_steps`` overrides ``trainer.max_episode_steps`` (a loop that resolves it);
+    a bad value is a ``ConfigError`` naming its key (``utils.CONTEXT_KEYS``).
+    """
+    if max_episode_steps is None:
+        max_episode_steps = cfg.trainer.get("max_episode_steps")
+    values = dict(
+        algorithm=algorithm,
+        env_name=env_label(cfg.env),  # the labels of the results rows
+        seed=cfg.seed,
+        baselines=baselines,
+        baseline_episodes=cfg.trainer.baseline_episodes,
+        max_episode_steps=max_episode_steps,
+        forward_displacement=forward_displacement_fn(cfg.env.name),
+        hazard_steps=hazard_steps_fn(env),
+        generators=generators,
+        progress=bool(cfg.progress),
+    )
+    return make_settings("run", RunContext, values, keys=CONTEXT_KEYS)
+
+
+def ramco_plan(
     cfg: DictConfig,
     env: EnvBase,
     world_model: torch.nn.Module,
@@ -49,48 +106,38 @@ def trainer_arguments(
     agent: Any,
     baselines: dict[str, Any],
     generators: dict[str, torch.Generator],
-) -> dict[str, Any]:
-    """``RAMCOTrainer``'s arguments: the ``trainer`` section, the model's fit/validation sections
-    and the components, checked by ``RAMCOTrainer.check_arguments`` (nothing is built).
+) -> RunPlan:
+    """The ``RAMCOTrainer`` run: the ``trainer`` section and the model's fit / validation
+    sections as its ``RAMCOSettings``, the components, the context (nothing is built).
 
     ``trainer.max_episode_steps: null`` is the env's own episode length (``env.max_steps``);
     ``trainer.warmup_frames: null`` one episode of every env of the batch (PETS' single random
     trial). The top-level ``total_frames`` (the real-step budget; absent: none) and
-    ``algorithm`` (absent: ``ramco``) go to the trainer too.
+    ``algorithm`` (absent: ``ramco``) go to the run too.
     """
-    settings = _container(cfg.trainer)
-    if settings.get("max_episode_steps") is None:
-        settings["max_episode_steps"] = env.max_steps
-    if settings.get("warmup_frames") is None:
-        settings["warmup_frames"] = settings["max_episode_steps"] * max(1, env.batch_size.numel())
-    settings.setdefault("total_frames", cfg.get("total_frames"))
-    settings.setdefault("algorithm", cfg.get("algorithm", "ramco"))
-    settings["fit_kwargs"] = _container(cfg.world_model.fit)
-    settings["validation_kwargs"] = _container(cfg.world_model.validation)
-    keys = {k: f"trainer.{k}" for k in cfg.trainer}
-    keys.update({k: f"world_model.fit.{k}" for k in cfg.world_model.fit})
-    keys.update({k: f"world_model.validation.{k}" for k in cfg.world_model.validation})
-    keys.update(fit_kwargs="world_model.fit", validation_kwargs="world_model.validation")
-    keys.update(baselines="baselines", env_name="env.name", seed="seed")
-    keys.update(total_frames="total_frames", algorithm="algorithm")
-    settings.setdefault("env_name", env_label(cfg.env))  # the labels of the results rows
-    settings.setdefault("seed", cfg.seed)
-    settings = build(
-        "trainer", RAMCOTrainer.check_arguments, agent, baselines=baselines, keys=keys, **settings
+    section = _container(cfg.trainer)
+    section.pop("baseline_episodes", None)  # the context's (run_context)
+    max_steps = section.pop("max_episode_steps", None)
+    context = run_context(
+        cfg,
+        env,
+        baselines,
+        generators,
+        cfg.get("algorithm", "ramco"),
+        max_episode_steps=env.max_steps if max_steps is None else max_steps,
     )
-    return dict(
-        env=env,
-        world_model=world_model,
-        planner=planner,
-        warmup_agent=agent,
-        baselines=baselines,
-        forward_displacement=forward_displacement_fn(cfg.env.name),
-        hazard_steps=hazard_steps_fn(env),
-        generator=generators["fit"],
-        generators=generators,
-        progress=bool(cfg.progress),
-        **settings,
-    )
+    if section.get("warmup_frames") is None:
+        section["warmup_frames"] = context.max_episode_steps * max(1, env.batch_size.numel())
+    section.setdefault("total_frames", cfg.get("total_frames"))
+    section["fit"] = _container(cfg.world_model.fit)
+    section["validation"] = _container(cfg.world_model.validation)
+    keys = {"fit": "world_model.fit", "validation": "world_model.validation"}
+    settings = make_settings("trainer", RAMCOSettings, section, keys={**keys, **CONTEXT_KEYS,
+                             "total_frames": "total_frames"})  # fmt: skip
+    check_components("trainer", RAMCOTrainer.check_components, planner, agent, settings)
+    components = dict(env=env, world_model=world_model, planner=planner, warmup_agent=agent,
+                      generator=generators["fit"])  # fmt: skip
+    return RunPlan(RAMCOTrainer, components, settings, context)
 
 
 class BaseComponents(NamedTuple):
@@ -160,8 +207,8 @@ def build_base(cfg: DictConfig) -> BaseComponents:
     return BaseComponents(generators, env, agent, world_model)
 
 
-def build_components(cfg: DictConfig) -> dict[str, Any]:
-    """Seed, then env, warm-up agent, world model, planner, baselines: the trainer's arguments.
+def build_components(cfg: DictConfig) -> RunPlan:
+    """Seed, then env, warm-up agent, world model, planner, baselines: the ``RAMCOTrainer`` run.
 
     The components of every run of ``RAMCOTrainer``: RAMCO (``recipes/ramco.py``), PETS and
     MBMF (``recipes/baselines.py``), which differ only in their config sections. Every
@@ -189,21 +236,22 @@ def build_components(cfg: DictConfig) -> dict[str, Any]:
     baselines = make_baselines(cfg, env, agent, generators, world_model)
 
     # The loop's settings (trainer section, model fit / validation), checked like the rest.
-    return trainer_arguments(cfg, env, world_model, planner, agent, baselines, generators)
+    return ramco_plan(cfg, env, world_model, planner, agent, baselines, generators)
 
 
-def make_trainer(arguments: dict[str, Any], logger: Logger | None, run_dir: Path) -> RAMCOTrainer:
-    """``RAMCOTrainer`` of checked :func:`trainer_arguments`, logging to ``logger``.
+def make_trainer(plan: RunPlan, logger: Logger | None, run_dir: Path) -> Any:
+    """The loop of a checked :class:`RunPlan`, logging to ``logger``, checkpointing in ``run_dir``.
 
-    Cheap (no real step, no file); every checkpoint in ``run_dir`` also holds the global RNG
-    states (:func:`capture_global_rng`).
+    Cheap (no real step, no file); every checkpoint also holds the global RNG states
+    (:func:`capture_global_rng`).
     """
-    return RAMCOTrainer(
-        **arguments,
+    context = replace(
+        plan.context,
         logger=logger,
         extra_state=capture_global_rng,
         checkpoint_path=Path(run_dir) / CHECKPOINT_NAME,
     )
+    return plan.loop(**plan.components, settings=plan.settings, context=context)
 
 
 # ------------------------------------------------------------------------------ global RNG

@@ -34,8 +34,8 @@ from omegaconf import OmegaConf
 #: The claim file of a run folder: ``host:pid`` of the process that resolved it.
 CLAIM = ".claimed"
 #: What a run folder holds before ``main`` runs: Hydra's ``.hydra/`` and job log (named after
-#: the recipe: recipes/ramco.py, recipes/baselines.py), and the claim.
-HYDRA_FILES = (".hydra", "ramco.log", "baselines.log", CLAIM)
+#: the recipe: recipes/ramco.py, recipes/baselines.py, recipes/model_study.py), and the claim.
+HYDRA_FILES = (".hydra", "ramco.log", "baselines.log", "model_study.log", CLAIM)
 #: Where single runs live, relative to the working directory.
 OUTPUTS = Path("outputs")
 _NUMBERED = re.compile(r",run=(\d+)$")

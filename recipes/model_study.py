@@ -39,7 +39,6 @@ from the start; a run killed during the collection starts over. ``resume=false``
 from __future__ import annotations
 
 import logging
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -59,10 +58,11 @@ from torchrl_ramco._checks import (
     check_optional_int,
 )
 from torchrl_ramco._io import remove_stale_temporaries, write_json
+from torchrl_ramco.results.rows import write_episodes_csv
+from torchrl_ramco.results.summary import mean, results_summary
+from torchrl_ramco.results.transitions import valid_steps
 from torchrl_ramco.trainers.checkpoint import save_checkpoint
-from torchrl_ramco.trainers.results import mean, results_summary, write_episodes_csv
-from torchrl_ramco.trainers.rollout import valid_steps
-from torchrl_ramco_recipes import components, folders, outputs, resume, utils  # noqa: F401  (folders)
+from torchrl_ramco_recipes import components, folders, outputs, resume, utils
 from torchrl_ramco_recipes.model_study_stages import (
     ALGORITHM,
     collect,
@@ -76,8 +76,6 @@ log = logging.getLogger("model_study")
 CHECKPOINT = "model_study_checkpoint.pt"
 RUN_CONFIG = "model_study_config.yaml"
 RESULTS = "results.json"
-#: What Hydra writes into the folder before ``main`` runs.
-HYDRA_FILES = (".hydra", "model_study.log")
 #: Keys that do not change a run's numbers (left out when a resumed config is compared).
 RUN_FLAGS = ("resume", "overwrite", "progress")
 #: Units of the recorded numbers, copied into ``details["units"]`` for the figure code.
@@ -143,19 +141,6 @@ def config_difference(cfg: DictConfig, saved: Path) -> list[str]:
     b = flat(OmegaConf.to_container(OmegaConf.load(saved), resolve=True))
     keys = sorted((set(a) | set(b)) - set(RUN_FLAGS))
     return [k for k in keys if a.get(k) != b.get(k)]
-
-
-def remove_stub(folder: Path) -> None:
-    """Remove ``folder`` (and empty parents up to the working directory) if only Hydra wrote it."""
-    folder = folder.absolute()
-    if not folder.is_dir() or any(p.name not in HYDRA_FILES for p in folder.iterdir()):
-        return
-    shutil.rmtree(folder)
-    root = Path.cwd().absolute()
-    for parent in folder.parents:
-        if parent == root or root not in parent.parents or any(parent.iterdir()):
-            break
-        parent.rmdir()
 
 
 # ---------------------------------------------------------------------------- config check
@@ -315,7 +300,7 @@ def main(cfg: DictConfig) -> None:
         model = utils.build("world_model", utils.make_world_model, cfg.world_model, env, cfg.device)
         dry_fit(model, fit_kwargs(cfg))
     except ConfigError as err:
-        remove_stub(run_dir)
+        folders.remove_stub(run_dir)
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     # The dropout masks of validation and fans: a generator of their own, so that the fit's

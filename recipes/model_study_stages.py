@@ -22,12 +22,13 @@ import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict
 
+from torchrl_ramco.fitting.fit import fit_world_model
+from torchrl_ramco.fitting.validation import multi_step_validation, open_loop_samples
 from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.trainers.episodes import EpisodeLog
-from torchrl_ramco.trainers.results import mean
-from torchrl_ramco.trainers.rollout import TRANSITION_KEYS, episode_lengths, random_rollouts
-from torchrl_ramco.trainers.world_model_fit import fit_world_model
-from torchrl_ramco.trainers.world_model_validation import multi_step_validation, open_loop_samples
+from torchrl_ramco.results.episode_log import EpisodeLog
+from torchrl_ramco.results.summary import mean
+from torchrl_ramco.results.transitions import TRANSITION_KEYS, episode_lengths
+from torchrl_ramco.trainers.rollout import random_rollouts
 from torchrl_ramco_recipes import utils
 from torchrl_ramco_recipes.utils import ConfigError, _container
 

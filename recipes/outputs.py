@@ -1,7 +1,7 @@
 """Outputs of a run: ``results.json``, ``episodes.csv``, plots and the summary table.
 
 Everything a run writes for people and for the figure code to read, from a finished trainer of
-any algorithm: what is read is the one results format (``torchrl_ramco/trainers/results.py``),
+any algorithm: what is read is the one results format (``torchrl_ramco/results/rows.py``),
 the trainer's ``summary()`` (``results_summary`` keys) and ``episodes`` (its rows), so RAMCO,
 PETS and MBMF (``RAMCOTrainer``) and MBPO (``MBPOTrainer``) share every output; the RAMCO
 loop's own details (iterations, planner timings, validation) add to them where present.
@@ -20,8 +20,9 @@ from omegaconf import DictConfig
 from torchrl_ramco._io import write_json
 from torchrl_ramco.objectives.risk import RISK_MEASURES
 from torchrl_ramco.plots import plot_learning_curve, plot_multi_step_error, plot_return_histogram
+from torchrl_ramco.results.rows import write_episodes_csv
+from torchrl_ramco.results.summary import mean, phase_returns, std
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
-from torchrl_ramco.trainers.results import mean, phase_returns, std, write_episodes_csv
 
 #: The learning curve's file in a run folder (the recipes print its path last).
 CURVE = "learning_curve.png"

@@ -13,6 +13,7 @@ global RNG states) is :mod:`components`; the baseline controllers (``make_baseli
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -33,6 +34,7 @@ from torchrl_ramco.envs.rewards import known_env_fn
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.frames import StateFrame
 from torchrl_ramco.modules.world_model import DropoutWorldModel
+from torchrl_ramco.trainers.context import SettingsError
 from torchrl_ramco.warmup import WARMUP_AGENTS
 
 T = TypeVar("T")
@@ -182,6 +184,56 @@ def build(
         else:
             message = f"{section}: {message}"
         raise ConfigError(f"invalid configuration: {message}") from err
+
+
+#: Config keys of the :class:`~torchrl_ramco.trainers.context.RunContext` fields a recipe sets.
+CONTEXT_KEYS = {
+    "algorithm": "algorithm",
+    "env_name": "env.name",
+    "seed": "seed",
+    "baselines": "baselines",
+    "baseline_episodes": "trainer.baseline_episodes",
+    "max_episode_steps": "trainer.max_episode_steps",
+}
+
+
+def make_settings(
+    section: str, cls: type[T], values: Mapping[str, Any], keys: Mapping[str, str] | None = None
+) -> T:
+    """``cls(**values)``: a loop's settings or context dataclass, checked when it is built.
+
+    Its :class:`~torchrl_ramco.trainers.context.SettingsError` names the field, and the field's
+    config key is ``keys[field]``, or ``<section>.<field>`` for a field of the section itself;
+    an entry of a mapping field adds its name (field ``fit.epochs``, key ``world_model.fit``:
+    ``world_model.fit.epochs must be an int >= 1, got 0``).
+
+    Raises:
+        ConfigError: naming the key of the bad value, or the section's unknown keys.
+    """
+    unknown = sorted(set(values) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise ConfigError(f"invalid configuration: {section}: unknown keys {unknown}")
+    try:
+        return cls(**values)
+    except SettingsError as err:
+        raise ConfigError(f"invalid configuration: {config_key(section, err, keys)}") from err
+
+
+def config_key(section: str, err: SettingsError, keys: Mapping[str, str] | None = None) -> str:
+    """The message of ``err`` with its field replaced by the field's config key."""
+    head, dot, tail = err.field.partition(".")
+    return (keys or {}).get(head, f"{section}.{head}") + dot + tail + err.detail
+
+
+def check_components(
+    section: str, check: Callable[..., Any], *args: Any, keys: Mapping[str, str] | None = None
+) -> None:
+    """A loop's ``check_components(*args)``; its ``SettingsError`` becomes a ``ConfigError``
+    naming the config key (:func:`make_settings`'s rule)."""
+    try:
+        check(*args)
+    except SettingsError as err:
+        raise ConfigError(f"invalid configuration: {config_key(section, err, keys)}") from err
 
 
 # ------------------------------------------------------------------------------- factories

@@ -13,6 +13,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from recipe_runs import episodes, equal, results, resume_after_sigkill, run_recipe
+from support import build_loop, plan_values
 
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -20,8 +21,8 @@ from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.objectives import GaussianCVaR, Mean
 from torchrl_ramco.optimizers import CEM, RandomShooting
-from torchrl_ramco.trainers.mbpo import MBPOTrainer
-from torchrl_ramco.trainers.results import EPISODE_COLUMNS, RESULTS_KEYS
+from torchrl_ramco.results.rows import EPISODE_COLUMNS
+from torchrl_ramco.results.summary import RESULTS_KEYS
 from torchrl_ramco.warmup.sac import SACWarmup
 from torchrl_ramco_recipes import components, utils
 from torchrl_ramco_recipes.baselines import ALGORITHMS, build_mbpo
@@ -56,7 +57,7 @@ def _compose(overrides):
 def _build(overrides):
     cfg = _compose(overrides)
     utils.check_config(cfg)
-    return cfg, components.build_components(cfg)
+    return cfg, plan_values(components.build_components(cfg))
 
 
 # ----------------------------------------------------------------------------- runs
@@ -240,7 +241,7 @@ def test_invalid_config_names_the_key(override, key):
         ("mbpo.updates_per_step=-1", "mbpo.updates_per_step must be an int >= 0, got -1"),
         ("mbpo.rollout_schedule=[5,5,1,2]", r"mbpo.rollout_schedule\[1\] \(max_epoch\) must be"),
         ("mbpo.model_train_freq=0", "mbpo.model_train_freq must be an int >= 1, got 0"),
-        ("+mbpo.foo=1", "mbpo: .*unexpected keyword argument 'foo'"),
+        ("+mbpo.foo=1", r"mbpo: unknown keys \['foo'\]"),
         ("world_model.fit.epochs=0", "world_model.fit.epochs must be an int >= 1, got 0"),
         ("warmup.init_random_frames=0", "warmup.init_random_frames must be an int >= 1, got 0"),
         ("env.batch_size=[2]", r"env.batch_size must be unbatched \(batch_size \(\)\)"),
@@ -285,7 +286,7 @@ def test_mbmf_is_built_with_its_paper_values():
     assert (planner.num_candidates, planner.planning_horizon) == (1000, 10)
     assert (planner.optim_steps, planner.num_particles, planner.discount) == (1, 1, 1.0)
     assert isinstance(planner.risk_measure, Mean)
-    fit = args["fit_kwargs"]
+    fit = args["fit"]
     assert (fit["epochs"], fit["batch_size"], fit["weight_decay_l2"]) == (60, 512, 0.0)
 
 
@@ -294,7 +295,8 @@ def test_mbpo_is_built_with_its_paper_values():
     # SAC 2 x 256 (lr 3e-4, batch 256) after 5000 random steps, refit every 250 steps, 400
     # rollouts of length 1 per step, 20 updates per step, 5 % real data, epochs of 1000 steps.
     cfg = _compose(["algo=mbpo"])
-    args = build_mbpo(cfg)
+    plan = build_mbpo(cfg)
+    args = plan_values(plan)
     model, agent = args["model"], args["agent"]
     assert isinstance(model, GaussianEnsembleWorldModel)
     assert (model.ensemble_size, model.num_elites, model.hidden_sizes) == (7, 5, (200,) * 4)
@@ -303,20 +305,20 @@ def test_mbpo_is_built_with_its_paper_values():
     assert (agent.batch_size, agent.init_random_frames) == (256, 5000)
     assert agent.optimizer.param_groups[0]["lr"] == 3e-4
     assert agent.replay_buffer.storage.max_size == 80000 == args["total_frames"]
-    expected = dict(model_train_freq=250, rollout_freq=None, model_rollouts_per_step=400,
+    expected = dict(model_train_freq=250, rollout_freq=250, model_rollouts_per_step=400,
                     rollout_length=1, rollout_schedule=None, epoch_length=1000,
                     retain_epochs=1, updates_per_step=20, real_ratio=0.05)  # fmt: skip
     assert {k: args[k] for k in expected} == expected
-    fit = args["fit_kwargs"]
+    fit = args["fit"]
     assert (fit["batch_size"], fit["lr"], fit["holdout_fraction"]) == (256, 1e-3, 0.2)
     assert fit["early_stopping_patience"] == 5 and fit["weight_decay_l2"] is None
     assert args["reward_fn"] == args["env"].reward_fn and args["termination_fn"] is None
     assert (args["algorithm"], args["env_name"], args["seed"]) == ("mbpo", "eidos", 0)
-    trainer = MBPOTrainer(**args)  # what make_mbpo_trainer builds, minus logger/checkpoint
-    assert trainer.rollout_freq == 250 and trainer.model_buffer_capacity(1) == 400_000
+    trainer = build_loop(plan)
+    assert trainer.settings.rollout_freq == 250 and trainer.rollouts.capacity(1) == 400_000
     # The optional schedule: MBPO's Hopper values, one override.
     sched = build_mbpo(_compose(["algo=mbpo", "mbpo.rollout_schedule=[20,100,1,15]"]))
-    assert MBPOTrainer(**sched).rollout_schedule == (20, 100, 1, 15)
+    assert build_loop(sched).settings.rollout_schedule == (20, 100, 1, 15)
 
 
 def test_ramco_on_the_ensemble_is_one_override():
@@ -347,14 +349,16 @@ def test_presets_compose_and_build(algo, env, experiment):
 @pytest.mark.parametrize("env", ["eidos", "antx"])
 @pytest.mark.parametrize("experiment", ["smoke", "quick"])
 def test_mbpo_presets_compose_and_build(env, experiment):
-    args = build_mbpo(_compose(["algo=mbpo", f"env={env}", f"experiment={experiment}"]))
+    args = plan_values(
+        build_mbpo(_compose(["algo=mbpo", f"env={env}", f"experiment={experiment}"]))
+    )
     assert args["algorithm"] == "mbpo" and args["env_name"] == env
     model, agent = args["model"], args["agent"]
     if experiment == "quick":  # the CPU deviations of algo_experiment/mbpo_quick.yaml
         assert args["total_frames"] == 1000 and agent.init_random_frames == 200
         assert (args["model_rollouts_per_step"], args["updates_per_step"]) == (100, 10)
         assert (model.ensemble_size, model.num_elites, model.hidden_sizes) == (7, 5, (128,) * 3)
-        assert args["fit_kwargs"]["epochs"] == 50
+        assert args["fit"]["epochs"] == 50
         assert args["real_ratio"] == 0.05 and args["model_train_freq"] == 250
     else:
         assert args["total_frames"] == 100 and args["model_train_freq"] == 20

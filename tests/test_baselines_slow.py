@@ -9,6 +9,7 @@ import time
 
 import pytest
 import torch
+from support import mbpo_trainer, ramco_trainer
 
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.gym import GymTaskEnv
@@ -19,8 +20,6 @@ from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.objectives import Mean
 from torchrl_ramco.optimizers import CEM, RandomShooting
 from torchrl_ramco.trainers.baselines import UniformPolicy, ZeroPolicy
-from torchrl_ramco.trainers.mbpo import MBPOTrainer
-from torchrl_ramco.trainers.ramco import RAMCOTrainer
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 from torchrl_ramco.warmup.sac import SACWarmup
 
@@ -62,7 +61,7 @@ def test_mbpo_beats_sac_on_pendulum():
     model = GaussianEnsembleWorldModel(
         3, 1, ensemble_size=7, num_elites=5, hidden_sizes=(128, 128, 128)
     )
-    trainer = MBPOTrainer(
+    trainer = mbpo_trainer(
         env,
         model,
         agent,
@@ -71,7 +70,7 @@ def test_mbpo_beats_sac_on_pendulum():
         model_train_freq=250,
         model_rollouts_per_step=100,
         updates_per_step=10,
-        fit_kwargs={"epochs": 50, "batch_size": 256, "holdout_fraction": 0.2},
+        fit={"epochs": 50, "batch_size": 256, "holdout_fraction": 0.2},
         generator=torch.Generator().manual_seed(seed),
         progress=False,
     )
@@ -108,7 +107,7 @@ def _mpc_run(algorithm, env, model, planner, fit_kwargs, episodes, seed, baselin
     """
     gen = torch.Generator().manual_seed(seed + 3)
     trivial = {"random": UniformPolicy(env.action_spec, gen), "zero": ZeroPolicy(env.action_spec)}
-    trainer = RAMCOTrainer(
+    trainer = ramco_trainer(
         env,
         model,
         planner,
@@ -120,8 +119,8 @@ def _mpc_run(algorithm, env, model, planner, fit_kwargs, episodes, seed, baselin
         baseline_episodes=baseline_episodes,
         baselines=trivial,
         policy_updates=0,
-        fit_kwargs=fit_kwargs,
-        validation_kwargs={"horizons": [1, 10], "num_samples": 2},
+        fit=fit_kwargs,
+        validation={"horizons": [1, 10], "num_samples": 2},
         algorithm=algorithm,
         generator=torch.Generator().manual_seed(seed),
         progress=False,

@@ -7,12 +7,13 @@ from rollout_data import random_rollouts
 from tensordict import TensorDict
 from torch import nn
 
+from torchrl_ramco.fitting.data import split_rows
+from torchrl_ramco.fitting.fit import fit_world_model
+from torchrl_ramco.fitting.strategies import strategy_for
+from torchrl_ramco.fitting.validation import multi_step_validation, one_step_mse
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.objectives import GaussianEnsembleLoss
-from torchrl_ramco.trainers._fit_strategies import _EnsembleFit
-from torchrl_ramco.trainers.world_model_fit import _split, fit_world_model
-from torchrl_ramco.trainers.world_model_validation import multi_step_validation, one_step_mse
 
 
 def _linear(obs_dim=3, action_dim=2, seed=0):
@@ -64,7 +65,7 @@ def test_fit_lowers_the_holdout_loss_and_sets_the_elites(fitted):
     assert model.elite_indices.tolist() == result.elites
     # the scores are those of the weights kept: rebuild the holdout split (the generator's first
     # draw) and score every member again
-    _, holdout = _split(data, 0.1, torch.Generator().manual_seed(4))
+    _, holdout = split_rows(data, 0.1, torch.Generator().manual_seed(4))
     with torch.no_grad():
         again = GaussianEnsembleLoss(model).member_mse(holdout)
     torch.testing.assert_close(again.double(), per_member.double(), rtol=1e-5, atol=1e-7)
@@ -85,7 +86,7 @@ def test_members_differ_after_fitting(fitted):
 def test_bootstrap_minibatches_are_per_member_draws_with_replacement():
     model = _ensemble()
     rows = _noise_data(100)
-    strategy = _EnsembleFit(model, None, None, torch.Generator().manual_seed(0))
+    strategy = strategy_for(model)(model, None, None, torch.Generator().manual_seed(0))
     strategy.prepare(rows, torch.device("cpu"))
     boot = strategy.bootstrap
     assert boot.shape == (4, 100)
@@ -109,7 +110,7 @@ def test_early_stopping_default_patience_and_restore():
     )  # fmt: skip
     assert result.stopped_early and result.epochs_run < 300
     assert result.best_epoch == result.epochs_run - 1 - 5  # "auto" patience: 5 (MBPO)
-    _, holdout = _split(data, 0.25, torch.Generator().manual_seed(5))
+    _, holdout = split_rows(data, 0.25, torch.Generator().manual_seed(5))
     with torch.no_grad():
         kept = GaussianEnsembleLoss(model).member_mse(holdout).double()
     torch.testing.assert_close(kept, torch.tensor(result.holdout_loss_per_member).double())
@@ -210,7 +211,7 @@ def test_a_refit_that_only_hurts_keeps_the_weights_it_started_with():
         model, data, epochs=15, lr=3e-3, generator=torch.Generator().manual_seed(1), **kw
     )
     start = {k: v.clone() for k, v in model.state_dict().items()}
-    _, holdout = _split(data, 0.1, torch.Generator().manual_seed(2))
+    _, holdout = split_rows(data, 0.1, torch.Generator().manual_seed(2))
     with torch.no_grad():
         before = GaussianEnsembleLoss(model).member_mse(holdout).double()
     # lr 0.3: every epoch wrecks the members (measured: holdout 0.004 -> 1e3 after one epoch)

@@ -26,12 +26,8 @@ from torchrl_ramco.figures.stats import (
     statistic,
     step_grid,
 )
-from torchrl_ramco.trainers.results import (
-    EPISODE_COLUMNS,
-    episode_row,
-    results_summary,
-    write_episodes_csv,
-)
+from torchrl_ramco.results.rows import EPISODE_COLUMNS, episode_row, write_episodes_csv
+from torchrl_ramco.results.summary import results_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -7,7 +7,7 @@ import torch
 
 from torchrl_ramco import CVaRPlanner, DropoutModelEnv, DropoutWorldModel, EidosEnv, GaussianCVaR
 from torchrl_ramco.envs.oracle import EidosOracleEnv
-from torchrl_ramco.trainers.world_model_fit import fit_world_model
+from torchrl_ramco.fitting.fit import fit_world_model
 
 #: A small Eidos: 20-dim state, 4-dim action, 64 hidden units, 20-step episodes.
 EIDOS = {"state_dim": 20, "action_dim": 4, "hidden_dim": 64, "max_steps": 20}

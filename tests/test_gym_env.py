@@ -34,8 +34,8 @@ from torchrl_ramco.envs.rewards import (
 )
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 from torchrl_ramco.modules.world_model import DropoutWorldModel
+from torchrl_ramco.results.summary import phase_returns
 from torchrl_ramco.trainers.baselines import UniformPolicy
-from torchrl_ramco.trainers.results import phase_returns
 from torchrl_ramco.warmup.base import make_warmup_agent
 from torchrl_ramco_recipes.utils import has_reward_fn, make_env, make_world_model
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from support import model_free_trainer
 from tensordict import TensorDict
 
 from torchrl_ramco.envs.eidos import EidosEnv
@@ -20,10 +21,10 @@ from torchrl_ramco.envs.oracle import EidosOracleEnv
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner
 from torchrl_ramco.objectives.risk import GaussianCVaR
 from torchrl_ramco.optimizers import CMAES
-from torchrl_ramco.trainers.episodes import EpisodeLog
-from torchrl_ramco.trainers.model_free import ModelFreeTrainer
-from torchrl_ramco.trainers.results import EPISODE_COLUMNS
-from torchrl_ramco.trainers.rollout import VALID_KEY, controlled_rollouts
+from torchrl_ramco.results.episode_log import EpisodeLog
+from torchrl_ramco.results.rows import EPISODE_COLUMNS
+from torchrl_ramco.results.transitions import VALID_KEY
+from torchrl_ramco.trainers.rollout import controlled_rollouts
 from torchrl_ramco.warmup.base import make_warmup_agent
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -181,7 +182,7 @@ def test_streamed_loop_rows_count_the_hazard_and_old_checkpoints_load():
                        hazard_penalty=1000.0)  # fmt: skip
         agent = make_warmup_agent("ppo", env, seed=0, hidden_sizes=[16], frames_per_batch=20,
                                   num_epochs=1, minibatch_size=20)  # fmt: skip
-        return ModelFreeTrainer(env, agent, total_frames=40, algorithm="ppo", env_name="eidos",
+        return model_free_trainer(env, agent, total_frames=40, algorithm="ppo", env_name="eidos",
                                 seed=0, progress=False, hazard_steps=env.hazard_steps)  # fmt: skip
 
     trainer = build()

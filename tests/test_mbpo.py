@@ -6,14 +6,18 @@ import shutil
 
 import pytest
 import torch
+from support import mbpo_trainer
 
 from torchrl_ramco.envs.antx import AntXEnv
 from torchrl_ramco.envs.eidos import EidosEnv
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
-from torchrl_ramco.trainers.branched_rollouts import _chronological_rows
+from torchrl_ramco.results.rows import EPISODE_COLUMNS
+from torchrl_ramco.results.summary import RESULTS_KEYS
+from torchrl_ramco.trainers.branched_rollouts import _chronological_rows, rollout_length_at
 from torchrl_ramco.trainers.checkpoint import load_checkpoint
-from torchrl_ramco.trainers.mbpo import MBPOTrainer, rollout_length_at
-from torchrl_ramco.trainers.results import EPISODE_COLUMNS, RESULTS_KEYS
+from torchrl_ramco.trainers.context import SettingsError
+from torchrl_ramco.trainers.mbpo import MBPOTrainer
+from torchrl_ramco.trainers.settings import MBPOSettings
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 from torchrl_ramco.warmup.sac import SACWarmup
 
@@ -40,7 +44,7 @@ def _build(env=None, *, init=20, seed=0, checkpoint_path=None, cls=None, **kw):
         "model_rollouts_per_step": 2,
         "updates_per_step": 2,
         "epoch_length": 20,
-        "fit_kwargs": {"epochs": 2, "batch_size": 16},
+        "fit": {"epochs": 2, "batch_size": 16},
         "progress": False,
         "generator": torch.Generator().manual_seed(seed),
         "checkpoint_path": checkpoint_path,
@@ -48,7 +52,7 @@ def _build(env=None, *, init=20, seed=0, checkpoint_path=None, cls=None, **kw):
         "seed": seed,
     }
     settings.update(kw)
-    return (cls or MBPOTrainer)(env, model, agent, **settings)
+    return mbpo_trainer(env, model, agent, cls=cls or MBPOTrainer, **settings)
 
 
 def _returns(trainer):
@@ -79,8 +83,8 @@ def test_smoke_eidos_rows_counts_and_summary():
     assert trainer.agent.num_updates == 2 * (60 - 20)
     assert len(trainer.agent.replay_buffer) == 60
     # rollouts every model_train_freq steps: 2 batches of 20 * 2 rows; capacity 1 * 20 * 2
-    assert trainer.rollout_batches == 2 and trainer.model_rows_added == 80
-    assert len(trainer.model_buffer) == 40
+    assert trainer.rollouts.batches == 2 and trainer.rollouts.rows_added == 80
+    assert len(trainer.rollouts.buffer) == 40
     assert summary["details"]["sac_updates"] == 80
     assert all(torch.isfinite(torch.tensor(_returns(trainer))))
     assert not trainer.agent.stream_open
@@ -92,7 +96,7 @@ def test_smoke_antx():
                      env_name="antx")  # fmt: skip
     summary = trainer.train()
     assert summary["episodes"] == 3 and summary["real_steps"] == 30
-    assert trainer.model_fits == 2 and len(trainer.model_buffer) > 0
+    assert trainer.model_fits == 2 and len(trainer.rollouts.buffer) > 0
     assert all(row["length"] == 10 for row in trainer.episodes)
 
 
@@ -108,12 +112,12 @@ def test_branched_rollouts_start_at_real_states_and_use_elites():
 
     handle = trainer.model.register_forward_hook(hook, with_kwargs=True)
     trainer.rollouts.set_length(3)  # D_model is empty: a new one of the capacity for 3
-    added = trainer.branched_rollouts(40)  # 120 rows: the buffer's capacity 20 * 2 * 3
+    added = trainer.rollouts.generate(40)  # 120 rows: the buffer's capacity 20 * 2 * 3
     handle.remove()
     assert added == 120 and len(seen) == 3
     members = torch.cat(seen)
     assert set(members.tolist()) == {0, 2}  # elites only, both drawn
-    rows = _chronological_rows(trainer.model_buffer)
+    rows = _chronological_rows(trainer.rollouts.buffer)
     real = trainer.agent.replay_buffer.storage.get(slice(0, 20))["observation"]
     first, second, third = rows[:40], rows[40:80], rows[80:]
     assert bool(_rows_in(first["observation"], real).all())
@@ -135,8 +139,8 @@ def test_termination_fn_stops_rows():
     trainer._fit_model()
     trainer.rollouts.termination_fn = lambda obs, act, nxt: nxt[..., :1] > 0  # about half
     trainer.rollouts.set_length(2)
-    added = trainer.branched_rollouts(40)
-    rows = _chronological_rows(trainer.model_buffer)
+    added = trainer.rollouts.generate(40)
+    rows = _chronological_rows(trainer.rollouts.buffer)
     first = rows[:40]
     terminated = first["next", "terminated"].squeeze(-1)
     assert 0 < int(terminated.sum()) < 40
@@ -149,11 +153,11 @@ def test_termination_fn_stops_rows():
 def test_sample_batch_mixes_real_and_model_rows():
     trainer = _build(total_frames=30, real_ratio=0.25)
     trainer.train()
-    batch = trainer.sample_batch()
+    batch = trainer.rollouts.sample_batch()
     assert batch.shape == (16,)
     n_real = int(16 * 0.25)
     real = trainer.agent.replay_buffer.storage.get(slice(0, 30))
-    model = _chronological_rows(trainer.model_buffer)
+    model = _chronological_rows(trainer.rollouts.buffer)
 
     def key(td):
         return torch.cat([td["observation"], td["action"], td["next", "observation"]], -1)
@@ -163,8 +167,8 @@ def test_sample_batch_mixes_real_and_model_rows():
     assert bool(in_real[:n_real].all()) and not bool(in_model[:n_real].any())
     assert bool(in_model[n_real:].all()) and not bool(in_real[n_real:].any())
     # all real while D_model is empty
-    trainer.model_buffer.empty()
-    assert bool(_rows_in(key(trainer.sample_batch()), key(real)).all())
+    trainer.rollouts.buffer.empty()
+    assert bool(_rows_in(key(trainer.rollouts.sample_batch()), key(real)).all())
 
 
 def test_rollout_length_schedule_and_buffer_resize():
@@ -172,35 +176,35 @@ def test_rollout_length_schedule_and_buffer_resize():
     lengths = []
     trainer = _build(total_frames=90, rollout_schedule=(1, 3, 1, 3), epoch_length=10,
                      model_train_freq=10, rollout_freq=10)  # fmt: skip
-    original = trainer.branched_rollouts
+    original = trainer.rollouts.generate
 
     def spy(n):
-        lengths.append((trainer.current_rollout_length, trainer.model_buffer._storage.max_size))
+        lengths.append((trainer.rollouts.length, trainer.rollouts.buffer._storage.max_size))
         return original(n)
 
-    trainer.branched_rollouts = spy
+    trainer.rollouts.generate = spy
     trainer.train()
     # epochs 0..6 after 20 exploration steps; capacity 1 * 10 * 2 * length
     assert lengths == [(1, 20), (1, 20), (2, 40), (3, 60), (3, 60), (3, 60), (3, 60)]
-    assert len(trainer.model_buffer) == 60
+    assert len(trainer.rollouts.buffer) == 60
 
 
 def test_model_buffer_keeps_the_last_retain_epochs():
     batches = []
     trainer = _build(total_frames=80, retain_epochs=2, epoch_length=10, model_train_freq=10,
                      rollout_freq=5)  # fmt: skip
-    original = trainer.branched_rollouts
+    original = trainer.rollouts.generate
 
     def spy(n):
         added = original(n)
-        batches.append(_chronological_rows(trainer.model_buffer)[-added:])
+        batches.append(_chronological_rows(trainer.rollouts.buffer)[-added:])
         return added
 
-    trainer.branched_rollouts = spy
+    trainer.rollouts.generate = spy
     trainer.train()
     # 12 batches of 5 * 2 rows; capacity 2 epochs * 10 steps * 2 rollouts = the last 4 batches
     assert len(batches) == 12 and all(b.shape == (10,) for b in batches)
-    kept = _chronological_rows(trainer.model_buffer)
+    kept = _chronological_rows(trainer.rollouts.buffer)
     assert kept.shape == (40,)
     expected = torch.cat(batches[-4:])
     assert torch.equal(kept["observation"], expected["observation"])
@@ -250,43 +254,43 @@ def test_resume_continues_identically(tmp_path):
         _param_vector(resumed.agent.loss_module), _param_vector(reference.agent.loss_module)
     )
     assert resumed.agent.num_updates == reference.agent.num_updates
-    assert len(resumed.model_buffer) == len(reference.model_buffer)
+    assert len(resumed.rollouts.buffer) == len(reference.rollouts.buffer)
 
 
 def test_bad_arguments_name_the_argument():
     env = _eidos()
-    with pytest.raises(ValueError, match="agent must be a SACWarmup"):
-        MBPOTrainer.check_arguments(RandomWarmup(env, seed=0), total_frames=10)
-    agent = SACWarmup(env, hidden_sizes=[16], init_random_frames=5, seed=0)
-    with pytest.raises(ValueError, match="fit_kwargs must set 'epochs'"):
-        MBPOTrainer.check_arguments(agent, total_frames=10)
-    with pytest.raises(ValueError, match="real_ratio"):
-        MBPOTrainer.check_arguments(agent, total_frames=10, real_ratio=1.5,
-                                    fit_kwargs={"epochs": 1})  # fmt: skip
-    with pytest.raises(ValueError, match="rollout_schedule"):
-        MBPOTrainer.check_arguments(agent, total_frames=10, rollout_schedule=(5, 5, 1, 2),
-                                    fit_kwargs={"epochs": 1})  # fmt: skip
-    with pytest.raises(ValueError, match="fit_kwargs: unknown keys"):
-        MBPOTrainer.check_arguments(agent, total_frames=10, fit_kwargs={"epochs": 1, "lr_": 1})
-    no_random = SACWarmup(env, hidden_sizes=[16], init_random_frames=0, seed=0)
-    with pytest.raises(ValueError, match="agent.init_random_frames"):
-        MBPOTrainer.check_arguments(no_random, total_frames=10, fit_kwargs={"epochs": 1})
     model = GaussianEnsembleWorldModel(3, 2, ensemble_size=2, hidden_sizes=(8,))
+    with pytest.raises(SettingsError, match="agent must be a SACWarmup"):
+        MBPOTrainer.check_components(env, model, RandomWarmup(env, seed=0), env.reward_fn)
+    agent = SACWarmup(env, hidden_sizes=[16], init_random_frames=5, seed=0)
+    for values, match in [
+        ({"fit": {}}, "fit must set 'epochs'"),
+        ({"real_ratio": 1.5, "fit": {"epochs": 1}}, "real_ratio"),
+        ({"rollout_schedule": (5, 5, 1, 2), "fit": {"epochs": 1}}, "rollout_schedule"),
+        ({"fit": {"epochs": 1, "lr_": 1}}, "fit: unknown keys"),
+        ({"fit": {"epochs": 0}}, "fit.epochs must be an int >= 1"),
+    ]:
+        with pytest.raises(SettingsError, match=match):
+            MBPOSettings(total_frames=10, **values)
+    no_random = SACWarmup(env, hidden_sizes=[16], init_random_frames=0, seed=0)
+    with pytest.raises(SettingsError, match="agent.init_random_frames") as err:
+        MBPOTrainer.check_components(env, model, no_random, env.reward_fn)
+    assert err.value.field == "agent.init_random_frames"
     with pytest.raises(ValueError, match="reward_fn is None"):
-        MBPOTrainer(env, model, agent, total_frames=10, fit_kwargs={"epochs": 1})
+        mbpo_trainer(env, model, agent, total_frames=10, fit={"epochs": 1})
     other = SACWarmup(_eidos(), hidden_sizes=[16], init_random_frames=5, seed=0)
     with pytest.raises(ValueError, match="agent must act on env"):
-        MBPOTrainer(env, model, other, total_frames=10, reward_fn=env.reward_fn,
-                    fit_kwargs={"epochs": 1})  # fmt: skip
+        mbpo_trainer(env, model, other, total_frames=10, reward_fn=env.reward_fn,
+                    fit={"epochs": 1})  # fmt: skip
     wrong = GaussianEnsembleWorldModel(4, 2, ensemble_size=2, hidden_sizes=(8,))
     with pytest.raises(ValueError, match="model has observation_dim=4"):
-        MBPOTrainer(env, wrong, agent, total_frames=10, reward_fn=env.reward_fn,
-                    fit_kwargs={"epochs": 1})  # fmt: skip
+        mbpo_trainer(env, wrong, agent, total_frames=10, reward_fn=env.reward_fn,
+                    fit={"epochs": 1})  # fmt: skip
     batched = EidosEnv(state_dim=3, action_dim=2, hidden_dim=8, max_steps=10, batch_size=(2,))
     agent_b = SACWarmup(batched, hidden_sizes=[16], init_random_frames=5, seed=0)
     with pytest.raises(ValueError, match="env must be unbatched"):
-        MBPOTrainer(batched, model, agent_b, total_frames=10, reward_fn=env.reward_fn,
-                    fit_kwargs={"epochs": 1})  # fmt: skip
+        mbpo_trainer(batched, model, agent_b, total_frames=10, reward_fn=env.reward_fn,
+                    fit={"epochs": 1})  # fmt: skip
 
 
 def test_stream_continues_episodes_and_refuses_checkpoints_while_open():

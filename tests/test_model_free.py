@@ -7,12 +7,16 @@ import shutil
 
 import pytest
 import torch
+from support import model_free_trainer
 from torchrl.record.loggers import CSVLogger
 
 from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.results.rows import EPISODE_COLUMNS
+from torchrl_ramco.results.summary import RESULTS_KEYS
 from torchrl_ramco.trainers.baselines import ZeroPolicy
+from torchrl_ramco.trainers.context import SettingsError
 from torchrl_ramco.trainers.model_free import ModelFreeTrainer
-from torchrl_ramco.trainers.results import EPISODE_COLUMNS, RESULTS_KEYS
+from torchrl_ramco.trainers.settings import ModelFreeSettings
 from torchrl_ramco.warmup.base import make_warmup_agent
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 
@@ -43,7 +47,7 @@ def _build(name, env=None, *, cls=ModelFreeTrainer, evaluations=None, **kw):
         every, episodes = evaluations
         settings.update(eval_env=_eidos(1), eval_every=every, eval_episodes=episodes)
     settings.update(kw)
-    return cls(env, _agent(name, env), **settings)
+    return model_free_trainer(env, _agent(name, env), cls=cls, **settings)
 
 
 def _rows(rows, drop=("wall_s",)):
@@ -202,23 +206,24 @@ def test_bad_arguments_name_the_argument():
          r"baselines: names must be non-empty strings other than the algorithm's \('sac'\)"),
     ]:  # fmt: skip
         with pytest.raises(ValueError, match=match):
-            ModelFreeTrainer(env, agent, **{"total_frames": 10, **setting})
+            model_free_trainer(env, agent, **{"total_frames": 10, **setting})
     with pytest.raises(ValueError, match="agent must be a learning WarmupAgent .* RandomWarmup"):
-        ModelFreeTrainer(env, RandomWarmup(env, seed=0), total_frames=10)
+        model_free_trainer(env, RandomWarmup(env, seed=0), total_frames=10)
     with pytest.raises(ValueError, match="agent must act on env"):
-        ModelFreeTrainer(env, _agent("sac", _eidos()), total_frames=10)
+        model_free_trainer(env, _agent("sac", _eidos()), total_frames=10)
     used = _agent("ppo", env)
     used.collect(10, progress=False)
     with pytest.raises(ValueError, match="agent must be fresh .* got 10 frames"):
-        ModelFreeTrainer(env, used, total_frames=10, algorithm="ppo")
+        model_free_trainer(env, used, total_frames=10, algorithm="ppo")
     batched = _eidos(batch_size=(2,))
     with pytest.raises(ValueError, match=r"env must be unbatched \(batch_size \(\)\), got \(2,\)"):
-        ModelFreeTrainer(batched, _agent("sac", batched), total_frames=10)
+        model_free_trainer(batched, _agent("sac", batched), total_frames=10)
     # the settings alone, before anything is built
-    with pytest.raises(ValueError, match="eval_episodes must be an int >= 1"):
-        ModelFreeTrainer.check_arguments(agent, total_frames=10, eval_episodes=0)
-    ok = ModelFreeTrainer(env, agent, total_frames=10, checkpoint_every=None)
-    assert ok.checkpoint_every is None and ok.eval_seed == 0
+    with pytest.raises(SettingsError, match="eval_episodes must be an int >= 1") as err:
+        ModelFreeSettings(total_frames=10, eval_episodes=0)
+    assert err.value.field == "eval_episodes"
+    ok = model_free_trainer(env, agent, total_frames=10, checkpoint_every=None)
+    assert ok.settings.checkpoint_every is None and ok.eval_seed == 0
 
 
 def test_baselines_run_first_once_and_not_again_on_resume(tmp_path):

@@ -13,9 +13,10 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from recipe_runs import episodes, equal, results, resume_after_sigkill, run_recipe
+from support import build_loop, plan_values
 
-from torchrl_ramco.trainers.model_free import ModelFreeTrainer
-from torchrl_ramco.trainers.results import EPISODE_COLUMNS, RESULTS_KEYS
+from torchrl_ramco.results.rows import EPISODE_COLUMNS
+from torchrl_ramco.results.summary import RESULTS_KEYS
 from torchrl_ramco.warmup import DDPGWarmup, PPOWarmup, SACWarmup
 from torchrl_ramco_recipes import utils
 from torchrl_ramco_recipes.baselines import build_model_free
@@ -138,7 +139,7 @@ def test_bad_value_exits_2_before_any_work(tmp_path, args, message):
 
 # ---------------------------------------------------------------- SOTA values, built
 def test_learners_are_built_with_torchrl_sota_values():
-    sac = build_model_free(_compose(["algo=sac"]))
+    sac = plan_values(build_model_free(_compose(["algo=sac"])))
     agent = sac["agent"]
     assert isinstance(agent, SACWarmup) and sac["algorithm"] == "sac"
     assert (agent.batch_size, agent.init_random_frames, agent.frames_per_batch) == (
@@ -150,14 +151,14 @@ def test_learners_are_built_with_torchrl_sota_values():
     assert agent.replay_buffer.storage.max_size == 80000 == sac["total_frames"]
     assert sac["eval_env"] is None and sac["checkpoint_every"] == 10000
 
-    ppo = build_model_free(_compose(["algo=ppo"]))["agent"]
+    ppo = build_model_free(_compose(["algo=ppo"])).components["agent"]
     assert isinstance(ppo, PPOWarmup)
     assert (ppo.frames_per_batch, ppo.num_epochs, ppo.max_grad_norm) == (2048, 10, None)
     assert ppo.loss_module.critic_coeff == 0.25
     # anneal_lr: linear to 0 over the run's 39 full batches of 10 epochs of 32 minibatches
     assert ppo.anneal_updates == 39 * 10 * 32
 
-    ddpg = build_model_free(_compose(["algo=ddpg"]))["agent"]
+    ddpg = build_model_free(_compose(["algo=ddpg"])).components["agent"]
     assert isinstance(ddpg, DDPGWarmup) and ddpg.init_random_frames == 25000
     groups = ddpg.optimizer.param_groups
     assert [g["lr"] for g in groups] == [3e-4, 3e-4]
@@ -166,23 +167,23 @@ def test_learners_are_built_with_torchrl_sota_values():
 
 
 def test_evaluations_run_on_a_second_env_of_the_same_task():
-    args = build_model_free(_compose(["algo=sac", "model_free.eval_every=1000"]))
-    env, eval_env = args["env"], args["eval_env"]
+    plan = build_model_free(_compose(["algo=sac", "model_free.eval_every=1000"]))
+    env, eval_env = plan.components["env"], plan.components["eval_env"]
     assert eval_env is not None and eval_env is not env
     assert type(eval_env) is type(env) and eval_env.world_seed == env.world_seed
-    trainer = ModelFreeTrainer(**args)
-    assert trainer.eval_every == 1000 and trainer.eval_seed == 0
+    trainer = build_loop(plan)
+    assert trainer.settings.eval_every == 1000 and trainer.eval_seed == 0
 
 
 @pytest.mark.parametrize("algo", MODEL_FREE)
 @pytest.mark.parametrize("env", ["eidos", "antx"])
 def test_presets_compose_and_build(algo, env):
     for experiment in ("smoke", "quick"):
-        args = build_model_free(
+        plan = build_model_free(
             _compose([f"algo={algo}", f"env={env}", f"experiment={experiment}"])
         )
-        assert args["algorithm"] == algo and args["env_name"] == env
-        ModelFreeTrainer(**args)  # every loop setting checked too
+        assert plan.context.algorithm == algo and plan.context.env_name == env
+        build_loop(plan)  # every component check passes too
 
 
 # ------------------------------------------------------------------------------ resume

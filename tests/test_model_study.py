@@ -16,7 +16,8 @@ from recipe_runs import episodes, recipe_env, results, run_recipe
 from torchrl_ramco.figures.model_errors import draw_fig7
 from torchrl_ramco.figures.model_fans import draw_fig6
 from torchrl_ramco.figures.model_loss import draw_fig5
-from torchrl_ramco.trainers.results import episode_row, results_summary, write_episodes_csv
+from torchrl_ramco.results.rows import episode_row, write_episodes_csv
+from torchrl_ramco.results.summary import results_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "model_study.py"

@@ -158,8 +158,8 @@ def test_return_histogram_counts_get_integer_ticks(drawn, tmp_path):
 
 
 def test_multi_step_error_names_its_units_and_iteration(drawn, tmp_path):
+    from torchrl_ramco.fitting.validation import ValidationTable
     from torchrl_ramco.plots import plot_multi_step_error
-    from torchrl_ramco.trainers.world_model_validation import ValidationTable
 
     table = ValidationTable([1, 5, 10], [0.1, 0.4, 0.8], [0.2, 0.9, 1.5], [40, 32, 20], 5, 29)
     plot_multi_step_error(table, tmp_path / "m.png", iteration=3, title="RAMCO on AntX, seed 1")

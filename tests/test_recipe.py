@@ -13,7 +13,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from recipe_runs import episodes, recipe_env, results, run_recipe
 
-from torchrl_ramco.trainers.results import phase_returns, read_episodes_csv
+from torchrl_ramco.results.rows import read_episodes_csv
+from torchrl_ramco.results.summary import phase_returns
 from torchrl_ramco_recipes import components, controllers, folders, resume, utils
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -200,7 +201,7 @@ def test_paper_presets_compose_and_build(preset):
     cfg = _compose([f"experiment={preset}"])
     arguments = _check(cfg)
     assert cfg.planner.num_candidates == 500 and cfg.world_model.hidden_sizes == [500, 500]
-    assert arguments["num_iterations"] == cfg.trainer.num_iterations
+    assert arguments.settings.num_iterations == cfg.trainer.num_iterations
 
 
 def _check(cfg):
@@ -221,7 +222,7 @@ def _check(cfg):
         ("trainer.rollouts_per_iteration=0", "trainer.rollouts_per_iteration must be"),
         ("trainer.num_iterations=0", "trainer.num_iterations must be None or an int >= 1"),
         ("trainer.baseline_episodes=-1", "trainer.baseline_episodes must be an int >= 0"),
-        ("trainer.max_episode_steps=0", "trainer.max_episode_steps must be an int >= 1"),
+        ("trainer.max_episode_steps=0", "trainer.max_episode_steps must be None or an int >= 1"),
         ("world_model.fit.epochs=0", "world_model.fit.epochs must be an int >= 1"),
         ("+world_model.fit.epoch=2", r"world_model.fit: unknown keys \['epoch'\]"),
         ("device=banana", "device 'banana' is not usable here"),

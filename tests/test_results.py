@@ -1,4 +1,4 @@
-"""The results format shared by every algorithm (torchrl_ramco/trainers/results.py)."""
+"""The results format shared by every algorithm (torchrl_ramco/results/rows.py)."""
 
 import json
 import math
@@ -7,18 +7,16 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_ramco.trainers.episodes import EpisodeLog
-from torchrl_ramco.trainers.results import (
+from torchrl_ramco.results.episode_log import EpisodeLog
+from torchrl_ramco.results.rows import (
     EPISODE_COLUMNS,
     PHASES,
-    RESULTS_KEYS,
     complete_rows,
     episode_row,
-    phase_returns,
     read_episodes_csv,
-    results_summary,
     write_episodes_csv,
 )
+from torchrl_ramco.results.summary import RESULTS_KEYS, phase_returns, results_summary
 
 
 def _row(k, phase="control", algorithm="ramco", ret=1.0, steps=100, forward=None, **kw):

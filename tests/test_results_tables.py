@@ -7,7 +7,8 @@ from pathlib import Path
 
 from recipe_runs import run_recipe
 
-from torchrl_ramco.trainers.results import episode_row, results_summary
+from torchrl_ramco.results.rows import episode_row
+from torchrl_ramco.results.summary import results_summary
 from torchrl_ramco_recipes import results_tables
 
 REPO = Path(__file__).resolve().parent.parent

@@ -12,26 +12,26 @@ import pytest
 import torch
 from recipe_runs import run_recipe
 from rollout_data import random_rollouts as system_rollouts
+from support import ramco_trainer
 from tensordict import TensorDict
 from torchrl.envs import SerialEnv
 
 from torchrl_ramco.envs.gym import GymTaskEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
+from torchrl_ramco.fitting.validation import multi_step_validation
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner
 from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.trainers.baselines import UniformPolicy
-from torchrl_ramco.trainers.episodes import EpisodeLog, rollout_returns, rollout_values
-from torchrl_ramco.trainers.ramco import TRANSITION_KEYS, RAMCOTrainer
-from torchrl_ramco.trainers.results import read_episodes_csv
-from torchrl_ramco.trainers.rollout import (
+from torchrl_ramco.results.episode_log import EpisodeLog, rollout_returns, rollout_values
+from torchrl_ramco.results.rows import read_episodes_csv
+from torchrl_ramco.results.transitions import (
+    TRANSITION_KEYS,
     VALID_KEY,
-    controlled_rollouts,
     episode_lengths,
-    random_rollouts,
     valid_mask,
     valid_steps,
 )
-from torchrl_ramco.trainers.world_model_validation import multi_step_validation
+from torchrl_ramco.trainers.baselines import UniformPolicy
+from torchrl_ramco.trainers.rollout import controlled_rollouts, random_rollouts
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -256,7 +256,7 @@ def test_ramco_loop_on_an_env_that_terminates_early():
             calls.append(td.batch_size)
             return super().__call__(td)
 
-    trainer = RAMCOTrainer(
+    trainer = ramco_trainer(
         env,
         model,
         planner,
@@ -267,8 +267,8 @@ def test_ramco_loop_on_an_env_that_terminates_early():
         rollouts_per_iteration=2,
         baseline_episodes=2,
         baselines={"random": CountingUniform(env.action_spec, gens["b"])},
-        fit_kwargs={"epochs": 2, "batch_size": 16},
-        validation_kwargs={"horizons": (1, 5, 1000), "num_samples": 2},
+        fit={"epochs": 2, "batch_size": 16},
+        validation={"horizons": (1, 5, 1000), "num_samples": 2},
         generator=gens["fit"],
         generators=gens,
         env_name=ENV_ID,

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from support import ramco_trainer
 from tensordict import TensorDict
 from torchrl.data import Bounded
 
@@ -11,11 +12,13 @@ from torchrl_ramco.envs.eidos import EidosEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner
 from torchrl_ramco.modules.world_model import DropoutWorldModel, NonFinitePredictionError
+from torchrl_ramco.results.rows import EPISODE_COLUMNS, read_episodes_csv, write_episodes_csv
 from torchrl_ramco.trainers.checkpoint import load_checkpoint
+from torchrl_ramco.trainers.context import RunContext, SettingsError
 from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtocol
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
-from torchrl_ramco.trainers.results import EPISODE_COLUMNS, read_episodes_csv, write_episodes_csv
 from torchrl_ramco.trainers.rollout import PlannerPolicy, random_rollouts
+from torchrl_ramco.trainers.settings import RAMCOSettings
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 
 T = 10  # episode length of the tiny env
@@ -44,15 +47,15 @@ def make_trainer(seed=0, batch=(), iterations=2, wrap_planner=None, **kwargs):
         max_episode_steps=T,
         rollouts_per_iteration=1,
         baseline_episodes=1,
-        fit_kwargs={"epochs": 2, "batch_size": 16},
-        validation_kwargs={"horizons": (1, 5), "num_samples": 2},
+        fit={"epochs": 2, "batch_size": 16},
+        validation={"horizons": (1, 5), "num_samples": 2},
         generator=gens["fit"],
         generators=gens,
         seed=seed,  # the rows' label (seeding is done above)
         progress=False,
     )
     defaults.update(kwargs)
-    return RAMCOTrainer(env, model, planner, agent, **defaults)
+    return ramco_trainer(env, model, planner, agent, **defaults)
 
 
 def test_algorithm_1_fills_dataset_and_reports():
@@ -140,7 +143,7 @@ def test_total_frames_ends_the_run_after_a_whole_iteration(caplog):
         make_trainer(iterations=None)
     with pytest.raises(ValueError, match="total_frames must be >= warmup_frames"):
         make_trainer(total_frames=39)
-    with pytest.raises(ValueError, match="algorithm must be a non-empty string"):
+    with pytest.raises(ValueError, match="algorithm must be None or a non-empty string"):
         make_trainer(algorithm="")
 
 
@@ -203,24 +206,25 @@ def test_batched_env_plans_all_rows_in_one_call():
 
 
 @pytest.mark.parametrize(
-    "kwargs, key",
+    "kwargs, field",
     [
         ({"warmup_frames": 0}, "warmup_frames"),
         ({"rollouts_per_iteration": 0}, "rollouts_per_iteration"),
         ({"num_iterations": 0}, "num_iterations"),
-        ({"fit_kwargs": {"epochs": 1, "epoch": 2}}, "fit_kwargs"),
-        ({"fit_kwargs": {"batch_size": 4}}, "epochs"),
-        ({"fit_kwargs": {"epochs": 0}}, "epochs must be an int >= 1"),
+        ({"fit": {"epochs": 1, "epoch": 2}}, "fit"),
+        ({"fit": {"batch_size": 4}}, "fit"),
+        ({"fit": {"epochs": 0}}, "fit.epochs"),
         ({"baseline_episodes": -1}, "baseline_episodes"),
         ({"policy_updates": 1.5}, "policy_updates"),
-        ({"validation_kwargs": {"horizon": [1]}}, "validation_kwargs"),
+        ({"validation": {"horizon": [1]}}, "validation"),
         ({"max_episode_steps": 0}, "max_episode_steps"),
         ({"exploration_noise": -0.5}, "exploration_noise"),
     ],
 )
-def test_invalid_arguments_name_the_key(kwargs, key):
-    with pytest.raises(ValueError, match=key):
+def test_invalid_arguments_name_the_field(kwargs, field):
+    with pytest.raises(SettingsError, match=field) as err:
         make_trainer(**kwargs)
+    assert err.value.field == field and str(err.value).startswith(field)
 
 
 def test_ppo_policy_updates_rejected_at_construction():
@@ -234,13 +238,13 @@ def test_ppo_policy_updates_rejected_at_construction():
         warmup_frames=40,
         num_iterations=1,
         max_episode_steps=T,
-        fit_kwargs={"epochs": 1},
+        fit={"epochs": 1},
         progress=False,
     )
     with pytest.raises(ValueError, match="policy_updates: num_updates must be None"):
-        RAMCOTrainer(base.env, base.world_model, base.planner, ppo, policy_updates=5, **kwargs)
-    trainer = RAMCOTrainer(base.env, base.world_model, base.planner, ppo, **kwargs)
-    assert trainer.real_steps == 0 and trainer.policy_updates is None
+        ramco_trainer(base.env, base.world_model, base.planner, ppo, policy_updates=5, **kwargs)
+    trainer = ramco_trainer(base.env, base.world_model, base.planner, ppo, **kwargs)
+    assert trainer.real_steps == 0 and trainer.settings.policy_updates is None
 
 
 class _FallbackPolicy:
@@ -349,14 +353,16 @@ def _fake_trainer(agent=None, planner=None, **kwargs):
         rollouts_per_iteration=1,
         baseline_episodes=0,
         policy_updates=3,
-        fit_kwargs={"epochs": 1, "batch_size": 8},
-        validation_kwargs={"horizons": (1,), "num_samples": 2},
+        fit={"epochs": 1, "batch_size": 8},
+        validation={"horizons": (1,), "num_samples": 2},
         generator=torch.Generator().manual_seed(0),
         progress=False,
     )
     defaults.update(kwargs)
     model = DropoutWorldModel(4, 2, hidden_sizes=(8, 8))
-    return RAMCOTrainer(env, model, planner or _FakePlanner(), agent or _FakeAgent(env), **defaults)
+    return ramco_trainer(
+        env, model, planner or _FakePlanner(), agent or _FakeAgent(env), **defaults
+    )
 
 
 def test_protocol_fakes_drive_the_trainer(tmp_path):
@@ -403,24 +409,15 @@ def test_the_trainer_probes_nothing():
     assert "getattr(" not in source and "hasattr(" not in source
 
 
-def test_check_arguments_builds_nothing():
+def test_settings_and_component_checks_build_nothing():
     agent = _FakeAgent(EidosEnv(state_dim=4, action_dim=2, hidden_dim=16, max_steps=T))
-    settings = RAMCOTrainer.check_arguments(
-        agent,
-        warmup_frames=20,
-        num_iterations=1,
-        max_episode_steps=T,
-        rollouts_per_iteration=1,
-        baseline_episodes=0,
-        policy_updates=None,
-        fit_kwargs={"epochs": 2},
-        validation_kwargs=None,
-        baselines=None,
-    )
-    assert settings["fit_kwargs"] == {"epochs": 2} and settings["validation_kwargs"] == {}
+    settings = RAMCOSettings(warmup_frames=20, num_iterations=1, fit={"epochs": 2})
+    assert settings.fit == {"epochs": 2} and settings.validation == {}
+    RAMCOTrainer.check_components(_FakePlanner(), agent, settings)
     assert agent.calls == []
-    with pytest.raises(ValueError, match="baselines: names"):
-        RAMCOTrainer.check_arguments(agent, **{**settings, "baselines": {"ramco": None}})
+    with pytest.raises(SettingsError, match="baselines: names") as err:
+        RunContext(algorithm="ramco", baselines={"ramco": None})
+    assert err.value.field == "baselines"
 
 
 def test_each_phase_logs_one_line(caplog):

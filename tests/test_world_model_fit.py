@@ -6,8 +6,9 @@ from rollout_data import random_rollouts
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
+from torchrl_ramco.fitting.data import split_rows
+from torchrl_ramco.fitting.fit import FitResult, fit_world_model
 from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.trainers.world_model_fit import FitResult, _split, fit_world_model
 
 
 def _linear_system(obs_dim=4, action_dim=2, seed=0):
@@ -326,32 +327,32 @@ def test_normalizer_is_fit_on_the_training_split_only():
     )  # fmt: skip
     assert int(model.normalizer.count) == result.num_train == 80
     # the split is the generator's first draw: rebuild it and check the statistics against it
-    train, holdout = _split(rows, 0.2, torch.Generator().manual_seed(7))
+    train, holdout = split_rows(rows, 0.2, torch.Generator().manual_seed(7))
     torch.testing.assert_close(model.normalizer.observation_mean, train["observation"].mean(0))
     assert not torch.allclose(model.normalizer.observation_mean, rows["observation"].mean(0))
 
 
 def test_aggregated_fraction_repeats_only_the_aggregated_training_rows():
-    from torchrl_ramco.trainers.world_model_fit import _AGGREGATED, _balance
+    from torchrl_ramco.fitting.data import AGGREGATED, balance
 
     g = torch.Generator().manual_seed(0)
     n = 120
     rows = TensorDict(
         {
             "observation": torch.randn(n, 3, generator=g),
-            _AGGREGATED: torch.arange(n) >= 100,  # 100 warm-up rows, 20 aggregated
+            AGGREGATED: torch.arange(n) >= 100,  # 100 warm-up rows, 20 aggregated
         },
         batch_size=[n],
     )
-    out = _balance(rows, 0.5)
-    assert _AGGREGATED not in out.keys()
+    out = balance(rows, 0.5)
+    assert AGGREGATED not in out.keys()
     assert out.shape[0] == 100 + 5 * 20  # 5 copies: half of the rows
     agg = rows["observation"][100:]
     assert torch.equal(out["observation"][100:120], agg)
     assert torch.equal(out["observation"][-20:], agg)
     # no aggregated row yet (the first iteration): the plain fit
     only_warm = rows[:100]
-    assert _balance(only_warm, 0.5).shape[0] == 100
+    assert balance(only_warm, 0.5).shape[0] == 100
 
 
 def test_aggregated_fraction_fits_and_checks_its_arguments():

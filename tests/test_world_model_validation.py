@@ -2,14 +2,10 @@ import pytest
 import torch
 from rollout_data import random_rollouts
 
+from torchrl_ramco.fitting.fit import fit_world_model
+from torchrl_ramco.fitting.validation import ValidationTable, multi_step_validation, one_step_mse
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.plots import plot_multi_step_error, plot_prediction_fan
-from torchrl_ramco.trainers.world_model_fit import fit_world_model
-from torchrl_ramco.trainers.world_model_validation import (
-    ValidationTable,
-    multi_step_validation,
-    one_step_mse,
-)
 
 
 def _linear(obs_dim=3, action_dim=2, seed=0):

@@ -31,7 +31,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
     from tensordict import TensorDictBase
 
-    from torchrl_ramco.trainers.world_model_validation import ValidationTable
+    from torchrl_ramco.fitting.validation import ValidationTable
 
 __all__ = [
     "plot_learning_curve",
@@ -42,7 +42,7 @@ __all__ = [
 ]
 
 #: Legend label, marker and colour of each training phase of the results rows
-#: (:data:`torchrl_ramco.trainers.results.PHASES`).
+#: (:data:`torchrl_ramco.results.rows.PHASES`).
 _PHASE_STYLE = {
     "warmup": ("warm-up agent", "o", "C0"),
     "control": ("MPC (planner)", "^", "C1"),
@@ -247,7 +247,7 @@ def plot_multi_step_error(
     one without dividing by the dims.
 
     Args:
-        table: one :class:`~torchrl_ramco.trainers.world_model_validation.ValidationTable`, or
+        table: one :class:`~torchrl_ramco.fitting.validation.ValidationTable`, or
             several by label (e.g. ``{"20 epochs": t20, "200 epochs": t200}``, the paper's
             comparison), one line each.
         path: output image file (``.png``, ``.pdf``, ...).
@@ -261,7 +261,7 @@ def plot_multi_step_error(
 
     Examples:
         >>> import tempfile
-        >>> from torchrl_ramco.trainers.world_model_validation import ValidationTable
+        >>> from torchrl_ramco.fitting.validation import ValidationTable
         >>> t = ValidationTable([1, 5], [0.1, 0.4], [0.2, 0.9], [40, 32], 5, 3)
         >>> plot_multi_step_error(t, f"{tempfile.mkdtemp()}/multi.png", iteration=2).is_file()
         True
@@ -305,7 +305,7 @@ def plot_prediction_fan(
     """Sampled open-loop predictions against the ground truth, like paper Fig. 6.
 
     The samples come from
-    :func:`~torchrl_ramco.trainers.world_model_validation.open_loop_samples` (fresh dropout
+    :func:`~torchrl_ramco.fitting.validation.open_loop_samples` (fresh dropout
     masks at every step, recorded actions). The state is averaged over its dims to a scalar;
     each sampled prediction is drawn light, their mean dark, the ground truth as dots.
 
@@ -320,7 +320,7 @@ def plot_prediction_fan(
     Returns:
         The written path.
     """
-    from torchrl_ramco.trainers.world_model_validation import open_loop_samples
+    from torchrl_ramco.fitting.validation import open_loop_samples
 
     samples, truth = open_loop_samples(model, trajectory, num_samples, generator)
     preds, truth = samples.mean(-1), truth.mean(-1)  # (num_samples, T + 1), (T + 1,)

@@ -13,10 +13,10 @@ from pathlib import Path
 import torch
 
 from torchrl_ramco.envs.eidos import EidosEnv
+from torchrl_ramco.fitting.fit import fit_world_model
+from torchrl_ramco.fitting.validation import multi_step_validation
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 from torchrl_ramco.plots import plot_multi_step_error, plot_prediction_fan
-from torchrl_ramco.trainers.world_model_fit import fit_world_model
-from torchrl_ramco.trainers.world_model_validation import multi_step_validation
 
 TRAIN_EPISODES, VAL_EPISODES, STEPS = 100, 10, 100
 EPOCH_MARKS = (5, 20, 50)

@@ -21,7 +21,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from torchrl_ramco.trainers.results import TRAINING_PHASES, read_episodes_csv
+from torchrl_ramco.results.rows import TRAINING_PHASES, read_episodes_csv
 
 __all__ = [
     "LABEL_ORDER",
@@ -151,7 +151,7 @@ class Run:
     Attributes:
         path: the run folder.
         results: ``results.json``.
-        rows: ``episodes.csv`` as :func:`~torchrl_ramco.trainers.results.read_episodes_csv`
+        rows: ``episodes.csv`` as :func:`~torchrl_ramco.results.rows.read_episodes_csv`
             reads it (every phase, in order; ``hazard_steps`` where the file has it).
     """
 

@@ -14,9 +14,9 @@ from typing import Any
 import torch
 from torchrl.record.loggers import CSVLogger, Logger
 
-from torchrl_ramco.trainers.results import mean, std
+from torchrl_ramco.fitting.validation import ValidationTable
+from torchrl_ramco.results.summary import mean, std
 from torchrl_ramco.trainers.rollout import PlannerPolicy
-from torchrl_ramco.trainers.world_model_validation import ValidationTable
 
 
 def iteration_row(
@@ -54,13 +54,13 @@ def iteration_metrics(
         "planner/fallbacks": row["fallbacks"],
         "steps/iteration": row["iteration"],
     }
-    metrics.update(_prefixed("planner/", _mean_infos(policy.infos)))
-    metrics.update(_prefixed("validation/", validation.to_dict()))
-    metrics.update(_prefixed("policy/", losses or {}))
+    metrics.update(prefixed("planner/", mean_infos(policy.infos)))
+    metrics.update(prefixed("validation/", validation.to_dict()))
+    metrics.update(prefixed("policy/", losses or {}))
     return metrics
 
 
-def _prefixed(prefix: str, metrics: Mapping[str, Any]) -> dict[str, float]:
+def prefixed(prefix: str, metrics: Mapping[str, Any]) -> dict[str, float]:
     out = {}
     for key, value in metrics.items():
         if isinstance(value, torch.Tensor):
@@ -70,12 +70,12 @@ def _prefixed(prefix: str, metrics: Mapping[str, Any]) -> dict[str, float]:
     return out
 
 
-def _mean_infos(infos: list[dict[str, float]]) -> dict[str, float]:
+def mean_infos(infos: list[dict[str, float]]) -> dict[str, float]:
     keys = {k for info in infos for k in info}
     return {k: sum(i[k] for i in infos if k in i) / sum(k in i for i in infos) for k in keys}
 
 
-def _rewrite_csv(logger: Logger) -> None:
+def rewrite_csv(logger: Logger) -> None:
     """Make TorchRL's append-only CSV files agree with the restored (checkpointed) scalars.
 
     A run killed after its last checkpoint has appended rows that the resumed run logs again;

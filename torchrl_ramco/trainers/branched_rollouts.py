@@ -28,7 +28,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_ramco._checks import check_float, check_int
-from torchrl_ramco.trainers.rollout import TRANSITION_KEYS
+from torchrl_ramco.results.transitions import TRANSITION_KEYS
 from torchrl_ramco.warmup.sac import SACWarmup, load_replay_state_dict, replay_state_dict
 
 __all__ = [
@@ -144,6 +144,16 @@ class BranchedRollouts:
         >>> rollouts.sample_batch().shape  # 2 real rows, then 6 model rows
         torch.Size([8])
     """
+
+    #: The arguments that are fields of :class:`~torchrl_ramco.trainers.settings.MBPOSettings`.
+    SETTINGS: tuple[str, ...] = (
+        "model_rollouts_per_step",
+        "rollout_length",
+        "rollout_schedule",
+        "epoch_length",
+        "retain_epochs",
+        "real_ratio",
+    )
 
     def __init__(
         self,

@@ -12,7 +12,9 @@ provides the two generic pieces: an atomic save (through the package's one atomi
 from __future__ import annotations
 
 import os
+import pickle
 import random
+import types
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -83,6 +85,28 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> Path:
     return path
 
 
+#: Modules whose classes older checkpoints pickled under another path (the package's rooms
+#: were reorganised): old path -> new path, so that those checkpoints still load.
+MOVED_MODULES = {
+    "torchrl_ramco.trainers.world_model_validation": "torchrl_ramco.fitting.validation",
+    "torchrl_ramco.trainers.world_model_fit": "torchrl_ramco.fitting.fit",
+    "torchrl_ramco.trainers.results": "torchrl_ramco.results.rows",
+    "torchrl_ramco.trainers.episodes": "torchrl_ramco.results.episode_log",
+}
+
+
+class _MovedUnpickler(pickle.Unpickler):
+    """An unpickler that finds the classes of :data:`MOVED_MODULES` at their new paths."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        return super().find_class(MOVED_MODULES.get(module, module), name)
+
+
+#: What ``torch.load`` takes as its ``pickle_module``: :mod:`pickle` with that unpickler.
+_moved_pickle = types.SimpleNamespace(**vars(pickle))
+_moved_pickle.Unpickler = _MovedUnpickler
+
+
 def load_checkpoint(
     path: str | os.PathLike, map_location: str | torch.device = "cpu"
 ) -> dict[str, Any]:
@@ -107,7 +131,9 @@ def load_checkpoint(
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
     try:
-        state = torch.load(path, map_location=map_location, weights_only=False)
+        state = torch.load(
+            path, map_location=map_location, weights_only=False, pickle_module=_moved_pickle
+        )
     except Exception as err:  # torch raises RuntimeError, EOFError, UnpicklingError, ...
         raise CheckpointError(
             f"the checkpoint {path} is corrupt or truncated and cannot be resumed "

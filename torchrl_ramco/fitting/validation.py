@@ -14,7 +14,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_ramco._checks import check_int, check_int_sequence
-from torchrl_ramco.trainers.rollout import VALID_KEY, episode_lengths
+from torchrl_ramco.results.transitions import VALID_KEY, episode_lengths
 
 _KEYS: tuple = ("observation", "action", ("next", "observation"))
 
@@ -179,7 +179,7 @@ def multi_step_validation(
             flattened) with ``"observation"``, ``"action"`` and ``("next", "observation")``,
             consecutive in time along the last batch dim (no resets inside a trajectory).
             Trajectories that ended early are padded after their end, their real steps marked
-            by :data:`~torchrl_ramco.trainers.rollout.VALID_KEY` (bool ``(num_traj, T)``, a
+            by :data:`~torchrl_ramco.results.transitions.VALID_KEY` (bool ``(num_traj, T)``, a
             prefix of each row; as :func:`~torchrl_ramco.trainers.rollout.
             controlled_rollouts` returns them): a window lies inside the real steps.
         horizons: the ``T_val`` to report; those greater than the longest trajectory's real

@@ -1,8 +1,8 @@
 """What differs between models when ``fit_world_model`` fits them: one strategy per family.
 
-:func:`~torchrl_ramco.trainers.world_model_fit.fit_world_model` runs one epoch loop (split,
+:func:`~torchrl_ramco.fitting.fit.fit_world_model` runs one epoch loop (split,
 normaliser, Adam steps, holdout scoring, early stopping, best-weights restore) for every model;
-a strategy, picked structurally by :func:`_strategy_for` from the protocols of
+a strategy, picked structurally by :func:`strategy_for` from the protocols of
 :mod:`torchrl_ramco.objectives`, supplies the rest:
 
 * :class:`_DropoutFit`, ``DropoutWorldModel`` (paper sec. 4.2, Eq. 5): shuffled
@@ -238,7 +238,7 @@ class _EnsembleFit(_FitStrategy):
 _STRATEGIES: tuple[type[_FitStrategy], ...] = (_EnsembleFit, _DropoutFit)
 
 
-def _strategy_for(model: Any) -> type[_FitStrategy]:
+def strategy_for(model: Any) -> type[_FitStrategy]:
     """The strategy whose protocol ``model`` satisfies; a clear error for any other model."""
     if isinstance(model, nn.Module):
         for strategy in _STRATEGIES:

@@ -1,6 +1,6 @@
 """A run's episode log: one results row per real episode, read off the real data.
 
-:class:`EpisodeLog` records the rows (:mod:`~torchrl_ramco.trainers.results`) of every phase
+:class:`EpisodeLog` records the rows (:mod:`~torchrl_ramco.results.rows`) of every phase
 of a loop from the real data it produced; the functions below read the per-episode quantities
 (return, end, length, and the optional per-episode functions: forward displacement, hazard
 steps) off that data.
@@ -10,7 +10,7 @@ Real episodes reach a loop in two layouts:
 * *rollouts* of batch ``(num_episodes, T)``, one contiguous episode per row (what
   :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` returns), episodes shorter than
   ``T`` padded after their end, their real steps marked by
-  :data:`~torchrl_ramco.trainers.rollout.VALID_KEY` (every step is real without it);
+  :data:`~torchrl_ramco.results.transitions.VALID_KEY` (every step is real without it);
 * an agent's *flat data* (what a warm-up agent's ``collect`` returns), a ``(N,)`` stream of
   transitions in which done flags delimit the episodes, and whose returns the agent reports
   itself (``episode_returns``).
@@ -18,29 +18,27 @@ Real episodes reach a loop in two layouts:
 Only an unbatched env's flat data are in time order (a batch's are ordered by env, then time):
 its episodes' lengths, forward displacements and hazard steps are exact, a batched env's are
 unknown (-1 and NaN). The rows these quantities go into are defined in
-:mod:`~torchrl_ramco.trainers.results`.
+:mod:`~torchrl_ramco.results.rows`.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase
 
-from torchrl_ramco.trainers.results import episode_row, mean
-from torchrl_ramco.trainers.rollout import controlled_rollouts, episode_lengths, valid_mask
+from torchrl_ramco.results.rows import episode_row
+from torchrl_ramco.results.transitions import episode_lengths, valid_mask
 
 __all__ = [
     "EpisodeFn",
     "EpisodeLog",
     "ForwardFn",
     "HazardFn",
-    "record_baselines",
     "rollout_returns",
     "rollout_values",
     "segment_ends",
@@ -147,7 +145,7 @@ def segment_values(
 class EpisodeLog:
     """A run's results rows, one per real episode, recorded from the data each phase produced.
 
-    The rows are :func:`~torchrl_ramco.trainers.results.episode_row` dicts.
+    The rows are :func:`~torchrl_ramco.results.rows.episode_row` dicts.
 
     Args:
         algorithm: the run's algorithm: the name of its training rows.
@@ -176,7 +174,7 @@ class EpisodeLog:
         [(0, 13, 3.0, 3, 1.0), (1, 16, 3.0, 3, 2.0)]
 
         An episode that ended after its first step (padded, see
-        :data:`~torchrl_ramco.trainers.rollout.VALID_KEY`) counts that step only:
+        :data:`~torchrl_ramco.results.transitions.VALID_KEY`) counts that step only:
 
         >>> from torchrl_ramco.trainers.rollout import VALID_KEY
         >>> rollouts[VALID_KEY] = torch.tensor([[True, True, True], [True, False, False]])
@@ -217,7 +215,7 @@ class EpisodeLog:
         Args:
             phase: the rows' phase.
             rollouts: one episode per row, ``num_episodes`` a multiple of B, padded rows
-                marked by :data:`~torchrl_ramco.trainers.rollout.VALID_KEY` (as
+                marked by :data:`~torchrl_ramco.results.transitions.VALID_KEY` (as
                 :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` returns them).
                 An episode's length, return, forward displacement and hazard steps count
                 its real steps.
@@ -327,68 +325,3 @@ class EpisodeLog:
                 )
             )
         return self.rows[first:]
-
-
-def record_baselines(
-    log: EpisodeLog,
-    env: EnvBase,
-    baselines: Mapping[str, Callable[[TensorDictBase], TensorDictBase]],
-    num_episodes: int,
-    *,
-    max_steps: int,
-    real_steps: int,
-    clock: Callable[[], float],
-    progress: bool = True,
-    text_logger: logging.Logger | None = None,
-) -> dict[str, tuple[list[dict[str, Any]], float]]:
-    """Run each baseline controller for ``num_episodes`` real episodes into ``log``'s rows.
-
-    The comparison every loop makes before it trains (RAMCO's random/zero/oracle baselines,
-    MBPO's random/zero): :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` of each
-    controller in turn, recorded by :meth:`EpisodeLog.record_rollouts` as ``"eval"`` rows
-    whose ``algorithm`` is the controller's name and whose ``real_steps_end`` is
-    ``real_steps`` (they take no training step and join no data).
-
-    Args:
-        log: the run's episode log.
-        env: the real env.
-        baselines: the controllers by name, each a TensorDict policy or planner.
-        num_episodes: real episodes of each controller (``>= 1``).
-        max_steps: episode length cap.
-        real_steps: real training steps so far.
-        clock: ``() -> run wall seconds`` (the rows' ``wall_s``).
-        progress: show a tqdm bar per controller.
-        text_logger: where each controller's one INFO line goes (the calling loop's module
-            logger); ``None``: this module's.
-
-    Returns:
-        ``{name: (rows, ms)}``: each controller's new rows and its mean ms per real step.
-    """
-    out: dict[str, tuple[list[dict[str, Any]], float]] = {}
-    for name, controller in baselines.items():
-        t0 = clock()
-        rollouts, policy = controlled_rollouts(
-            env,
-            controller,
-            num_episodes,
-            max_steps=max_steps,
-            progress=progress,
-            description=f"baseline {name}",
-        )
-        ms = mean(policy.planning_ms)
-        rows = log.record_rollouts(
-            "eval", rollouts, real_steps=real_steps, t0=t0, t1=clock(), algorithm=name
-        )
-        out[name] = (rows, ms)
-        hazard = ""
-        if log.hazard_steps is not None:
-            hazard = f", {mean([row['hazard_steps'] for row in rows]):.2f} hazard steps per episode"
-        (text_logger or _LOG).info(
-            "baseline %s: return %.3f over %d episodes, %.1f ms per step%s",
-            name,
-            mean([row["return"] for row in rows]),
-            len(rows),
-            ms,
-            hazard,
-        )
-    return out

@@ -9,7 +9,7 @@ GaussianEnsembleWorldModel`, the routine of PETS and MBPO (Chua et al. 2018; Jan
 :class:`~torchrl_ramco.objectives.ensemble_loss.GaussianEnsembleLoss`, early stopping on the
 per-member holdout error, and the elites set from it. What differs between the two lives in a
 small private strategy object picked structurally (``_DropoutFit``, ``_EnsembleFit`` of
-:mod:`torchrl_ramco.trainers._fit_strategies`).
+:mod:`torchrl_ramco.fitting.strategies`).
 """
 
 from __future__ import annotations
@@ -19,22 +19,27 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, Union
+from typing import Any, Literal
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 from tqdm.auto import tqdm
 
-from torchrl_ramco._checks import check_float, check_int, check_optional_int
-from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
-from torchrl_ramco.modules.world_model import DropoutWorldModel
-from torchrl_ramco.trainers._fit_strategies import _strategy_for
-
-WorldModel = Union[DropoutWorldModel, GaussianEnsembleWorldModel]
-
-_KEYS: tuple = ("observation", "action", ("next", "observation"))
-_REWARD = ("next", "reward")
+from torchrl_ramco._checks import check_float, check_int
+from torchrl_ramco.fitting.data import (
+    AGGREGATED,
+    REWARD,
+    WorldModel,
+    add_input_noise,
+    balance,
+    check_fit_args,
+    generator_device,
+    input_noise_std,
+    read_transitions,
+    split_rows,
+)
+from torchrl_ramco.fitting.strategies import strategy_for
 
 
 @dataclass
@@ -266,13 +271,13 @@ def fit_world_model(
         >>> len(result.holdout_loss_per_member), result.elites == ensemble.elite_indices.tolist()
         (4, True)
     """
-    strategy_cls = _strategy_for(model)
-    _check_args(epochs, batch_size, holdout_fraction, early_stopping_patience, input_noise)
+    strategy_cls = strategy_for(model)
+    check_fit_args(epochs, batch_size, holdout_fraction, early_stopping_patience, input_noise)
     if input_noise_scale not in ("std", "mean"):
         raise ValueError(f"input_noise_scale must be 'std' or 'mean', got {input_noise_scale!r}")
     device = model.device if device is None else torch.device(device)
     model.to(device)
-    gen_device = _generator_device(generator)
+    gen_device = generator_device(generator)
     strategy = strategy_cls(model, weight_decay_l2, loss_kwargs, generator)
 
     if aggregated_fraction is not None:
@@ -280,19 +285,19 @@ def fit_world_model(
             "aggregated_fraction", aggregated_fraction, 0.0, 1.0, low_open=True, high_open=True
         )
         aggregated_from = check_int("aggregated_from", aggregated_from, minimum=0)
-    rows = _read_transitions(data, model).to(device)
+    rows = read_transitions(data, model).to(device)
     if aggregated_fraction is not None:
-        rows.set(_AGGREGATED, torch.arange(rows.shape[0], device=device) >= aggregated_from)
+        rows.set(AGGREGATED, torch.arange(rows.shape[0], device=device) >= aggregated_from)
     if holdout_data is not None:
-        train, holdout = rows, _read_transitions(holdout_data, model, "holdout_data").to(device)
+        train, holdout = rows, read_transitions(holdout_data, model, "holdout_data").to(device)
     else:
-        train, holdout = _split(rows, holdout_fraction, generator)
+        train, holdout = split_rows(rows, holdout_fraction, generator)
     if aggregated_fraction is not None:
-        train = _balance(train, aggregated_fraction)
-        holdout = holdout.exclude(_AGGREGATED) if _AGGREGATED in holdout.keys() else holdout
+        train = balance(train, aggregated_fraction)
+        holdout = holdout.exclude(AGGREGATED) if AGGREGATED in holdout.keys() else holdout
     if update_normalizer or (update_normalizer is None and not model.normalizer.fitted):
         # On the training split only: the holdout loss must not see its own statistics.
-        reward = train.get(_REWARD) if model.reward_head else None
+        reward = train.get(REWARD) if model.reward_head else None
         model.fit_normalizer(
             train.get("observation"),
             train.get("action"),
@@ -304,7 +309,7 @@ def fit_world_model(
         early_stopping_patience = strategy.default_patience if num_holdout else None
     if early_stopping_patience is not None and num_holdout == 0:
         raise ValueError("early_stopping_patience needs holdout_fraction > 0 or holdout_data")
-    noise_std = _noise_std(train, input_noise, input_noise_scale)
+    noise_std = input_noise_std(train, input_noise, input_noise_scale)
     strategy.prepare(train, gen_device)
     if optimizer is None:
         optimizer = torch.optim.Adam(model.parameters(), lr=lr)
@@ -325,7 +330,7 @@ def fit_world_model(
         total, count = 0.0, 0
         for batch in strategy.minibatches(train, batch_size, gen_device):
             if noise_std is not None:
-                batch = _add_input_noise(batch, noise_std, generator)
+                batch = add_input_noise(batch, noise_std, generator)
             losses = strategy.train_loss(batch)
             loss = sum(losses.values())
             optimizer.zero_grad(set_to_none=True)
@@ -372,135 +377,3 @@ def fit_world_model(
         elites=elites,
         holdout_loss_initial=initial,
     )
-
-
-def _check_args(
-    epochs: int,
-    batch_size: int,
-    holdout_fraction: float,
-    patience: int | None | str,
-    input_noise: float,
-) -> None:
-    check_int("epochs", epochs, minimum=1)
-    check_int("batch_size", batch_size, minimum=1)
-    check_float("holdout_fraction", holdout_fraction, 0.0, 1.0, high_open=True)
-    if not (isinstance(patience, str) and patience == "auto"):
-        try:
-            check_optional_int("early_stopping_patience", patience, minimum=1)
-        except ValueError:
-            raise ValueError(
-                f"early_stopping_patience must be 'auto', None or an int >= 1, got {patience!r}"
-            ) from None
-    check_float("input_noise", input_noise, 0.0)
-
-
-def _generator_device(generator: torch.Generator | None) -> torch.device:
-    return generator.device if generator is not None else torch.device("cpu")
-
-
-def _split(
-    rows: TensorDict, holdout_fraction: float, generator: torch.Generator | None
-) -> tuple[TensorDict, TensorDict]:
-    """Random ``(train, holdout)`` split of the rows."""
-    n = rows.shape[0]
-    num_holdout = int(round(n * holdout_fraction))
-    if holdout_fraction > 0:
-        num_holdout = max(num_holdout, 1)
-    if n - num_holdout < 1:
-        raise ValueError(
-            f"data: {n} rows leave no training rows with holdout_fraction={holdout_fraction}"
-        )
-    gen_device = _generator_device(generator)
-    perm = torch.randperm(n, generator=generator, device=gen_device).to(rows.device)
-    return rows[perm[num_holdout:]], rows[perm[:num_holdout]]
-
-
-_AGGREGATED = "_aggregated"
-
-
-def _balance(train: TensorDict, fraction: float) -> TensorDict:
-    """``train`` with its aggregated rows repeated to about ``fraction`` of all rows.
-
-    Repeats are whole copies (``k = round(f / (1 - f) * n_warm / n_agg)``, at least 1), so
-    every aggregated row weighs the same.
-    """
-    flag = train.get(_AGGREGATED)
-    train = train.exclude(_AGGREGATED)
-    n_agg = int(flag.sum())
-    n_warm = flag.numel() - n_agg
-    if n_agg == 0 or n_warm == 0:
-        return train
-    copies = max(1, round(fraction / (1 - fraction) * n_warm / n_agg))
-    return torch.cat([train[~flag], *([train[flag]] * copies)], 0)
-
-
-def _read_transitions(
-    data: ReplayBuffer | TensorDictBase, model: WorldModel, name: str = "data"
-) -> TensorDict:
-    """All transitions of ``data`` as a flat ``(N,)`` tensordict, checked."""
-    if isinstance(data, ReplayBuffer):
-        if len(data) == 0:
-            raise ValueError(f"{name}: the replay buffer is empty; collect transitions first")
-        td = data[:]
-    elif isinstance(data, TensorDictBase):
-        td = data
-    else:
-        raise ValueError(
-            f"{name} must be a torchrl ReplayBuffer or a TensorDict, got {type(data).__name__}"
-        )
-    if td.numel() == 0:
-        raise ValueError(f"{name}: no transitions (empty tensordict)")
-    needed = (*_KEYS, _REWARD) if model.reward_head else _KEYS
-    keys = td.keys(include_nested=True)
-    for key in needed:
-        if key not in keys:
-            raise ValueError(f"{name}: missing key {key!r}; expected keys {list(needed)}")
-    td = td.select(*needed).reshape(-1)
-    expected = {
-        "observation": model.observation_dim,
-        "action": model.action_dim,
-        ("next", "observation"): model.observation_dim,
-    }
-    if model.reward_head:
-        expected[_REWARD] = 1
-    for key, dim in expected.items():
-        value = td.get(key)
-        if value.ndim != 2 or value.shape[-1] != dim:
-            raise ValueError(
-                f"{name}: {key!r} has shape {tuple(value.shape)} after flattening the batch "
-                f"dims; the model expects (N, {dim})"
-            )
-        bad = ~torch.isfinite(value).all(-1)
-        if bad.any():
-            raise ValueError(
-                f"{name}: {int(bad.sum())} of {bad.numel()} rows of {key!r} hold non-finite "
-                f"values (first at row {int(bad.nonzero()[0])})"
-            )
-    return td.to_tensordict() if not isinstance(td, TensorDict) else td
-
-
-def _noise_std(train: TensorDict, input_noise: float, scale: str) -> dict | None:
-    """Per-column noise std of the inputs ``(s, a)`` computed on the training split."""
-    if input_noise == 0.0:
-        return None
-    out = {}
-    for key in ("observation", "action"):
-        x = train.get(key)
-        ref = x.std(0) if scale == "std" else x.mean(0).abs()
-        out[key] = input_noise * ref.nan_to_num(0.0)
-    return out
-
-
-def _add_input_noise(batch: TensorDict, std: dict, generator: torch.Generator | None) -> TensorDict:
-    """Perturb ``s`` and ``a``; ``s'`` moves with ``s`` so the target ``s' - s`` is unchanged."""
-    obs, act = batch.get("observation"), batch.get("action")
-    gen_device = _generator_device(generator)
-    e_obs = torch.randn(obs.shape, generator=generator, device=gen_device, dtype=obs.dtype)
-    e_act = torch.randn(act.shape, generator=generator, device=gen_device, dtype=act.dtype)
-    e_obs = e_obs.to(obs.device) * std["observation"]
-    e_act = e_act.to(act.device) * std["action"]
-    noisy = batch.clone()
-    noisy.set("observation", obs + e_obs)
-    noisy.set("action", act + e_act)
-    noisy.set(("next", "observation"), batch.get(("next", "observation")) + e_obs)
-    return noisy
