@@ -88,3 +88,31 @@ def test_generators_only_capture_leaves_global_rngs_alone():
     ckpt.restore_rng_state(state, {"g": gen})
     assert torch.equal(torch.rand(3), expected)  # global stream not rewound
     assert torch.equal(torch.rand(2, generator=gen), a)
+
+
+def test_a_checkpoint_of_a_class_at_its_old_module_path_loads(tmp_path):
+    # Checkpoints written before the results format and the fitting code moved pickled
+    # ValidationTable under torchrl_ramco.trainers.world_model_validation.
+    import sys
+    import types
+
+    from torchrl_ramco.fitting.validation import ValidationTable
+
+    old = "torchrl_ramco.trainers.world_model_validation"
+    assert ckpt.MOVED_MODULES[old] == "torchrl_ramco.fitting.validation"
+    module = types.ModuleType(old)
+
+    class Old(ValidationTable):
+        pass
+
+    Old.__module__, Old.__qualname__, Old.__name__ = old, "ValidationTable", "ValidationTable"
+    module.ValidationTable = Old
+    sys.modules[old] = module
+    try:
+        table = Old(horizons=[1], mse_raw=[0.5], mse_normalized=[0.25], num_windows=[3],
+                    num_samples=2, observation_dim=4)  # fmt: skip
+        path = ckpt.save_checkpoint(tmp_path / "old.pt", {"validation": table})
+    finally:
+        del sys.modules[old]
+    loaded = ckpt.load_checkpoint(path)["validation"]
+    assert type(loaded) is ValidationTable and loaded.mse_raw == [0.5]
