@@ -60,8 +60,8 @@ GENERATORS = (
 #: planner reaches with the env's reward function alone: the yardstick of the learned model).
 BASELINES = ("random", "zero", "greedy_h1", "oracle", "untrained")
 #: ``baselines: null``: these, per env. AntX's oracle steps MuJoCo for every candidate, horizon
-#: step and CMA-ES step (one particle; 0.6-0.8 ms each on one thread: 3.5-6 s per real step at
-#: the default planner, measured 6.2 s on a loaded machine), so its planner baselines are opt-in.
+#: step and CMA-ES step (seconds per real step at the default planner: docs/baselines.md), so
+#: its planner baselines are opt-in.
 #: Other envs (yours, registered in ``ENVS``): random and zero.
 DEFAULT_BASELINES = {
     "eidos": ("random", "zero", "greedy_h1", "oracle", "untrained"),

@@ -62,7 +62,7 @@ def _build(overrides):
 
 # ----------------------------------------------------------------------------- runs
 def test_every_algorithm_on_a_gymnasium_env_with_a_learned_reward_and_termination(tmp_path):
-    # env=gym for every model-based algorithm (issue 10 item 6): InvertedDoublePendulum-v5 has
+    # env=gym for every model-based algorithm: InvertedDoublePendulum-v5 has
     # no known reward (the world model learns a reward head) and a known termination rule
     # (its episodes end early under random actions: padded rollouts, shorter episodes).
     sweep = tmp_path / "sweep"

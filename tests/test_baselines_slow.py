@@ -1,4 +1,4 @@
-"""Learning checks of the model-based baselines on gymnasium Pendulum-v1 (issue 10, slow).
+"""Learning checks of the model-based baselines on gymnasium Pendulum-v1 (slow).
 
 Each test states its budget and threshold; each must finish within 15 minutes on 2 CPU cores.
 """

@@ -1,4 +1,4 @@
-"""What must hold after issue 9: composition, extension points, bad input, keys, imports.
+"""Package contracts: composition, extension points, bad input, keys, imports.
 
 * Composition with no new planner code: PETS-shaped (CEM + mean), MBMF-shaped (random shooting,
   one particle, mean) and a user-written model env that implements the fast interface.

@@ -107,8 +107,7 @@ class DropoutParticleRollout:
         b, n, horizon, _ = actions.shape
         returns = actions.new_zeros(b * m, n)
         # Cache blocking: all H steps of one chunk of particles before the next chunk, so a
-        # batched call keeps a single call's working set (measured: 25 % less CPU time per
-        # action at b * M = 160 than one (b * M, N) block per step).
+        # batched call keeps a single call's working set (docs/planner.md, "cache-blocked").
         step = max(1, _CHUNK_ROWS // max(n, 1))
         for lo in range(0, b * m, step):
             rows = slice(lo, min(lo + step, b * m))

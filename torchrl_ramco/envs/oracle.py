@@ -172,21 +172,12 @@ class AntXOracleEnv(_OracleEnvBase):
     the stored state unchanged (a non-persistent batch recomputes every derived quantity at the
     next step), so neither is replicated. The constraint solver's warm start
     ``qacc_warmstart`` does change the result: the solver stops at its tolerance, so the
-    solution depends slightly on where it started. Measured with MuJoCo 4.1 in float64:
+    solution depends slightly on where it started: one step from an observation right after
+    reset (the real warm start is zero, as here) is bit-identical to the real env's, later
+    ones agree to rounding, and a float32 ``AntXEnv`` to float32 precision (the measured
+    agreement: docs/envs.md, "Oracle model envs").
 
-    * from an observation right after reset (the real warm start is zero, as here) one step
-      is bit-identical to the real env's;
-    * from later observations the next observation differs from the real one (6,400 random
-      steps of 64 ants): median 1.6e-15, 99.9th percentile 5e-14, but 5 steps (0.08 %) up to
-      5.5e-7; restoring the real ``qacc_warmstart`` made every step bit-identical (30 steps
-      checked), but the warm start is not part of the observation;
-    * with a float32 ``AntXEnv`` the oracle starts from the float32-rounded observation, not
-      the real float64 state: the next observation agrees with the real one to about 1e-6
-      (median), at most about 1e-5 (1,600 random steps), the reward to about 2e-6.
-
-    One batch of the largest row count is kept: stepping a 200-row prefix of a 1000-row batch
-    costs about 10 % more than an exact 200-row batch (one thread, 0.6-0.8 ms per row and
-    step on a shared machine).
+    One batch of the largest row count is kept; a smaller call steps a prefix of it.
 
     Args:
         env: the real :class:`~torchrl_ramco.envs.antx.AntXEnv` (its specs, dtype, device

@@ -2,8 +2,8 @@
 
 A mask entry needs far less than a float's worth of randomness. Drawing ``torch.rand(...) <
 keep`` costs one 32-bit uniform per entry; here each entry takes 16 random bits, four per int64
-draw, compared against an integer threshold: on CPU about 1.8x cheaper than ``torch.rand`` per
-mask tensor (``benchmarks/world_model.py``); in ``"fresh"`` mode no float mask is built (the
+draw, compared against an integer threshold (cheaper than ``torch.rand`` per mask tensor:
+``benchmarks/world_model.py``); in ``"fresh"`` mode no float mask is built (the
 boolean mask, viewed as uint8, multiplies the inputs and ``1/keep`` is folded into the weight). The
 keep probability is rounded to a multiple of ``2**-16`` (error < 8e-6) and the mask scale uses
 the rounded value, so masks have mean exactly 1.

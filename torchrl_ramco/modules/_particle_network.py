@@ -16,8 +16,7 @@ import torch
 from torch import Tensor
 
 # Above this many weight elements (b * M * weights) the fused per-particle copies are not built:
-# measured at AntX size (CPU time per action, 1 thread), fused and shared tie for one problem
-# (b * M = 10, 2.8 Mi elements); at batch 16 (45 Mi) shared is 15 % faster (698 vs 813 ms).
+# beyond it the shared weights are faster (docs/planner.md, "fused / shared" at AntX size).
 MAX_FUSED_WEIGHTS = 4 * 2**20
 
 

@@ -62,9 +62,8 @@ class CVaRPlanner(MPCPlannerBase):
     unbounded spec uses ``a = u``. The optimiser gets the box ``[-1, 1]`` and its
     ``box_handling`` says how it meets it: ``"squash"`` (CMA-ES and CEM default) searches all of
     ``R^(H*A)`` and every candidate is scored and executed at its clip onto the box;
-    ``"project"`` (random shooting's default) clips the samples inside the optimiser. Measured
-    on Eidos-10 with the true dynamics (H=5, N=200, G=5): ``"project"`` 44.7 per episode, below
-    greedy H=1 (56.2), ``"squash"`` 62.8 (``benchmarks/planner_quality.py``, docs/planner.md).
+    ``"project"`` (random shooting's default) clips the samples inside the optimiser (how the
+    two compare: docs/planner.md, ``benchmarks/planner_quality.py``).
 
     Imagined returns come from the env (:mod:`~torchrl_ramco.modules.planners.imagination`):
     an env with ``particle_rollout`` (a :class:`ParticleEnv`, e.g. ``DropoutModelEnv``) returns
