@@ -5,7 +5,7 @@ instance, fixed at construction, and its evolving quantities in a dataclass of t
 (``opt.state``). :meth:`Optimizer.reset` starts fresh problems around a mean: one independent
 problem per element of the batch shape of ``mean`` ``(*batch, dim)``, so one optimiser object
 serves every call of a planner (``reset`` per call, or :meth:`Optimizer.shift` for an MPC warm
-start). Names in configs resolve through :data:`OPTIMIZERS`.
+start). Names in configs resolve through :data:`~torchrl_ramco.optimizers.registry.OPTIMIZERS`.
 
 Box handling (``lower``/``upper`` given to ``reset``):
 
@@ -18,73 +18,16 @@ Box handling (``lower``/``upper`` given to ``reset``):
 from __future__ import annotations
 
 import abc
-import dataclasses
 import inspect
 from typing import Any, ClassVar, Literal
 
 import torch
 from torch import Tensor
 
-from torchrl_ramco._checks import check_choice, check_float, check_int
-from torchrl_ramco._registry import Registry
+from torchrl_ramco._checks import check_choice, check_int
+from torchrl_ramco.optimizers.state import OptimizerState, as_bound, broadcast_value
 
-__all__ = ["OPTIMIZERS", "Optimizer", "OptimizerState", "make_optimizer"]
-
-OPTIMIZERS: Registry[type[Optimizer]] = Registry("optimizer")
-"""Optimiser classes by name (``"cem"``, ``"cmaes"``, ``"sep_cmaes"``, ``"random_shooting"``)."""
-
-
-@dataclasses.dataclass
-class OptimizerState:
-    """Evolving state common to all optimisers.
-
-    Attributes:
-        mean: centre of the search distribution, ``(*batch, dim)``.
-        best_solution: best candidate told so far, ``(*batch, dim)`` (the initial mean until a
-            finite loss has been told).
-        best_loss: its loss, ``(*batch,)`` (``+inf`` until a finite loss has been told).
-        generation: number of ``tell`` calls.
-        num_evaluations: number of candidates told per problem.
-    """
-
-    mean: Tensor
-    best_solution: Tensor
-    best_loss: Tensor
-    generation: int
-    num_evaluations: int
-
-
-def _check_spread(name: str, value: Any) -> float | Tensor | None:
-    """``None``, a float ``> 0`` or a floating tensor of positive finite values (kept as is)."""
-    if not isinstance(value, Tensor) or value.numel() == 1:
-        return None if value is None else check_float(name, value, 0.0, low_open=True)
-    if not value.is_floating_point() or not bool(
-        (torch.isfinite(value) & (value > 0)).all() and value.numel() > 0
-    ):
-        raise ValueError(
-            f"{name} must be a float > 0 or a floating tensor of positive finite values, "
-            f"got {value!r}"
-        )
-    return value.detach().clone()
-
-
-def _broadcast(value: Tensor | float, shape: torch.Size, like: Tensor, name: str) -> Tensor:
-    value = torch.as_tensor(value, dtype=like.dtype, device=like.device)
-    try:
-        return torch.broadcast_to(value, shape).clone()
-    except RuntimeError as err:
-        raise ValueError(
-            f"{name} of shape {tuple(value.shape)} does not broadcast to {tuple(shape)}"
-        ) from err
-
-
-def _as_bound(bound: Tensor | float | None, like: Tensor, name: str) -> Tensor | None:
-    if bound is None:
-        return None
-    bound = _broadcast(bound, like.shape, like, name)
-    if torch.isnan(bound).any():
-        raise ValueError(f"{name} contains NaN")
-    return bound
+__all__ = ["Optimizer"]
 
 
 class Optimizer(abc.ABC):
@@ -205,7 +148,7 @@ class Optimizer(abc.ABC):
                 "pass it to the constructor or to reset()"
             )
         population_size = self.check_population_size(population_size)
-        lower, upper = _as_bound(lower, mean, "lower"), _as_bound(upper, mean, "upper")
+        lower, upper = as_bound(lower, mean, "lower"), as_bound(upper, mean, "upper")
         if lower is not None and upper is not None and (lower >= upper).any():
             raise ValueError("lower must be strictly smaller than upper in every coordinate")
         # A reset that fails below leaves no problem rather than a half-updated one.
@@ -262,7 +205,7 @@ class Optimizer(abc.ABC):
             if fill is None:
                 tail = x[..., x.shape[-1] - steps :]
             else:
-                tail = _broadcast(fill, (*self.batch_shape, steps), x, "fill")
+                tail = broadcast_value(fill, (*self.batch_shape, steps), x, "fill")
             return torch.cat([x[..., steps:], tail], dim=-1)
 
         self.reset(
@@ -460,29 +403,3 @@ def _short(value: Any) -> str:
             return f"tensor({value.tolist()})"
         return f"Tensor(shape={tuple(value.shape)})"
     return repr(value)
-
-
-def make_optimizer(name: str, **kwargs: Any) -> Optimizer:
-    """Build the optimiser registered in :data:`OPTIMIZERS` under ``name``.
-
-    Args:
-        name: ``"cmaes"``, ``"sep_cmaes"``, ``"cem"``, ``"random_shooting"`` or any name
-            registered since.
-        **kwargs: the class's settings, e.g. ``sigma`` (CMA-ES), ``std``, ``elite_fraction``
-            (CEM), ``population_size``.
-
-    Raises:
-        ValueError: for an unknown name (the message lists the valid ones).
-
-    Examples:
-        >>> opt = make_optimizer("sep_cmaes", population_size=10)
-        >>> opt
-        SepCMAES(sigma=None, stds=None, covariance='diagonal', eigen_interval=None, population_size=10, box_handling='squash', solution='mean')
-        >>> opt.reset(torch.zeros(3), lower=-1, upper=1).ask().shape
-        torch.Size([10, 3])
-        >>> make_optimizer("pso")
-        Traceback (most recent call last):
-        ...
-        ValueError: unknown optimizer 'pso': valid choices are 'cem', 'cmaes', 'sep_cmaes', 'random_shooting'
-    """  # noqa: E501
-    return OPTIMIZERS.build(name, **kwargs)

@@ -14,13 +14,9 @@ import torch
 from torch import Tensor
 
 from torchrl_ramco._checks import check_float
-from torchrl_ramco.optimizers.base import (
-    OPTIMIZERS,
-    Optimizer,
-    OptimizerState,
-    _broadcast,
-    _check_spread,
-)
+from torchrl_ramco.optimizers.base import Optimizer
+from torchrl_ramco.optimizers.registry import OPTIMIZERS
+from torchrl_ramco.optimizers.state import OptimizerState, broadcast_value, check_spread
 
 __all__ = ["CEM", "CEMState"]
 
@@ -88,7 +84,7 @@ class CEM(Optimizer):
         super().__init__(
             population_size=population_size, box_handling=box_handling, solution=solution
         )
-        self.std = _check_spread("std", std)
+        self.std = check_spread("std", std)
         self.elite_fraction = check_float("elite_fraction", elite_fraction, 0.0, 1.0, low_open=True)
         self.smoothing = check_float("smoothing", smoothing, 0.0, 1.0, high_open=True)
         self.min_std = check_float("min_std", min_std, 0.0)
@@ -104,7 +100,7 @@ class CEM(Optimizer):
         """The common state plus ``std`` (:attr:`std`, or the default spread)."""
         m = common["mean"]
         std = self.default_spread() if self.std is None else self.std
-        return CEMState(**common, std=_broadcast(std, m.shape, m, "std"))
+        return CEMState(**common, std=broadcast_value(std, m.shape, m, "std"))
 
     def ask(self) -> Tensor:
         """Sample ``(*batch, population, dim)`` candidates (box-truncated under ``"project"``)."""

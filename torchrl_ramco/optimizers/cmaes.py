@@ -43,7 +43,9 @@ import torch
 from torch import Tensor
 
 from torchrl_ramco._checks import check_choice, check_optional_int
-from torchrl_ramco.optimizers.base import OPTIMIZERS, Optimizer, OptimizerState, _check_spread
+from torchrl_ramco.optimizers.base import Optimizer
+from torchrl_ramco.optimizers.registry import OPTIMIZERS
+from torchrl_ramco.optimizers.state import OptimizerState, check_spread
 
 __all__ = ["CMAES", "CMAESParameters", "CMAESState", "SepCMAES"]
 
@@ -217,8 +219,8 @@ class CMAES(Optimizer):
         super().__init__(
             population_size=population_size, box_handling=box_handling, solution=solution
         )
-        self.sigma = _check_spread("sigma", sigma)
-        self.stds = _check_spread("stds", stds)
+        self.sigma = check_spread("sigma", sigma)
+        self.stds = check_spread("stds", stds)
         covariance = self.default_covariance if covariance is None else covariance
         self.covariance = check_choice("covariance", covariance, ("full", "diagonal"))
         self.eigen_interval = check_optional_int("eigen_interval", eigen_interval, minimum=1)

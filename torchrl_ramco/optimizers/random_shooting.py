@@ -6,8 +6,10 @@ from typing import Literal
 
 from torch import Tensor
 
-from torchrl_ramco.optimizers.base import OPTIMIZERS, Optimizer, _check_spread
+from torchrl_ramco.optimizers.base import Optimizer
 from torchrl_ramco.optimizers.cem import CEM, CEMState
+from torchrl_ramco.optimizers.registry import OPTIMIZERS
+from torchrl_ramco.optimizers.state import check_spread
 
 __all__ = ["RandomShooting"]
 
@@ -53,7 +55,7 @@ class RandomShooting(Optimizer):
         super().__init__(
             population_size=population_size, box_handling=box_handling, solution=solution
         )
-        self.std = _check_spread("std", std)
+        self.std = check_spread("std", std)
 
     initial_state = CEM.initial_state  # the common state plus ``std`` (as CEM's)
 
