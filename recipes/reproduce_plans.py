@@ -68,7 +68,7 @@ def _split_values(values: str) -> list[str]:
 # ------------------------------------------------------------------------------------- scales
 #: Seeds per scale (the paper averages three trials; the alpha study asks for five). One at
 #: smoke: it checks the pipeline (launch, collect, resume, draw), the fast suite pays for it, and
-#: tests/test_figures.py checks the statistics over seeds on synthetic runs.
+#: tests/figures/test_figures.py checks the statistics over seeds on synthetic runs.
 SEEDS = {"smoke": "0", "quick": "0,1,2", "paper": "0,1,2"}
 ALPHA_SEEDS = {"smoke": "0,1", "quick": "0,1,2,3,4", "paper": "0,1,2,3,4"}
 #: Real steps of every algorithm of a learning-curve figure (paper: 8e4).

@@ -1,6 +1,6 @@
 # @package _global_
 # Seconds-long model study (tiny net, 200 warm-up frames, 20-step episodes, 3 epochs), for
-# checking an install and for tests/test_model_study.py:
+# checking an install and for tests/recipes/test_model_study.py:
 #   python recipes/model_study.py model_study_experiment=smoke env=antx warmup=sac
 study:
   warmup_frames: 200

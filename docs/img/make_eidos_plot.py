@@ -18,7 +18,7 @@ OUT = Path(__file__).with_name("eidos_state_stats.png")
 
 
 def linearised_std(d: int, a: int = ACTION_DIM, h: int = HIDDEN) -> float:
-    """Fixed point of the linearised per-dim variance recursion (see tests/test_eidos.py)."""
+    """Fixed point of the linearised per-dim variance recursion (see tests/envs/test_eidos.py)."""
     c1, c1a, c3 = 2 * d / (d + a + h), (a / 3) * 2 / (d + a + h), 2 * h / (h + d)
     return math.sqrt(c3 * c1a / (1 - c1 * c3))
 

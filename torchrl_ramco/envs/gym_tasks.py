@@ -20,7 +20,7 @@ gymnasium ids in ``REWARD_FNS`` / ``TERMINATION_FNS``.
 
 The MuJoCo rules are gymnasium 1.x's ``*_v5.py`` ``terminated`` (default arguments, so
 ``exclude_current_positions_from_observation=True``) written on the observation, checked in
-``tests/test_gym_env.py`` against the real env's ``terminated`` on random rollouts (float32
+``tests/envs/test_gym_env.py`` against the real env's ``terminated`` on random rollouts (float32
 observations, as :class:`~torchrl_ramco.envs.gym.GymTaskEnv` gives them). Where gymnasium's rule
 reads something the observation lacks, the docstring of the rule says what and when it matters.
 No MuJoCo reward except InvertedPendulum's (``1`` while alive) is a function of
@@ -193,7 +193,7 @@ def inverted_double_pendulum_termination(
     the final angles that the observation holds: the two heights differ by a median of 2e-6 and
     at most 3e-3 (30,000 random steps), so this rule can disagree with gymnasium only for a tip
     that ends that close to the threshold (no disagreement in 30,000 random steps and 4,724
-    episode ends; ``tests/test_gym_env.py`` checks 3,000).
+    episode ends; ``tests/envs/test_gym_env.py`` checks 3,000).
 
     Args:
         observation: ``(*batch, 9)``; unused.

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from recipe_runs import episodes, equal, results, resume_after_sigkill, run_recipe
 from support import build_loop, plan_values
+from support.recipe_runs import episodes, equal, results, resume_after_sigkill, run_recipe
 
 from torchrl_ramco.results.rows import EPISODE_COLUMNS
 from torchrl_ramco.results.summary import RESULTS_KEYS
@@ -21,7 +21,7 @@ from torchrl_ramco.warmup import DDPGWarmup, PPOWarmup, SACWarmup
 from torchrl_ramco_recipes import utils
 from torchrl_ramco_recipes.baselines import build_model_free
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "baselines.py"
 MODEL_FREE = ("sac", "ppo", "ddpg")
 SMOKE = ["experiment=smoke", "logger=none"]

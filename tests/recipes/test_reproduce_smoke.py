@@ -4,9 +4,10 @@ Fast: Fig. 10 (every algorithm, a rerun that starts nothing, an interrupted run 
 basic launcher (no worker processes to start). ``slow``: the alpha study (AntX, Eidos-10 and the
 hazard Eidos, 24 runs), Fig. 5 (36 runs, whose random warm-ups Figs 6 and 7 reuse), the ablation
 grid, and Figs 8, 9, 11 and 12 (the same code as Fig. 10 on AntX and the 100- and 1000-dimensional
-Eidos). Every figure is also drawn from synthetic runs by the fast tests/test_figures.py and
-tests/test_model_study.py. Each run is a ``recipes/*.py -m`` job; the slow figures run on the joblib
-launcher, two at a time, as a user's command does.
+Eidos). Every figure is also drawn from synthetic runs by the fast
+tests/figures/test_figures.py and tests/recipes/test_model_study.py. Each run is a
+``recipes/*.py -m`` job; the slow figures run on the joblib launcher, two at a time, as a
+user's command does.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import pytest
 
 #: One xdist worker runs this module's tests: they share the module-scoped smoke runs.
 pytestmark = pytest.mark.xdist_group("reproduce_smoke")
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "recipes" / "reproduce.py"
 
 
@@ -61,8 +62,8 @@ def fig10(root) -> subprocess.CompletedProcess:
     """Fig. 10's smoke runs, once per module: the tests that read them start from here.
 
     Hydra's basic launcher (the jobs in the multirun's own process): the joblib launcher's
-    path is tested by tests/test_recipe.py::test_joblib_multirun_and_sweep_collection, and its
-    two workers per multirun would cost the fast suite their imports.
+    path is tested by tests/recipes/test_recipe.py::test_joblib_multirun_and_sweep_collection,
+    and its two workers per multirun would cost the fast suite their imports.
     """
     return reproduce(root, "10", launcher="basic")
 

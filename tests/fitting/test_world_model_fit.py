@@ -2,7 +2,7 @@ import math
 
 import pytest
 import torch
-from rollout_data import random_rollouts
+from support.rollout_data import random_rollouts
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 

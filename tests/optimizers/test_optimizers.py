@@ -44,7 +44,9 @@ from torchrl_ramco.optimizers import (
 try:  # pycma is a hard requirement of the dev extra: its comparisons never become skips
     import cma
 except ImportError as err:  # the message is the point
-    raise ImportError("tests/test_optimizers.py compares with pycma: pip install '.[dev]'") from err
+    raise ImportError(
+        "tests/optimizers/test_optimizers.py compares with pycma: pip install '.[dev]'"
+    ) from err
 
 SEEDS = (0, 1, 2)
 TARGET = 1e-8

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from recipe_runs import run_recipe
+from support.recipe_runs import run_recipe
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_ramco.envs import ENVS, DropoutModelEnv, EidosEnv, EnsembleModelEnv, GymTaskEnv
@@ -39,7 +39,7 @@ from torchrl_ramco.trainers.baselines import UniformPolicy
 from torchrl_ramco.warmup.base import make_warmup_agent
 from torchrl_ramco_recipes.utils import has_reward_fn, make_env, make_world_model
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DRIFT_ID = "test_gym_env/Drift-v0"
 
 

@@ -1,6 +1,6 @@
 import pytest
 import torch
-from rollout_data import random_rollouts
+from support.rollout_data import random_rollouts
 
 from torchrl_ramco.fitting.fit import fit_world_model
 from torchrl_ramco.fitting.validation import ValidationTable, multi_step_validation, one_step_mse

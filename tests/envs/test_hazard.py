@@ -8,12 +8,12 @@ from the world seed; a step whose next state lies in it costs ``hazard_penalty``
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 from support import model_free_trainer
+from support.recipe_runs import episodes, results, run_recipe
 from tensordict import TensorDict
 
 from torchrl_ramco.envs.eidos import EidosEnv
@@ -27,10 +27,7 @@ from torchrl_ramco.results.transitions import VALID_KEY
 from torchrl_ramco.trainers.rollout import controlled_rollouts
 from torchrl_ramco.warmup.base import make_warmup_agent
 
-sys.path.insert(0, str(Path(__file__).parent))
-from recipe_runs import episodes, results, run_recipe  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SMALL = {"state_dim": 6, "action_dim": 3, "hidden_dim": 32}
 #: A hazard random actions enter often (its boundary a fifth of the way to the greedy point).
 LOW = {"hazard_dims": 2, "hazard_offset": 0.2, "hazard_penalty": 10.0}

@@ -4,13 +4,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from support import ramco_trainer
+from support import T, make_trainer, ramco_trainer
 from tensordict import TensorDict
 from torchrl.data import Bounded
 
 from torchrl_ramco.envs.eidos import EidosEnv
-from torchrl_ramco.envs.model_based import DropoutModelEnv
-from torchrl_ramco.modules.planners.cvar import CVaRPlanner
 from torchrl_ramco.modules.world_model import DropoutWorldModel, NonFinitePredictionError
 from torchrl_ramco.results.rows import EPISODE_COLUMNS, read_episodes_csv, write_episodes_csv
 from torchrl_ramco.trainers.checkpoint import load_checkpoint
@@ -19,43 +17,6 @@ from torchrl_ramco.trainers.protocols import PlannerProtocol, WarmupAgentProtoco
 from torchrl_ramco.trainers.ramco import RAMCOTrainer
 from torchrl_ramco.trainers.rollout import PlannerPolicy, random_rollouts
 from torchrl_ramco.trainers.settings import RAMCOSettings
-from torchrl_ramco.warmup.random_agent import RandomWarmup
-
-T = 10  # episode length of the tiny env
-
-
-def make_trainer(seed=0, batch=(), iterations=2, wrap_planner=None, **kwargs):
-    torch.manual_seed(seed)
-    gens = {n: torch.Generator().manual_seed(seed + k) for k, n in enumerate(["fit", "plan", "m"])}
-    env = EidosEnv(state_dim=4, action_dim=2, hidden_dim=16, max_steps=T, batch_size=batch)
-    agent = RandomWarmup(env, frames_per_batch=40, seed=seed)
-    model = DropoutWorldModel(4, 2, hidden_sizes=(16, 16))
-    model_env = DropoutModelEnv.from_env(env, model, generator=gens["m"])
-    planner = CVaRPlanner(
-        model_env,
-        planning_horizon=2,
-        optim_steps=1,
-        num_candidates=8,
-        num_particles=2,
-        generator=gens["plan"],
-    )
-    if wrap_planner is not None:
-        planner = wrap_planner(planner)
-    defaults = dict(
-        warmup_frames=40,
-        num_iterations=iterations,
-        max_episode_steps=T,
-        rollouts_per_iteration=1,
-        baseline_episodes=1,
-        fit={"epochs": 2, "batch_size": 16},
-        validation={"horizons": (1, 5), "num_samples": 2},
-        generator=gens["fit"],
-        generators=gens,
-        seed=seed,  # the rows' label (seeding is done above)
-        progress=False,
-    )
-    defaults.update(kwargs)
-    return ramco_trainer(env, model, planner, agent, **defaults)
 
 
 def test_algorithm_1_fills_dataset_and_reports():

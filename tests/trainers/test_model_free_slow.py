@@ -15,9 +15,9 @@ import time
 from pathlib import Path
 
 import pytest
-from recipe_runs import episodes, results, run_recipe
+from support.recipe_runs import episodes, results, run_recipe
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "baselines.py"
 PENDULUM = ["env=gym", "env.id=Pendulum-v1", "logger=none", "progress=false"]
 #: Issue 11: SAC and DDPG must average at least this over their last 5 episodes ...

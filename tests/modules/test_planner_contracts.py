@@ -17,13 +17,13 @@ from pathlib import Path
 
 import pytest
 import torch
+from support.toy_envs import PointMassModelEnv, TwoArmedRiskEnv
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 from torchrl.envs.utils import check_env_specs
-from toy_envs import PointMassModelEnv, TwoArmedRiskEnv
 
 from torchrl_ramco.envs.eidos import EidosEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -39,7 +39,7 @@ from torchrl_ramco.objectives.risk import (
 from torchrl_ramco.optimizers import CEM, CMAES, Optimizer, RandomShooting, SepCMAES
 
 OBS, ACT = 3, 2
-PACKAGE = Path(__file__).parents[1] / "torchrl_ramco"
+PACKAGE = Path(__file__).parents[2] / "torchrl_ramco"
 
 
 def _gen(seed: int = 0) -> torch.Generator:
@@ -578,7 +578,7 @@ def test_docs_extension_examples_run(heading, monkeypatch):
     from torchrl_ramco.optimizers import OPTIMIZERS
 
     monkeypatch.setattr(OPTIMIZERS, "_entries", dict(OPTIMIZERS._entries))  # keep names clean
-    text = (Path(__file__).parents[1] / "docs" / "planner.md").read_text()
+    text = (Path(__file__).parents[2] / "docs" / "planner.md").read_text()
     section = text.split(heading, 1)[1].split("\n## ", 1)[0]
     blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
     assert blocks, f"docs/planner.md lost the example of {heading!r}"

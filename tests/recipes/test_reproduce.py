@@ -1,6 +1,6 @@
 """recipes/reproduce.py: the plans, the skip / resume logic and its command line (no runs here).
 
-The end-to-end smoke runs of every figure are in tests/test_reproduce_smoke.py.
+The end-to-end smoke runs of every figure are in tests/recipes/test_reproduce_smoke.py.
 """
 
 from __future__ import annotations
@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 from omegaconf import OmegaConf
-from recipe_runs import run_recipe
+from support.recipe_runs import run_recipe
 
 from torchrl_ramco_recipes import reproduce
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("scale", reproduce.SCALES)

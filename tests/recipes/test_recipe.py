@@ -11,13 +11,13 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from recipe_runs import episodes, recipe_env, results, run_recipe
+from support.recipe_runs import episodes, recipe_env, results, run_recipe
 
 from torchrl_ramco.results.rows import read_episodes_csv
 from torchrl_ramco.results.summary import phase_returns
 from torchrl_ramco_recipes import components, controllers, folders, resume, utils
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "ramco.py"
 
 ENVS = "eidos,eidos100,eidos1000,antx"

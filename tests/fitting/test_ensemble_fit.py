@@ -3,7 +3,7 @@ validation of Eq. 7 on the ensemble."""
 
 import pytest
 import torch
-from rollout_data import random_rollouts
+from support.rollout_data import random_rollouts
 from tensordict import TensorDict
 from torch import nn
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from recipe_runs import run_recipe
+from support.recipe_runs import run_recipe
 
 from torchrl_ramco._io import write_json
 from torchrl_ramco.figures import FIGURES, draw_figure, figure_function
@@ -29,7 +29,7 @@ from torchrl_ramco.figures.stats import (
 from torchrl_ramco.results.rows import EPISODE_COLUMNS, episode_row, write_episodes_csv
 from torchrl_ramco.results.summary import results_summary
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

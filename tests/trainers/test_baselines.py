@@ -4,8 +4,8 @@ import math
 
 import pytest
 import torch
+from support import T, make_trainer
 from tensordict import TensorDict
-from test_trainer import T, make_trainer
 from torchrl.data import Bounded
 
 from torchrl_ramco.envs.oracle import EidosOracleEnv

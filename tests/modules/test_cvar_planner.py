@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import pytest
 import torch
+from support.toy_envs import DoneTrapEnv, PointMassModelEnv, TwoArmedRiskEnv
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.data import Bounded, Categorical, Unbounded
 from torchrl.testing.mocking_classes import MockBatchedLockedEnv, MockBatchedUnLockedEnv
-from toy_envs import DoneTrapEnv, PointMassModelEnv, TwoArmedRiskEnv
 
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner
 from torchrl_ramco.objectives.risk import GaussianCVaR, Mean, MeanStd
@@ -535,7 +535,7 @@ def test_docs_example_runs():
     import re
     from pathlib import Path
 
-    text = (Path(__file__).parents[1] / "docs" / "planner.md").read_text()
+    text = (Path(__file__).parents[2] / "docs" / "planner.md").read_text()
     section = text.split("## Use `CVaRPlanner` in your own TorchRL pipeline", 1)[1]
     section = section.split("\n## ", 1)[0]
     blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 import torch
-from recipe_runs import run_recipe
-from rollout_data import random_rollouts as system_rollouts
 from support import ramco_trainer
+from support.recipe_runs import run_recipe
+from support.rollout_data import random_rollouts as system_rollouts
 from tensordict import TensorDict
 from torchrl.envs import SerialEnv
 
@@ -34,7 +34,7 @@ from torchrl_ramco.trainers.baselines import UniformPolicy
 from torchrl_ramco.trainers.rollout import controlled_rollouts, random_rollouts
 from torchrl_ramco.warmup.random_agent import RandomWarmup
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ENV_ID = "InvertedPendulum-v5"
 
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from recipe_runs import episodes, equal, results, resume_after_sigkill, run_recipe
 from support import build_loop, plan_values
+from support.recipe_runs import episodes, equal, results, resume_after_sigkill, run_recipe
 
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -27,7 +27,7 @@ from torchrl_ramco.warmup.sac import SACWarmup
 from torchrl_ramco_recipes import components, utils
 from torchrl_ramco_recipes.baselines import ALGORITHMS, build_mbpo
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "baselines.py"
 #: Algorithms run through RAMCOTrainer (planner episodes, warm-up, iterations).
 ALGOS = ("pets", "mbmf")

@@ -48,7 +48,7 @@ def test_recipe_exits_2_on_a_corrupt_checkpoint(tmp_path, monkeypatch, capsys):
     import runpy
     from pathlib import Path
 
-    recipe = str(Path(__file__).parents[1] / "recipes" / "ramco.py")
+    recipe = str(Path(__file__).parents[2] / "recipes" / "ramco.py")
     run_dir = tmp_path / "run"
     path = _good(run_dir / ckpt.CHECKPOINT_NAME)
     path.write_bytes(path.read_bytes()[:100])

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from recipe_runs import episodes, recipe_env, results, run_recipe
+from support.recipe_runs import episodes, recipe_env, results, run_recipe
 
 from torchrl_ramco.figures.model_errors import draw_fig7
 from torchrl_ramco.figures.model_fans import draw_fig6
@@ -19,7 +19,7 @@ from torchrl_ramco.figures.model_loss import draw_fig5
 from torchrl_ramco.results.rows import episode_row, write_episodes_csv
 from torchrl_ramco.results.summary import results_summary
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "model_study.py"
 SMOKE = "model_study_experiment=smoke"
 DETAILS = {

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from recipe_runs import run_recipe
+from support.recipe_runs import run_recipe
 
 from torchrl_ramco.results.rows import episode_row
 from torchrl_ramco.results.summary import results_summary
 from torchrl_ramco_recipes import results_tables
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "recipes" / "results_tables.py"
 
 
