@@ -83,7 +83,7 @@ class DropoutParticleRollout:
             key: mask.reshape(*batch, *mask.shape[2:]) for key, mask in zip(env.mask_keys, masks)
         }
         if env.termination_fn is not None:
-            entries[env.alive_key] = env._all_alive(batch)
+            entries[env.alive_key] = env.all_alive(batch)
         return TensorDict(entries, batch_size=batch, device=env.device)
 
     def returns(self, actions: Tensor, discount: float) -> Tensor:
@@ -114,7 +114,7 @@ class DropoutParticleRollout:
             problem = torch.arange(rows.start, rows.stop, device=actions.device) // m
             obs = observation[problem, None, :].expand(-1, n, -1)
             acts = actions[problem]  # (P, N, H, A)
-            alive = None if env.termination_fn is None else env._all_alive(obs.shape[:-1])
+            alive = None if env.termination_fn is None else env.all_alive(obs.shape[:-1])
             for t in range(horizon):
                 act = acts[:, :, t, :]
                 next_obs, reward = net(obs, act, rows)
@@ -123,7 +123,7 @@ class DropoutParticleRollout:
                     reward = env.reward_fn(obs, act, next_obs)
                 reward = reward.to(returns.dtype)
                 if alive is not None:
-                    reward, alive = env._apply_termination(obs, act, next_obs, reward, alive)
+                    reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
                 returns[rows] += weights[t] * reward.squeeze(-1)
                 obs = next_obs
         return returns.view(b, m, n).transpose(1, 2)
@@ -136,14 +136,14 @@ class DropoutParticleRollout:
         masks = None if masks is None else tuple(mk.unsqueeze(1) for mk in masks)
         env = self.env
         obs = observation[:, None, None, :].expand(b, n, m, observation.shape[-1])
-        alive = None if env.termination_fn is None else env._all_alive((b, n, m))
+        alive = None if env.termination_fn is None else env.all_alive((b, n, m))
         returns = actions.new_zeros(b, n, m)
         for t in range(horizon):
             act = actions[:, :, None, t, :].expand(b, n, m, a_dim)
             next_obs, reward = env.predict_step(obs, act, masks)
             reward = reward.to(returns.dtype).expand(b, n, m, 1)
             if alive is not None:
-                reward, alive = env._apply_termination(obs, act, next_obs, reward, alive)
+                reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
             returns = returns + weights[t] * reward.squeeze(-1)
             obs = next_obs
         return returns

@@ -45,11 +45,13 @@ class EnsembleParticleRollout:
     Built by :meth:`EnsembleModelEnv.particle_rollout`. Per propagation:
 
     * ``"tsinf"``: the members ``(b, M)`` are drawn here, once, by :func:`balanced_members`
-      from ``generator``. The ``b * M`` particles are then grouped by member (``U`` members in
-      use, ``R`` slots each, padded where the groups differ in size) and every step runs the
-      model's batched layers once on ``(U, R * N, in)``; the Gaussian noise is drawn from the
-      env's generator as ``(b, N, M, output_dim)`` in row order and gathered into the groups,
-      so :meth:`returns` equals ``env.rollout`` from :attr:`state` on ``(b, N, M)`` rows.
+      from ``generator``: each row's ``M`` particles spread over the elites as evenly as
+      possible (counts differ by at most one, as PETS' code and mbrl-lib split them). The
+      ``b * M`` particles are then grouped by member (``U`` members in use, ``R`` slots each,
+      padded where the groups differ in size) and every step runs the model's batched layers
+      once on ``(U, R * N, in)``; the Gaussian noise is drawn from the env's generator as
+      ``(b, N, M, output_dim)`` in row order and gathered into the groups, so :meth:`returns`
+      equals ``env.rollout`` from :attr:`state` on ``(b, N, M)`` rows.
     * ``"ts1"``: every step draws a member per ``(b, N, M)`` row and then the noise, from the
       env's generator, and calls :meth:`EnsembleModelEnv.predict_step` (the rows are routed to
       their members every step), in the order of ``env.step``: the same returns for the same
@@ -115,7 +117,7 @@ class EnsembleParticleRollout:
         if self.members is not None:
             state.set(env.member_key, self.members.reshape(batch))
         if env.termination_fn is not None:
-            state.set(env.alive_key, env._all_alive(batch))
+            state.set(env.alive_key, env.all_alive(batch))
         return state
 
     def returns(self, actions: Tensor, discount: float) -> Tensor:
@@ -137,7 +139,7 @@ class EnsembleParticleRollout:
         obs_dtype = env.observation_spec[env.observation_key].dtype
         obs = self.observation[slot_b, None, :].expand(*slot_b.shape, n, -1)  # (U, R, N, d)
         acts = actions[slot_b]  # (U, R, N, H, A)
-        alive = None if env.termination_fn is None else env._all_alive(obs.shape[:-1])
+        alive = None if env.termination_fn is None else env.all_alive(obs.shape[:-1])
         returns = actions.new_zeros(obs.shape[:-1])
         for t in range(horizon):
             act = acts[..., t, :]
@@ -154,7 +156,7 @@ class EnsembleParticleRollout:
                 reward = env.reward_fn(obs, act, next_obs)
             reward = reward.to(returns.dtype)
             if alive is not None:
-                reward, alive = env._apply_termination(obs, act, next_obs, reward, alive)
+                reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
             returns += weights[t] * reward.squeeze(-1)
             obs = next_obs
         out = returns.new_empty(b * m, n)
@@ -178,14 +180,14 @@ class EnsembleParticleRollout:
         """``env.step``'s arithmetic on rows ``obs (*rows, d)``, actions ``(*rows, H, A)``."""
         env = self.env
         rows = obs.shape[:-1]
-        alive = None if env.termination_fn is None else env._all_alive(rows)
+        alive = None if env.termination_fn is None else env.all_alive(rows)
         returns = actions.new_zeros(rows)
         for t in range(actions.shape[-2]):
             act = actions[..., t, :]
             next_obs, reward = env.predict_step(obs, act, members_of(rows))
             reward = reward.to(returns.dtype)
             if alive is not None:
-                reward, alive = env._apply_termination(obs, act, next_obs, reward, alive)
+                reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
             returns += weights[t] * reward.squeeze(-1)
             obs = next_obs
         return returns

@@ -11,9 +11,9 @@ from torch import Tensor
 from torchrl.data import Categorical, TensorSpec
 from torchrl.envs import EnvBase
 
-from torchrl_ramco._checks import check_bool, check_choice, check_device, check_int
+from torchrl_ramco._checks import check_bool, check_choice, check_device
 from torchrl_ramco.envs._ensemble_particles import EnsembleParticleRollout
-from torchrl_ramco.envs.imagined import ImaginedEnvBase
+from torchrl_ramco.envs.imagined import LearnedModelEnv
 from torchrl_ramco.envs.rewards import RewardFn, TerminationFn
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel
 
@@ -22,7 +22,7 @@ __all__ = ["EnsembleModelEnv"]
 _PROPAGATIONS = ("ts1", "tsinf", "expectation")
 
 
-class EnsembleModelEnv(ImaginedEnvBase):
+class EnsembleModelEnv(LearnedModelEnv):
     """A batch-unlocked TorchRL env that steps a :class:`GaussianEnsembleWorldModel` (PETS).
 
     Each row of the input tensordict is one imagined particle. The propagation methods of PETS
@@ -53,8 +53,9 @@ class EnsembleModelEnv(ImaginedEnvBase):
     reward, sampled or its mean as ``s'``). With a ``termination_fn(observation, action,
     next_observation) -> (..., 1)`` bool, a particle earns nothing after the step that ends it
     (its own reward is kept: PETS' and mbrl-lib's ``ModelEnv`` semantics), through the
-    :attr:`alive_key` (``"alive"``) state flag of :class:`ImaginedEnvBase`; the env itself never
-    ends (``done`` is always ``False``: a planner's rollout must not reset mid-horizon).
+    :attr:`alive_key` (``"alive"``) state flag of
+    :class:`~torchrl_ramco.envs.imagined.ImaginedEnvBase`; the env itself never ends (``done``
+    is always ``False``: a planner's rollout must not reset mid-horizon).
 
     Planners' fast interface (:mod:`~torchrl_ramco.modules.planners.imagination`,
     ``docs/architecture.md``): :meth:`particle_rollout` gives the returns of ``M`` particles per
@@ -103,6 +104,8 @@ class EnsembleModelEnv(ImaginedEnvBase):
 
     member_key: NestedKey = "ensemble_member"
     """Tensordict key of each row's ensemble member (``propagation="tsinf"``)."""
+
+    particle_rollout_class = EnsembleParticleRollout
 
     def __init__(
         self,
@@ -208,28 +211,19 @@ class EnsembleModelEnv(ImaginedEnvBase):
             )
         return members
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        obs = tensordict.get(self.observation_key)
-        action = tensordict.get(self.action_key)
+    def step_condition(self, tensordict: TensorDictBase) -> Tensor | None:
+        """The step's members, and the ``"alive"`` flag where a rule ends particles.
+
+        Each row's own member (``"tsinf"``, filled where missing, else checked), fresh ones
+        (``"ts1"``) or ``None`` (the expectation over the elites).
+        """
         batch_shape = tensordict.batch_size
-        if "done" not in tensordict.keys():
-            # First step without a reset (TorchRL's planners roll out from the real td): fill
-            # what a reset would have, in the input that ``step`` updates in place anyway, so
-            # that every step of the rollout has the same keys and step_mdp carries the state.
-            tensordict.update(self._done_td(batch_shape))
         tensordict.update(self._state_td(tensordict))
-        members = None
         if self.propagation == "tsinf":
-            members = tensordict.get(self.member_key)
-        elif self.propagation == "ts1":
-            members = self.sample_members(batch_shape)
-        next_obs, reward = self.predict_step(obs, action, members)
-        reward = reward.to(self.reward_spec.dtype).expand(*batch_shape, 1)
-        out = TensorDict(batch_size=batch_shape, device=self.device)
-        reward = self._terminate_step(tensordict, next_obs, reward, out)
-        out.set(self.observation_key, next_obs)
-        out.set("reward", reward)
-        return out.update(self._done_td(batch_shape))
+            return tensordict.get(self.member_key)
+        if self.propagation == "ts1":
+            return self.sample_members(batch_shape)
+        return None
 
     def predict_step(
         self, observation: Tensor, action: Tensor, members: Tensor | None = None
@@ -272,31 +266,6 @@ class EnsembleModelEnv(ImaginedEnvBase):
 
     # planners' fast interface (torchrl_ramco.modules.planners.imagination) ------------------
 
-    def particle_rollout(
-        self,
-        tensordict: TensorDictBase,
-        num_particles: int,
-        *,
-        generator: torch.Generator | None = None,
-    ) -> EnsembleParticleRollout:
-        """``num_particles`` imagined particles from each row of ``tensordict`` (fast path).
-
-        With ``"tsinf"`` each particle's member is drawn here, once, from ``generator`` (the
-        env's when ``None``): each row's ``M`` particles are spread over the elites as evenly as
-        possible (counts differ by at most one; PETS' code and mbrl-lib split the particles
-        evenly over the members in a random order), shared by every candidate and every
-        generation of a planning call (common random numbers). The ``ts1`` members and the
-        Gaussian noise come from the env's :attr:`generator` per step, as in :meth:`step`. See
-        :class:`~torchrl_ramco.envs._ensemble_particles.EnsembleParticleRollout`.
-
-        Raises:
-            ValueError: if the observation entry is missing or has the wrong shape or dtype.
-        """
-        check_int("num_particles", num_particles, minimum=1)
-        self.check_observation(tensordict, f"{type(self).__name__}.particle_rollout")
-        gen = self.generator if generator is None else generator
-        return EnsembleParticleRollout(self, tensordict, num_particles, gen)
-
     def expected_step(
         self, observation: Tensor, action: Tensor, *, generator: torch.Generator | None = None
     ) -> Tensor:
@@ -308,11 +277,3 @@ class EnsembleModelEnv(ImaginedEnvBase):
         """
         next_obs, _ = self.world_model(observation, action)
         return next_obs.to(observation.dtype)
-
-    def _set_seed(self, seed: int | None) -> None:
-        """Seeds :attr:`generator` (creating one if needed); the global RNG is left alone."""
-        if seed is None:
-            return
-        if self.generator is None:
-            self.generator = torch.Generator(device=self.device)
-        self.generator.manual_seed(int(seed))

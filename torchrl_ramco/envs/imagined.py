@@ -3,8 +3,10 @@
 Shared by :class:`~torchrl_ramco.envs.model_based.DropoutModelEnv`,
 :class:`~torchrl_ramco.envs.ensemble_model.EnsembleModelEnv` and the oracle envs
 (:mod:`~torchrl_ramco.envs.oracle`); a user's own model env may build on it too. The two model
-envs share here their spec and reward checks and the optional ``termination_fn`` (an
-``"alive"`` state flag instead of ``done``).
+envs share here their spec and reward checks, the optional ``termination_fn`` (an ``"alive"``
+state flag instead of ``done``); :class:`LearnedModelEnv` adds what only the learned ones share:
+the outline of a step around their ``step_condition`` and ``predict_step``, the planners' fast
+path (``particle_rollout`` of their ``particle_rollout_class``) and seeding.
 """
 
 from __future__ import annotations
@@ -18,10 +20,10 @@ from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.model_based import ModelBasedEnvBase
 
-from torchrl_ramco._checks import check_entries
+from torchrl_ramco._checks import check_entries, check_int
 from torchrl_ramco.envs.rewards import RewardFn, TerminationFn, known_env_fn
 
-__all__ = ["ImaginedEnvBase"]
+__all__ = ["ImaginedEnvBase", "LearnedModelEnv"]
 
 _DONE_KEYS = ("done", "terminated", "truncated")
 
@@ -44,7 +46,7 @@ class ImaginedEnvBase(ModelBasedEnvBase):
     flag both to ``("next", "alive")`` and over the input's ``"alive"`` (TorchRL's ``step_mdp``
     carries state entries from the step's input, so in an ``env.rollout`` record the root
     ``"alive"`` of step ``t`` is the flag *after* it). The particle paths apply the same rule
-    with :meth:`_apply_termination`.
+    with :meth:`apply_termination`.
     """
 
     alive_key: NestedKey = "alive"
@@ -216,7 +218,7 @@ class ImaginedEnvBase(ModelBasedEnvBase):
         if self.termination_fn is None:
             return out
         if self.alive_key not in tensordict.keys(True):
-            return out.set(self.alive_key, self._all_alive(batch))
+            return out.set(self.alive_key, self.all_alive(batch))
         alive = tensordict.get(self.alive_key)
         want = (*batch, 1)
         if alive.dtype != torch.bool or tuple(alive.shape) != want:
@@ -226,10 +228,11 @@ class ImaginedEnvBase(ModelBasedEnvBase):
             )
         return out.set(self.alive_key, alive)
 
-    def _all_alive(self, batch_shape: torch.Size | tuple[int, ...]) -> Tensor:
+    def all_alive(self, batch_shape: torch.Size | tuple[int, ...]) -> Tensor:
+        """The flag of rows that have not ended: all ``True``, bool ``(*batch_shape, 1)``."""
         return torch.ones(*batch_shape, 1, dtype=torch.bool, device=self.device)
 
-    def _apply_termination(
+    def apply_termination(
         self, observation: Tensor, action: Tensor, next_observation: Tensor, reward: Tensor,
         alive: Tensor,
     ) -> tuple[Tensor, Tensor]:  # fmt: skip
@@ -261,8 +264,93 @@ class ImaginedEnvBase(ModelBasedEnvBase):
         observation = tensordict.get(self.observation_key)
         action = tensordict.get(self.action_key)
         alive = tensordict.get(self.alive_key)
-        reward, alive = self._apply_termination(observation, action, next_observation, reward,
+        reward, alive = self.apply_termination(observation, action, next_observation, reward,
                                                 alive)  # fmt: skip
         tensordict.set(self.alive_key, alive)
         out.set(self.alive_key, alive)
         return reward
+
+
+class LearnedModelEnv(ImaginedEnvBase):
+    """The template of an imagined env on a learned world model (dropout MLP, ensemble).
+
+    A subclass implements :meth:`step_condition` (what its step needs besides the observation
+    and action: dropout masks, ensemble members) and :meth:`predict_step` (one step on plain
+    tensors), and names its planners' fast path in :attr:`particle_rollout_class`; ``step``
+    (:meth:`_step`: fill the done flags, the condition, the prediction, termination), the fast
+    path's construction (:meth:`particle_rollout`) and seeding are this class's.
+    """
+
+    particle_rollout_class: type | None = None
+    """The fast path of :meth:`particle_rollout`: ``cls(env, tensordict, num_particles,
+    generator)`` (a :class:`~torchrl_ramco.modules.planners.imagination.ParticleRollout`)."""
+    generator: torch.Generator | None = None
+    """The env's own generator (seeded by :meth:`set_seed`; the global RNG is left alone)."""
+
+    def step_condition(self, tensordict: TensorDictBase) -> Any:
+        """What ``predict_step`` needs besides the observation and action, for this step.
+
+        Fills (or checks) the model's state entries of ``tensordict`` in place, as a reset
+        would have (``step`` updates its input anyway, and ``step_mdp`` carries them), and
+        returns the condition (``DropoutModelEnv``: the dropout masks; ``EnsembleModelEnv``:
+        the members).
+        """
+        raise NotImplementedError(f"{type(self).__name__} implements no step_condition")
+
+    def predict_step(
+        self, observation: Tensor, action: Tensor, condition: Any = None
+    ) -> tuple[Tensor, Tensor]:
+        """One imagined step on plain tensors: ``(next_observation, reward (*batch, 1))``."""
+        raise NotImplementedError(f"{type(self).__name__} implements no predict_step")
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs = tensordict.get(self.observation_key)
+        action = tensordict.get(self.action_key)
+        batch_shape = tensordict.batch_size
+        if "done" not in tensordict.keys():
+            # First step without a reset (TorchRL's planners roll out from the real td): fill
+            # what a reset would have, in the input that ``step`` updates in place anyway, so
+            # that every step of the rollout has the same keys and step_mdp carries the state.
+            tensordict.update(self._done_td(batch_shape))
+        condition = self.step_condition(tensordict)
+        next_obs, reward = self.predict_step(obs, action, condition)
+        reward = reward.to(self.reward_spec.dtype).expand(*batch_shape, 1)
+        out = TensorDict(batch_size=batch_shape, device=self.device)
+        reward = self._terminate_step(tensordict, next_obs, reward, out)
+        out.set(self.observation_key, next_obs)
+        out.set("reward", reward)
+        return out.update(self._done_td(batch_shape))
+
+    # planners' fast interface (torchrl_ramco.modules.planners.imagination) ------------------
+
+    def particle_rollout(
+        self,
+        tensordict: TensorDictBase,
+        num_particles: int,
+        *,
+        generator: torch.Generator | None = None,
+    ) -> Any:
+        """``num_particles`` imagined particles from each row of ``tensordict`` (fast path).
+
+        Each particle is one sampled dynamics model (the class docstring of
+        :attr:`particle_rollout_class` says what it samples), drawn at first use from
+        ``generator`` (``None``: the env's) and shared by every candidate and every generation
+        of a planning call (common random numbers).
+
+        Raises:
+            ValueError: if the observation entry is missing or has the wrong shape or dtype.
+        """
+        check_int("num_particles", num_particles, minimum=1)
+        self.check_observation(tensordict, f"{type(self).__name__}.particle_rollout")
+        if self.particle_rollout_class is None:
+            raise NotImplementedError(f"{type(self).__name__} has no particle_rollout_class")
+        gen = self.generator if generator is None else generator
+        return self.particle_rollout_class(self, tensordict, num_particles, gen)
+
+    def _set_seed(self, seed: int | None) -> None:
+        """Seeds :attr:`generator` (creating one if needed); the global RNG is left alone."""
+        if seed is None:
+            return
+        if self.generator is None:
+            self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(int(seed))

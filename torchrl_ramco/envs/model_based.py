@@ -13,14 +13,14 @@ from torchrl.envs import EnvBase
 
 from torchrl_ramco._checks import check_choice, check_device, check_int
 from torchrl_ramco.envs._dropout_particles import DropoutParticleRollout
-from torchrl_ramco.envs.imagined import ImaginedEnvBase
+from torchrl_ramco.envs.imagined import LearnedModelEnv
 from torchrl_ramco.envs.rewards import RewardFn, TerminationFn
 from torchrl_ramco.modules.world_model import DropoutWorldModel
 
 _MODES = ("fixed", "fresh", "mean")
 
 
-class DropoutModelEnv(ImaginedEnvBase):
+class DropoutModelEnv(LearnedModelEnv):
     """A batch-unlocked TorchRL env that steps a :class:`DropoutWorldModel` (Eq. 1, 9).
 
     Each row of the input tensordict is one imagined particle. Rewards come from a known
@@ -57,8 +57,8 @@ class DropoutModelEnv(ImaginedEnvBase):
     ``env.rollout`` never resets mid-horizon. With a ``termination_fn(observation, action,
     next_observation) -> (..., 1)`` bool (the real env's, e.g. Hopper's fall) a particle earns
     nothing after the step that ends it, through the :attr:`alive_key` (``"alive"``) state flag
-    of :class:`ImaginedEnvBase` (MBMF, Nagabandi et al. 2018, and PETS plan with the benchmark's
-    termination). :meth:`reset` needs the observation in its
+    of :class:`~torchrl_ramco.envs.imagined.ImaginedEnvBase` (MBMF, Nagabandi et al. 2018, and
+    PETS plan with the benchmark's termination). :meth:`reset` needs the observation in its
     input: imagination starts from a real state. A diverging prediction is returned as it is
     (non-finite observation and reward; planners score it ``+inf``), never raised: the model's
     own ``check_finite`` applies to direct model calls only.
@@ -108,6 +108,8 @@ class DropoutModelEnv(ImaginedEnvBase):
         >>> bool((roll[env.mask_keys[1]] == roll[env.mask_keys[1]][:, :1]).all())  # fixed
         True
     """
+
+    particle_rollout_class = DropoutParticleRollout
 
     def __init__(
         self,
@@ -283,15 +285,12 @@ class DropoutModelEnv(ImaginedEnvBase):
                     f"{tuple(mask.shape)} {mask.dtype}"
                 )
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        obs = tensordict.get(self.observation_key)
-        action = tensordict.get(self.action_key)
-        batch_shape = tensordict.batch_size
-        if "done" not in tensordict.keys():
-            # First step without a reset (TorchRL's planners roll out from the real td): fill
-            # what a reset would have, in the input that ``step`` updates in place anyway, so
-            # that every step of the rollout has the same keys and step_mdp carries the masks.
-            tensordict.update(self._done_td(batch_shape))
+    def step_condition(self, tensordict: TensorDictBase) -> tuple[Tensor, ...] | None:
+        """The step's dropout masks, and the ``"alive"`` flag where a rule ends particles.
+
+        With ``mode="fixed"`` the masks are filled from :attr:`generator` where the input has
+        none, else checked; ``None`` otherwise.
+        """
         masks = None
         if self.mask_keys:
             if self.mask_keys[0] not in tensordict.keys(True):
@@ -301,13 +300,7 @@ class DropoutModelEnv(ImaginedEnvBase):
             masks = tuple(tensordict.get(key) for key in self.mask_keys)
         if self.termination_fn is not None:
             tensordict.update(self._alive_td(tensordict))
-        next_obs, reward = self.predict_step(obs, action, masks)
-        reward = reward.to(self.reward_spec.dtype).expand(*batch_shape, 1)
-        out = TensorDict(batch_size=batch_shape, device=self.device)
-        reward = self._terminate_step(tensordict, next_obs, reward, out)
-        out.set(self.observation_key, next_obs)
-        out.set("reward", reward)
-        return out.update(self._done_td(batch_shape))
+        return masks
 
     def predict_step(
         self, observation: Tensor, action: Tensor, masks: Sequence[Tensor] | None = None
@@ -350,28 +343,6 @@ class DropoutModelEnv(ImaginedEnvBase):
 
     # planners' fast interface (torchrl_ramco.modules.planners.imagination) ------------------
 
-    def particle_rollout(
-        self,
-        tensordict: TensorDictBase,
-        num_particles: int,
-        *,
-        generator: torch.Generator | None = None,
-    ) -> DropoutParticleRollout:
-        """``num_particles`` imagined particles from each row of ``tensordict`` (fast path).
-
-        With ``mode="fixed"`` each particle is one sampled dynamics model (its dropout masks,
-        drawn from ``generator`` at first use, shape ``(*batch, M, *K, f_l)``), shared by every
-        candidate and every generation of a planning call (common random numbers). See
-        :class:`~torchrl_ramco.envs._dropout_particles.DropoutParticleRollout`.
-
-        Raises:
-            ValueError: if the observation entry is missing or has the wrong shape or dtype.
-        """
-        check_int("num_particles", num_particles, minimum=1)
-        self.check_observation(tensordict, f"{type(self).__name__}.particle_rollout")
-        gen = self.generator if generator is None else generator
-        return DropoutParticleRollout(self, tensordict, num_particles, gen)
-
     def expected_step(
         self, observation: Tensor, action: Tensor, *, generator: torch.Generator | None = None
     ) -> Tensor:
@@ -385,11 +356,3 @@ class DropoutModelEnv(ImaginedEnvBase):
             observation, action, self.expected_num_samples, generator=gen, check_finite=False
         )
         return obs.to(observation.dtype)
-
-    def _set_seed(self, seed: int | None) -> None:
-        """Seeds :attr:`generator` (creating one if needed); the global RNG is left alone."""
-        if seed is None:
-            return
-        if self.generator is None:
-            self.generator = torch.Generator(device=self.device)
-        self.generator.manual_seed(int(seed))
