@@ -103,29 +103,24 @@ class DropoutParticleRollout:
         if self._network is None:
             self._network = env.world_model.fixed_mask_network(masks)
         net, observation = self._network, self.observation
-        obs_dtype = env.observation_spec[env.observation_key].dtype
-        b, n, horizon, _ = actions.shape
+        b, n, _, _ = actions.shape
         returns = actions.new_zeros(b * m, n)
+        own_reward = env.reward_fn is None  # the reward head's, else reward_fn's
         # Cache blocking: all H steps of one chunk of particles before the next chunk, so a
         # batched call keeps a single call's working set (docs/planner.md, "cache-blocked").
-        step = max(1, _CHUNK_ROWS // max(n, 1))
-        for lo in range(0, b * m, step):
-            rows = slice(lo, min(lo + step, b * m))
+        chunk = max(1, _CHUNK_ROWS // max(n, 1))
+        for lo in range(0, b * m, chunk):
+            rows = slice(lo, min(lo + chunk, b * m))
             problem = torch.arange(rows.start, rows.stop, device=actions.device) // m
-            obs = observation[problem, None, :].expand(-1, n, -1)
             acts = actions[problem]  # (P, N, H, A)
-            alive = None if env.termination_fn is None else env.all_alive(obs.shape[:-1])
-            for t in range(horizon):
+
+            def step(obs, t, acts=acts, rows=rows):
                 act = acts[:, :, t, :]
                 next_obs, reward = net(obs, act, rows)
-                next_obs = next_obs.to(obs_dtype)
-                if env.reward_fn is not None:
-                    reward = env.reward_fn(obs, act, next_obs)
-                reward = reward.to(returns.dtype)
-                if alive is not None:
-                    reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
-                returns[rows] += weights[t] * reward.squeeze(-1)
-                obs = next_obs
+                return act, next_obs, reward if own_reward else None
+
+            obs = observation[problem, None, :].expand(-1, n, -1)
+            env.accumulate_returns(obs, weights, step, returns[rows])
         return returns.view(b, m, n).transpose(1, 2)
 
     def _model_env_returns(
@@ -136,14 +131,9 @@ class DropoutParticleRollout:
         masks = None if masks is None else tuple(mk.unsqueeze(1) for mk in masks)
         env = self.env
         obs = observation[:, None, None, :].expand(b, n, m, observation.shape[-1])
-        alive = None if env.termination_fn is None else env.all_alive((b, n, m))
-        returns = actions.new_zeros(b, n, m)
-        for t in range(horizon):
+
+        def step(obs, t):
             act = actions[:, :, None, t, :].expand(b, n, m, a_dim)
-            next_obs, reward = env.predict_step(obs, act, masks)
-            reward = reward.to(returns.dtype).expand(b, n, m, 1)
-            if alive is not None:
-                reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
-            returns = returns + weights[t] * reward.squeeze(-1)
-            obs = next_obs
-        return returns
+            return (act, *env.predict_step(obs, act, masks))
+
+        return env.accumulate_returns(obs, weights, step, actions.new_zeros(b, n, m))

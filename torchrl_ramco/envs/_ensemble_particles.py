@@ -136,12 +136,11 @@ class EnsembleParticleRollout:
         env, model, m = self.env, self.env.world_model, self.num_particles
         b, n, horizon, _ = actions.shape
         slot_b, slot_m = self._slot_b, self._slot_m
-        obs_dtype = env.observation_spec[env.observation_key].dtype
         obs = self.observation[slot_b, None, :].expand(*slot_b.shape, n, -1)  # (U, R, N, d)
         acts = actions[slot_b]  # (U, R, N, H, A)
-        alive = None if env.termination_fn is None else env.all_alive(obs.shape[:-1])
-        returns = actions.new_zeros(obs.shape[:-1])
-        for t in range(horizon):
+        own_reward = env.reward_fn is None  # the reward head's, else reward_fn's
+
+        def step(obs, t):
             act = acts[..., t, :]
             mean, logvar = model.normalized_output(obs, act, self._used)
             if env.sample:
@@ -151,14 +150,9 @@ class EnsembleParticleRollout:
                                     device=mean.device)[slot_b, :, slot_m]  # fmt: skip
                 mean = mean + noise * (0.5 * logvar).exp()
             next_obs, reward = model.denormalize(obs.to(model.dtype), mean)
-            next_obs = next_obs.to(obs_dtype)
-            if env.reward_fn is not None:
-                reward = env.reward_fn(obs, act, next_obs)
-            reward = reward.to(returns.dtype)
-            if alive is not None:
-                reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
-            returns += weights[t] * reward.squeeze(-1)
-            obs = next_obs
+            return act, next_obs, reward if own_reward else None
+
+        returns = env.accumulate_returns(obs, weights, step, actions.new_zeros(obs.shape[:-1]))
         out = returns.new_empty(b * m, n)
         out[self._slot[self._valid]] = returns[self._valid]
         return out.view(b, m, n).transpose(1, 2)
@@ -178,16 +172,10 @@ class EnsembleParticleRollout:
 
     def _loop(self, obs: Tensor, actions: Tensor, weights: Tensor, members_of) -> Tensor:
         """``env.step``'s arithmetic on rows ``obs (*rows, d)``, actions ``(*rows, H, A)``."""
-        env = self.env
-        rows = obs.shape[:-1]
-        alive = None if env.termination_fn is None else env.all_alive(rows)
-        returns = actions.new_zeros(rows)
-        for t in range(actions.shape[-2]):
+        env, rows = self.env, obs.shape[:-1]
+
+        def step(obs, t):
             act = actions[..., t, :]
-            next_obs, reward = env.predict_step(obs, act, members_of(rows))
-            reward = reward.to(returns.dtype)
-            if alive is not None:
-                reward, alive = env.apply_termination(obs, act, next_obs, reward, alive)
-            returns += weights[t] * reward.squeeze(-1)
-            obs = next_obs
-        return returns
+            return (act, *env.predict_step(obs, act, members_of(rows)))
+
+        return env.accumulate_returns(obs, weights, step, actions.new_zeros(rows))

@@ -11,6 +11,7 @@ path (``particle_rollout`` of their ``particle_rollout_class``) and seeding.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -354,3 +355,42 @@ class LearnedModelEnv(ImaginedEnvBase):
         if self.generator is None:
             self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(int(seed))
+
+    def accumulate_returns(
+        self,
+        observation: Tensor,
+        weights: Tensor,
+        step: Callable[[Tensor, int], tuple[Tensor, Tensor, Tensor | None]],
+        returns: Tensor,
+    ) -> Tensor:
+        """Add the discounted imagined returns of rows to ``returns`` (in place).
+
+        The one loop of every particle path (the dropout and ensemble fast paths).
+
+        Args:
+            observation: the rows' start states ``(*rows, obs_dim)``.
+            weights: ``(H,)``, the weight of step ``t`` (``discount ** t``).
+            step: ``(observation, t) -> (action, next_observation, reward)``, the model's step
+                ``t`` of the rows; ``reward`` ``None`` means the env's ``reward_fn`` scores it.
+            returns: ``(*rows,)``, added to in place (a view of a larger tensor is fine).
+
+        A ``termination_fn`` zeroes every reward after the step that ends a row
+        (:meth:`apply_termination`), as ``step`` does.
+
+        Returns:
+            ``returns``.
+        """
+        dtype = self.observation_spec[self.observation_key].dtype
+        alive = None if self.termination_fn is None else self.all_alive(observation.shape[:-1])
+        obs = observation
+        for t in range(weights.shape[0]):
+            act, next_obs, reward = step(obs, t)
+            next_obs = next_obs.to(dtype)
+            if reward is None:
+                reward = self.reward_fn(obs, act, next_obs)
+            reward = reward.to(returns.dtype)
+            if alive is not None:
+                reward, alive = self.apply_termination(obs, act, next_obs, reward, alive)
+            returns += weights[t] * reward.expand(*returns.shape, 1).squeeze(-1)
+            obs = next_obs
+        return returns
