@@ -89,60 +89,6 @@ UNITS = {
 }
 
 
-# ----------------------------------------------------------------------------- run folder
-def run_state(cfg: DictConfig, run_dir: Path) -> tuple[str, dict | None]:
-    """What to do in ``run_dir``: ``("skip", None)``, ``("new", None)`` or ``("resume", state)``.
-
-    Raises:
-        ConfigError: a folder holding a run with ``resume=false`` (and no ``overwrite``), or a
-            run of another config with ``resume=true``.
-    """
-    finished = (run_dir / RESULTS).is_file()
-    checkpoint = run_dir / CHECKPOINT
-    if cfg.overwrite:
-        return "new", None
-    if not cfg.resume:
-        if finished or checkpoint.is_file():
-            what = (
-                "a finished run (results.json)" if finished else f"an unfinished run ({CHECKPOINT})"
-            )
-            raise ConfigError(
-                f"{run_dir} already holds {what}: pass resume=true to skip or continue it, "
-                "overwrite=true to start it over, or hydra.run.dir=<new folder>"
-            )
-        return "new", None
-    if not (finished or checkpoint.is_file()):
-        return "new", None
-    differ = config_difference(cfg, run_dir / RUN_CONFIG)
-    if differ:
-        raise ConfigError(
-            f"resume=true: {run_dir} holds a run of another config (keys {differ} differ); "
-            "pass overwrite=true to start it over"
-        )
-    if finished:
-        return "skip", None
-    return "resume", resume.read_checkpoint(checkpoint)
-
-
-def config_difference(cfg: DictConfig, saved: Path) -> list[str]:
-    """Dotted keys whose values differ between ``cfg`` and the config saved at ``saved``."""
-    if not saved.is_file():
-        return ["<no saved config>"]
-
-    def flat(node: Any, prefix: str = "") -> dict[str, Any]:
-        if isinstance(node, dict):
-            out = {}
-            for k, v in node.items():
-                out.update(flat(v, f"{prefix}{k}."))
-            return out
-        return {prefix[:-1]: node}
-
-    a = flat(OmegaConf.to_container(cfg, resolve=True))
-    b = flat(OmegaConf.to_container(OmegaConf.load(saved), resolve=True))
-    keys = sorted((set(a) | set(b)) - set(RUN_FLAGS))
-    return [k for k in keys if a.get(k) != b.get(k)]
-
-
 # ---------------------------------------------------------------------------- config check
 def check_study(cfg: DictConfig) -> dict[str, Any]:
     """Check the run flags and the ``study`` section; returns the study settings, typed.
@@ -292,7 +238,9 @@ def main(cfg: DictConfig) -> None:
     # a bad value exits with status 2 naming the key, and Hydra's folder is removed again.
     try:
         settings = check_study(cfg)
-        action, state = run_state(cfg, run_dir)
+        action, state = resume.study_state(
+            cfg, run_dir, checkpoint=CHECKPOINT, run_config=RUN_CONFIG, flags=RUN_FLAGS
+        )
         if action == "skip":
             log.info("resume=true: %s is finished (%s); nothing to do", run_dir, RESULTS)
             return

@@ -1,8 +1,10 @@
 """Which run a command continues, and how a run's checkpoint faults end it.
 
-:func:`resolve_resume` picks the run folder and the checkpoint of a command line
+:func:`resolve_resume` picks the run folder and the checkpoint of a training command line
 (``resume=false|true|<folder>``, ``overwrite``), removing the temporary files a killed
-checkpoint write left there; :func:`read_checkpoint` turns an unreadable checkpoint into a
+checkpoint write left there; :func:`study_state` decides the same for a run that is skipped
+once finished (the model study: ``resume=true`` skips a finished run of the same config);
+:func:`read_checkpoint` turns an unreadable checkpoint into a
 :class:`~torchrl_ramco_recipes.utils.ConfigError` naming it (the recipes exit 2 on it);
 :func:`train_or_exit` ends a run whose checkpoint cannot be written with status 1 and a message
 saying the previous checkpoint is intact.
@@ -29,9 +31,11 @@ from torchrl_ramco_recipes.utils import ConfigError
 
 __all__ = [
     "RUN_CONFIG",
+    "config_difference",
     "exit_on_checkpoint_error",
     "read_checkpoint",
     "resolve_resume",
+    "study_state",
     "train_or_exit",
 ]
 
@@ -66,6 +70,72 @@ def resolve_resume(
     run_dir, cfg, state = _resolve(cfg, output_dir, overrides, run_config, resume)
     remove_stale_temporaries(run_dir)
     return cfg, run_dir, state
+
+
+def study_state(
+    cfg: DictConfig,
+    run_dir: Path,
+    *,
+    checkpoint: str,
+    run_config: str,
+    flags: tuple[str, ...],
+    results: str = "results.json",
+) -> tuple[str, dict | None]:
+    """What to do in ``run_dir``: ``("skip", None)``, ``("new", None)`` or ``("resume", state)``.
+
+    For a run whose folder is its config's (the model study): ``overwrite=true`` starts over;
+    ``resume=false`` refuses a folder holding a run; ``resume=true`` skips a finished run
+    (``results``) of the same config, continues an unfinished one (``checkpoint``) and starts
+    one with neither; a run of another config (its saved ``run_config`` differs outside
+    ``flags``) is refused.
+
+    Raises:
+        ConfigError: a refused folder, or an unreadable checkpoint.
+    """
+    finished = (run_dir / results).is_file()
+    saved = run_dir / checkpoint
+    if cfg.overwrite:
+        return "new", None
+    if not cfg.resume:
+        if finished or saved.is_file():
+            what = (
+                f"a finished run ({results})" if finished else f"an unfinished run ({checkpoint})"
+            )
+            raise ConfigError(
+                f"{run_dir} already holds {what}: pass resume=true to skip or continue it, "
+                "overwrite=true to start it over, or hydra.run.dir=<new folder>"
+            )
+        return "new", None
+    if not (finished or saved.is_file()):
+        return "new", None
+    differ = config_difference(cfg, run_dir / run_config, flags)
+    if differ:
+        raise ConfigError(
+            f"resume=true: {run_dir} holds a run of another config (keys {differ} differ); "
+            "pass overwrite=true to start it over"
+        )
+    if finished:
+        return "skip", None
+    return "resume", read_checkpoint(saved)
+
+
+def config_difference(cfg: DictConfig, saved: Path, ignore: tuple[str, ...] = ()) -> list[str]:
+    """Dotted keys whose values differ between ``cfg`` and the config saved at ``saved``."""
+    if not saved.is_file():
+        return ["<no saved config>"]
+
+    def flat(node: Any, prefix: str = "") -> dict[str, Any]:
+        if isinstance(node, dict):
+            out = {}
+            for k, v in node.items():
+                out.update(flat(v, f"{prefix}{k}."))
+            return out
+        return {prefix[:-1]: node}
+
+    a = flat(OmegaConf.to_container(cfg, resolve=True))
+    b = flat(OmegaConf.to_container(OmegaConf.load(saved), resolve=True))
+    keys = sorted((set(a) | set(b)) - set(ignore))
+    return [k for k in keys if a.get(k) != b.get(k)]
 
 
 def read_checkpoint(path: Path) -> dict:
