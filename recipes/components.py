@@ -132,8 +132,8 @@ def ramco_plan(
     section["fit"] = _container(cfg.world_model.fit)
     section["validation"] = _container(cfg.world_model.validation)
     keys = {"fit": "world_model.fit", "validation": "world_model.validation"}
-    settings = make_settings("trainer", RAMCOSettings, section, keys={**keys, **CONTEXT_KEYS,
-                             "total_frames": "total_frames"})  # fmt: skip
+    keys["total_frames"] = "total_frames"
+    settings = make_settings("trainer", RAMCOSettings, section, keys=keys)
     check_components("trainer", RAMCOTrainer.check_components, planner, agent, settings)
     components = dict(env=env, world_model=world_model, planner=planner, warmup_agent=agent,
                       generator=generators["fit"])  # fmt: skip

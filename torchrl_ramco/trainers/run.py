@@ -137,8 +137,8 @@ class RunLoop:
     ) -> None:
         if not isinstance(env, EnvBase):
             raise ValueError(f"env must be a torchrl EnvBase, got {type(env).__name__}")
+        # named() rebuilds the context, whose checks then see the baselines against the name.
         context = (context or RunContext()).named(self.default_algorithm)
-        context.check_baseline_names(context.algorithm)
         self.context = context
         self.env, self.agent = env, agent
         baselines = context.baselines if context.baselines is not None else default_baselines

@@ -44,7 +44,8 @@ __all__ = ["StreamedLoop"]
 class StreamedLoop(RunLoop):
     """Base of the loops that step an agent's stream one real step at a time.
 
-    A subclass calls :meth:`_init_stream` from its constructor, implements :meth:`_step` (one
+    A subclass calls its ``check_components`` (which includes :meth:`check_components`) and
+    :meth:`_init_stream` from its constructor, implements :meth:`_step` (one
     real step through :meth:`_real_step` and whatever the loop does around it, setting
     :attr:`_checkpoint_due` when a checkpoint is due), :meth:`_phase_of`, :meth:`summary` and,
     for what it adds to a checkpoint, :meth:`_loop_counters`, :meth:`_loop_state` and
@@ -83,7 +84,6 @@ class StreamedLoop(RunLoop):
     def _init_stream(
         self, env: EnvBase, agent: Any, context: RunContext | None, total_frames: int
     ) -> None:
-        StreamedLoop.check_components(env, agent)
         self._init_run(env, agent, context)
         self.total_frames = total_frames
         self._episode_return = 0.0
