@@ -7,8 +7,10 @@
     python recipes/model_study.py -m model_study_experiment=quick warmup=random,sac,ppo seed=0,1,2
     python recipes/model_study.py model_study_experiment=quick resume=true   # skip / continue
 
-One run, top to bottom: config check, seed, env and warm-up agent (``components.
-build_env_and_agent``, as RAMCO's), world model (``utils.make_world_model``); then the warm-up
+One run, through the orchestration every recipe shares (``command.run_command``, with the
+study's own folder policy, checks and outputs: :data:`RECIPE`): config check, seed, env and
+warm-up agent (``components.build_env_and_agent``, as RAMCO's), world model
+(``utils.make_world_model``); then :class:`StudyRun`: the warm-up
 agent collects ``study.warmup_frames`` real steps, learning as it goes (the warm-up of
 Algorithm 1, line 1: SAC and PPO are trained from scratch, "whose creation cost is also part
 of the cost of the warm-up"), and a uniformly random policy ``study.validation_episodes``
@@ -39,16 +41,13 @@ from the start; a run killed during the collection starts over. ``resume=false``
 from __future__ import annotations
 
 import logging
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
-from tqdm.contrib.logging import logging_redirect_tqdm
 
 from torchrl_ramco._checks import (
     check_device,
@@ -62,7 +61,7 @@ from torchrl_ramco.results.rows import write_episodes_csv
 from torchrl_ramco.results.summary import mean, results_summary
 from torchrl_ramco.results.transitions import valid_steps
 from torchrl_ramco.trainers.checkpoint import save_checkpoint
-from torchrl_ramco_recipes import components, folders, outputs, resume, utils
+from torchrl_ramco_recipes import command, components, outputs, resume, utils
 from torchrl_ramco_recipes.model_study_stages import (
     ALGORITHM,
     collect,
@@ -230,110 +229,146 @@ def details(cfg: DictConfig, settings: dict, state: dict, wall_s: float) -> dict
 
 
 # ------------------------------------------------------------------------------------ run
-@hydra.main(version_base="1.3", config_path="../conf", config_name="model_study")
-def main(cfg: DictConfig) -> None:
-    logging.captureWarnings(True)
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
-    # Every value checked and every component built before any work (no real step, no file):
-    # a bad value exits with status 2 naming the key, and Hydra's folder is removed again.
-    try:
-        settings = check_study(cfg)
-        action, state = resume.study_state(
-            cfg, run_dir, checkpoint=CHECKPOINT, run_config=RUN_CONFIG, flags=RUN_FLAGS
-        )
-        if action == "skip":
-            log.info("resume=true: %s is finished (%s); nothing to do", run_dir, RESULTS)
-            return
-        generators, env, agent = components.build_env_and_agent(cfg)
-        model = utils.build("world_model", utils.make_world_model, cfg.world_model, env, cfg.device)
-        dry_fit(model, fit_kwargs(cfg))
-    except ConfigError as err:
-        folders.remove_stub(run_dir)
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    # The dropout masks of validation and fans: a generator of their own, so that the fit's
-    # draws do not depend on how often the model is validated.
-    generators["validation"] = torch.Generator(cfg.device).manual_seed(1000 * cfg.seed + 500)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(run_dir)  # a checkpoint write killed midway
-    t_start = time.perf_counter()
+class StudyRun:
+    """One model-study run as ``command.run_command`` drives it (cheap to build: no real step).
 
-    def save(optimizer: torch.optim.Optimizer | None) -> None:
-        wall = state["wall_before"] + time.perf_counter() - t_start
+    :meth:`train` collects the warm-up and validation data (a new run) and fits the model to
+    each epoch mark, checkpointing after the collection and after each mark;
+    :meth:`load_state_dict` continues from such a checkpoint; :meth:`finish` writes
+    ``episodes.csv`` and ``results.json`` and removes the checkpoint.
+    """
+
+    def __init__(self, cfg: DictConfig, settings: dict, generators: dict, env: Any, agent: Any,
+                 model: torch.nn.Module, run_dir: Path) -> None:  # fmt: skip
+        self.cfg, self.settings, self.generators = cfg, settings, generators
+        self.env, self.agent, self.model, self.run_dir = env, agent, model, run_dir
+        # The dropout masks of validation and fans: a generator of their own, so that the fit's
+        # draws do not depend on how often the model is validated.
+        generators["validation"] = torch.Generator(cfg.device).manual_seed(1000 * cfg.seed + 500)
+        self.state: dict[str, Any] | None = None
+        self.optimizer: torch.optim.Optimizer | None = None
+        self._t_start = time.perf_counter()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from a checkpoint of :meth:`save` (model, generators, Adam)."""
+        state = dict(state)
+        self.model.load_state_dict(state.pop("model"))
+        for name, rng in state.pop("generators").items():
+            self.generators[name].set_state(rng)
+        saved = state.pop("optimizer")
+        if saved is not None:
+            self.optimizer = torch.optim.Adam(self.model.parameters())
+            self.optimizer.load_state_dict(saved)  # the saved lr and moments
+        self.state = state
+
+    def wall_s(self) -> float:
+        """The run's wall seconds, across resumes."""
+        return self.state["wall_before"] + time.perf_counter() - self._t_start
+
+    def save(self, optimizer: torch.optim.Optimizer | None) -> None:
+        """The checkpoint: the run's state, the model, Adam and the fit / validation RNGs."""
         with resume.exit_on_checkpoint_error(log):
             save_checkpoint(
-                run_dir / CHECKPOINT,
+                self.run_dir / CHECKPOINT,
                 {
-                    **state,
-                    "wall_before": wall,
-                    "model": model.state_dict(),
+                    **self.state,
+                    "wall_before": self.wall_s(),
+                    "model": self.model.state_dict(),
                     "optimizer": None if optimizer is None else optimizer.state_dict(),
-                    "generators": {k: generators[k].get_state() for k in ("fit", "validation")},
+                    "generators": {
+                        k: self.generators[k].get_state() for k in ("fit", "validation")
+                    },
                 },
             )
 
-    with logging_redirect_tqdm():
-        optimizer = None
-        if state is None:
+    def train(self) -> None:
+        """Collect (a new run), then fit to each epoch mark."""
+        self._t_start = time.perf_counter()
+        cfg, run_dir = self.cfg, self.run_dir
+        if self.state is None:
             (run_dir / CHECKPOINT).unlink(missing_ok=True)
             (run_dir / RESULTS).unlink(missing_ok=True)
-            OmegaConf.save(cfg, run_dir / RUN_CONFIG)
-            log.info("run folder: %s", run_dir)
-            state = collect(cfg, settings, env, agent, generators)
-            state.update(
-                done=0,
-                train_loss=[],
-                holdout_loss=[],
-                tables={},
-                fans={},
-                fit_s=0.0,
-                validation_s=0.0,
-                fan_s=0.0,
-                samples_per_second=[],
-                wall_before=0.0,
-            )
-            save(None)  # after the collection: the costly part of a SAC or PPO warm-up
-        else:
-            log.info("resuming %s after epoch %d", run_dir, state["done"])
-            model.load_state_dict(state.pop("model"))
-            for name, rng in state.pop("generators").items():
-                generators[name].set_state(rng)
-            saved = state.pop("optimizer")
-            if saved is not None:
-                optimizer = torch.optim.Adam(model.parameters())
-                optimizer.load_state_dict(saved)  # the saved lr and moments
-        fit_to_marks(cfg, settings, state, model, optimizer, generators, save)
+            self.state = collect(cfg, self.settings, self.env, self.agent, self.generators)
+            self.state.update(
+                done=0, train_loss=[], holdout_loss=[], tables={}, fans={}, fit_s=0.0,
+                validation_s=0.0, fan_s=0.0, samples_per_second=[], wall_before=0.0,
+            )  # fmt: skip
+            self.save(None)  # after the collection: the costly part of a SAC or PPO warm-up
+        fit_to_marks(cfg, self.settings, self.state, self.model, self.optimizer,
+                     self.generators, self.save)  # fmt: skip
 
-    wall_s = state["wall_before"] + time.perf_counter() - t_start
-    label = utils.env_label(cfg.env)
-    results = results_summary(
-        state["rows"],
-        algorithm=ALGORITHM,
-        env=label,
-        seed=int(cfg.seed),
-        real_steps=state["real_steps"],
-        wall_s=wall_s,
-        details=details(cfg, settings, state, wall_s),
+    def finish(self) -> dict[str, Any]:
+        """Write ``episodes.csv`` and ``results.json``, remove the checkpoint; the results."""
+        cfg, state, run_dir = self.cfg, self.state, self.run_dir
+        wall_s = self.wall_s()
+        label = utils.env_label(cfg.env)
+        results = results_summary(
+            state["rows"],
+            algorithm=ALGORITHM,
+            env=label,
+            seed=int(cfg.seed),
+            real_steps=state["real_steps"],
+            wall_s=wall_s,
+            details=details(cfg, self.settings, state, wall_s),
+        )
+        write_episodes_csv(state["rows"], run_dir / "episodes.csv")
+        write_json(run_dir / RESULTS, results)
+        (run_dir / CHECKPOINT).unlink(missing_ok=True)
+        wall = results["details"]["wall_s"]
+        log.info(
+            "model study %s / %s / seed %d: %d warm-up transitions, final train loss %.4g, "
+            "%.1f s (warm-up %.1f s, fit %.1f s, validation %.1f s, fans %.1f s)\nrun folder: %s",
+            label, cfg.warmup.name, cfg.seed, state["real_steps"], state["train_loss"][-1],
+            wall_s, wall["warmup_s"], wall["fit_s"], wall["validation_s"], wall["fan_s"], run_dir,
+        )  # fmt: skip
+        return results
+
+
+def resolve(
+    cfg: DictConfig, output_dir: str, overrides: Any, run_config: str
+) -> tuple[DictConfig, Path, Any]:
+    """The study's folder policy (``resume.study_state``), after its run flags are checked."""
+    check_study(cfg)
+    run_dir = Path(output_dir)
+    action, state = resume.study_state(
+        cfg, run_dir, checkpoint=CHECKPOINT, run_config=run_config, flags=RUN_FLAGS
     )
-    write_episodes_csv(state["rows"], run_dir / "episodes.csv")
-    write_json(run_dir / RESULTS, results)
-    (run_dir / CHECKPOINT).unlink(missing_ok=True)
-    wall = results["details"]["wall_s"]
-    log.info(
-        "model study %s / %s / seed %d: %d warm-up transitions, final train loss %.4g, %.1f s "
-        "(warm-up %.1f s, fit %.1f s, validation %.1f s, fans %.1f s)\nrun folder: %s",
-        label,
-        cfg.warmup.name,
-        cfg.seed,
-        state["real_steps"],
-        state["train_loss"][-1],
-        wall_s,
-        wall["warmup_s"],
-        wall["fit_s"],
-        wall["validation_s"],
-        wall["fan_s"],
-        run_dir,
-    )
+    if action == "skip":
+        return cfg, run_dir, command.SKIP
+    remove_stale_temporaries(run_dir)  # a checkpoint write killed midway
+    return cfg, run_dir, state
+
+
+def build(cfg: DictConfig) -> dict[str, Any]:
+    """The study's settings and components, every value checked, nothing written."""
+    settings = check_study(cfg)
+    generators, env, agent = components.build_env_and_agent(cfg)
+    model = utils.build("world_model", utils.make_world_model, cfg.world_model, env, cfg.device)
+    dry_fit(model, fit_kwargs(cfg))
+    return dict(cfg=cfg, settings=settings, generators=generators, env=env, agent=agent,
+                model=model)  # fmt: skip
+
+
+#: The model study for ``command.run_command``: its own folder policy (finished runs are
+#: skipped), checks, no logger, its own outputs.
+RECIPE = command.Recipe(
+    log=log,
+    run_config=RUN_CONFIG,
+    build=build,
+    started=lambda cfg, run_dir: f"run folder: {run_dir}",
+    resumed=lambda run: f"after epoch {run.state['done']}",
+    resolve=resolve,
+    check=lambda cfg: None,  # check_study, in resolve (the run flags) and build
+    make=lambda plan, logger, run_dir: StudyRun(cfg=plan.pop("cfg"), run_dir=run_dir, **plan),
+    finish=lambda run, cfg, run_dir: run.finish(),
+    has_logger=False,
+)
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="model_study")
+def main(cfg: DictConfig) -> None:
+    """The run of the command line (skipped when finished and ``resume=true``)."""
+    command.run_command(cfg, RECIPE)
 
 
 if __name__ == "__main__":
