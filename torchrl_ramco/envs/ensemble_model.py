@@ -9,9 +9,8 @@ import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.data import Categorical, TensorSpec
-from torchrl.envs import EnvBase
 
-from torchrl_ramco._checks import check_bool, check_choice, check_device
+from torchrl_ramco._checks import check_bool, check_choice
 from torchrl_ramco.envs._ensemble_particles import EnsembleParticleRollout
 from torchrl_ramco.envs.imagined import LearnedModelEnv
 from torchrl_ramco.envs.rewards import RewardFn, TerminationFn
@@ -130,47 +129,18 @@ class EnsembleModelEnv(LearnedModelEnv):
             )
         check_choice("propagation", propagation, _PROPAGATIONS)
         check_bool("sample", sample)
-        device = check_device(device) if device is not None else world_model.device
-        super().__init__(
-            world_model, device=device, batch_size=torch.Size(batch_size),
-            allow_done_after_reset=True,
-        )  # fmt: skip
-        self.propagation = propagation
-        self.sample = sample
-        self.generator = generator
-        state = self._set_model_specs(
+        state = self._init_model_env(
+            world_model, device=device, batch_size=batch_size, generator=generator,
             action_spec=action_spec, observation_spec=observation_spec, reward_fn=reward_fn,
             termination_fn=termination_fn, observation_key=observation_key,
             action_key=action_key,
         )  # fmt: skip
+        self.propagation = propagation
+        self.sample = sample
         if propagation == "tsinf":
-            e, batch = world_model.ensemble_size, self.batch_size
+            e, batch, device = world_model.ensemble_size, self.batch_size, self.device
             state[self.member_key] = Categorical(e, batch, dtype=torch.long, device=device)
         self.state_spec = state
-
-    @classmethod
-    def from_env(
-        cls,
-        env: EnvBase,
-        world_model: GaussianEnsembleWorldModel,
-        reward_fn: RewardFn | None = None,
-        termination_fn: TerminationFn | None = None,
-        **kwargs,
-    ) -> EnsembleModelEnv:
-        """Builds the model env with the (unbatched) specs of a real env.
-
-        As :meth:`DropoutModelEnv.from_env
-        <torchrl_ramco.envs.model_based.DropoutModelEnv.from_env>`: ``env.reward_fn`` when
-        ``reward_fn`` is ``None`` and the env can compute it (else the model's reward head), the
-        env's observation and action keys, and ``env.termination_fn`` when ``termination_fn``
-        is ``None`` and the env has a working one
-        (:func:`~torchrl_ramco.envs.rewards.known_env_fn`;
-        :class:`~torchrl_ramco.envs.gym.GymTaskEnv` takes it from
-        :data:`~torchrl_ramco.envs.rewards.TERMINATION_FNS`): an env without one never ends in
-        imagination. ``kwargs`` go to the constructor.
-        """
-        args = cls._from_env_arguments(env, world_model, reward_fn, termination_fn, kwargs)
-        return cls(world_model, **args)
 
     # reset / step -------------------------------------------------------------------------
 

@@ -21,7 +21,7 @@ from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.model_based import ModelBasedEnvBase
 
-from torchrl_ramco._checks import check_entries, check_int
+from torchrl_ramco._checks import check_device, check_entries, check_int
 from torchrl_ramco.envs.rewards import RewardFn, TerminationFn, known_env_fn
 
 __all__ = ["ImaginedEnvBase", "LearnedModelEnv"]
@@ -287,6 +287,52 @@ class LearnedModelEnv(ImaginedEnvBase):
     generator)`` (a :class:`~torchrl_ramco.modules.planners.imagination.ParticleRollout`)."""
     generator: torch.Generator | None = None
     """The env's own generator (seeded by :meth:`set_seed`; the global RNG is left alone)."""
+
+    def _init_model_env(
+        self,
+        world_model: nn.Module,
+        *,
+        device: Any,
+        batch_size: Any,
+        generator: torch.Generator | None,
+        **specs: Any,
+    ) -> Composite:
+        """The constructors' common part: the module, device, batch, generator and specs.
+
+        ``device`` ``None`` is the model's; ``specs`` go to :meth:`_set_model_specs`, whose
+        state spec is returned for the subclass to add its own entries.
+        """
+        device = check_device(device) if device is not None else world_model.device
+        ModelBasedEnvBase.__init__(
+            self, world_model, device=device, batch_size=torch.Size(batch_size),
+            allow_done_after_reset=True,
+        )  # fmt: skip
+        self.generator = generator
+        return self._set_model_specs(**specs)
+
+    @classmethod
+    def from_env(
+        cls,
+        env: EnvBase,
+        world_model: nn.Module,
+        reward_fn: RewardFn | None = None,
+        termination_fn: TerminationFn | None = None,
+        **kwargs: Any,
+    ) -> LearnedModelEnv:
+        """Builds the model env with the (unbatched) specs of a real env.
+
+        Uses ``env.reward_fn`` when ``reward_fn`` is ``None`` and the env can compute its
+        reward from observations (:func:`~torchrl_ramco.envs.rewards.known_env_fn`: its
+        ``reward_fn`` does not raise ``NotImplementedError``); otherwise the model's reward
+        head. Likewise ``env.termination_fn`` when ``termination_fn`` is ``None`` and the env
+        has a working one (:class:`~torchrl_ramco.envs.gym.GymTaskEnv` takes it from
+        :data:`~torchrl_ramco.envs.rewards.TERMINATION_FNS`), else none (particles never end).
+        The observation entry is the env's only observation key (``observation_key=`` picks
+        one of several), the action entry the env's ``action_key``. ``kwargs`` go to the
+        constructor.
+        """
+        args = cls._from_env_arguments(env, world_model, reward_fn, termination_fn, kwargs)
+        return cls(world_model, **args)
 
     def step_condition(self, tensordict: TensorDictBase) -> Any:
         """What ``predict_step`` needs besides the observation and action, for this step.

@@ -9,9 +9,8 @@ import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.data import Composite, TensorSpec, Unbounded
-from torchrl.envs import EnvBase
 
-from torchrl_ramco._checks import check_choice, check_device, check_int
+from torchrl_ramco._checks import check_choice, check_int
 from torchrl_ramco.envs._dropout_particles import DropoutParticleRollout
 from torchrl_ramco.envs.imagined import LearnedModelEnv
 from torchrl_ramco.envs.rewards import RewardFn, TerminationFn
@@ -137,21 +136,16 @@ class DropoutModelEnv(LearnedModelEnv):
         check_int("expected_num_samples", expected_num_samples, minimum=1)
         if mode == "mean" and num_samples > 1:
             raise ValueError("mode='mean' is deterministic: num_samples must be 1")
-        device = check_device(device) if device is not None else world_model.device
-        super().__init__(
-            world_model, device=device, batch_size=torch.Size(batch_size),
-            allow_done_after_reset=True,
-        )  # fmt: skip
-        self.mode = mode
-        self.num_samples = num_samples
-        self.expected_num_samples = expected_num_samples
-        self.generator = generator
-        state = self._set_model_specs(
+        state = self._init_model_env(
+            world_model, device=device, batch_size=batch_size, generator=generator,
             action_spec=action_spec, observation_spec=observation_spec, reward_fn=reward_fn,
             termination_fn=termination_fn, observation_key=observation_key,
             action_key=action_key,
         )  # fmt: skip
-        batch = self.batch_size
+        self.mode = mode
+        self.num_samples = num_samples
+        self.expected_num_samples = expected_num_samples
+        batch, device = self.batch_size, self.device
         self._frozen: tuple[Tensor, ...] | None = None
         self.mask_keys: tuple[tuple[str, str], ...] = ()
         """Tensordict keys of the per-row dropout masks (``mode="fixed"`` only)."""
@@ -170,28 +164,6 @@ class DropoutModelEnv(LearnedModelEnv):
             )
             state["dropout_masks"] = masks
         self.state_spec = state
-
-    @classmethod
-    def from_env(
-        cls,
-        env: EnvBase,
-        world_model: DropoutWorldModel,
-        reward_fn: RewardFn | None = None,
-        termination_fn: TerminationFn | None = None,
-        **kwargs,
-    ) -> DropoutModelEnv:
-        """Builds the model env with the (unbatched) specs of a real env.
-
-        Uses ``env.reward_fn`` when ``reward_fn`` is ``None`` and the env can compute its
-        reward from observations (:func:`~torchrl_ramco.envs.rewards.known_env_fn`: its
-        ``reward_fn`` does not raise ``NotImplementedError``); otherwise the model's reward
-        head. Likewise ``env.termination_fn`` when ``termination_fn`` is ``None`` and the env
-        has a working one, else none (particles never end). The observation entry is the env's
-        only observation key (``observation_key=`` picks one of several), the action entry the
-        env's ``action_key``. ``kwargs`` go to the constructor.
-        """
-        args = cls._from_env_arguments(env, world_model, reward_fn, termination_fn, kwargs)
-        return cls(world_model, **args)
 
     # common random numbers for TorchRL's planners ----------------------------------------
 
