@@ -17,7 +17,7 @@ defaults:
 # stops after the first iteration that reaches it.
 total_frames: 80000
 
-# ModelFreeTrainer (torchrl_ramco/trainers/model_free.py) arguments of the model-free baselines
+# ModelFreeSettings fields (torchrl_ramco/trainers/settings.py) of the model-free baselines
 # (algo=sac, ppo, ddpg); the model-based ones do not use them. Their learner's own arguments are
 # the `algo` section of conf/algo/<algo>.yaml.
 model_free:

@@ -22,7 +22,8 @@ resume: false
 overwrite: false      # true: start the latest run of this command line (or hydra.run.dir) over
 progress: true        # tqdm bars on warm-up, model fitting and controlled rollouts
 
-# RAMCOTrainer (torchrl_ramco/trainers/ramco.py) arguments.
+# The RAMCO loop: RAMCOSettings fields (torchrl_ramco/trainers/settings.py) and, for
+# baseline_episodes and max_episode_steps, RunContext fields (trainers/context.py).
 trainer:
   warmup_frames: 2000          # paper: 2e4 (AntX); original code: 6e4 (Eidos)
   num_iterations: 3            # I of Algorithm 1

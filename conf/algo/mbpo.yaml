@@ -36,9 +36,9 @@ world_model:
     early_stopping_patience: 5 # MBPO max_epochs_since_update 5 (1 % improvement rule)
     update_normalizer: true    # the normaliser follows the growing D_env
     restore_best: true
-# MBPOTrainer arguments (torchrl_ramco/trainers/mbpo.py); the recipe adds the env, model, agent,
-# reward_fn (the env's known one, else the model's reward head), termination_fn (the env's, if
-# any), total_frames, generators, logger and checkpoint.
+# MBPOSettings fields (torchrl_ramco/trainers/settings.py); the recipe adds total_frames and
+# world_model.fit, the components (env, model, agent, reward_fn: the env's known one, else the
+# model's reward head; termination_fn: the env's, if any) and the RunContext.
 mbpo:
   model_train_freq: 250        # refit the ensemble every 250 real steps
   rollout_freq: null           # null: with every refit, 250 x 400 = 1e5 rollouts (MBPO's code)
