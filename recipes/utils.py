@@ -14,7 +14,6 @@ global RNG states) is :mod:`components`; the baseline controllers (``make_baseli
 from __future__ import annotations
 
 import dataclasses
-import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger, generate_exp_name, get_logger
 
-from torchrl_ramco._checks import check_device, check_int, check_optional_int
+from torchrl_ramco._checks import ArgumentError, check_device, check_int, check_optional_int
 from torchrl_ramco._registry import Registry
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv
 from torchrl_ramco.envs.model_based import DropoutModelEnv
@@ -154,10 +153,10 @@ def build(
 ) -> T:
     """Call a factory; a ``ValueError``/``TypeError`` of its constructor becomes a ConfigError.
 
-    Constructors start their message with the bad argument's name (``torchrl_ramco._checks``),
-    and YAML keys are argument names, so the message is made to name the config key:
-    ``planner.num_candidates=0`` reads ``planner.num_candidates must be an int >= 1, got 0``.
-    A message that starts with no known key is prefixed by ``section``
+    Constructors raise :class:`~torchrl_ramco._checks.ArgumentError` for a bad argument, which
+    carries the argument's name, and YAML keys are argument names, so the error is made to name
+    the config key: ``planner.num_candidates=0`` reads ``planner.num_candidates must be an int
+    >= 1, got 0``. Any other error is prefixed by ``section``
     (``env.name: unknown env 'ant': valid choices are 'eidos', 'antx'``).
 
     Args:
@@ -177,12 +176,10 @@ def build(
         if keys is None:
             own = args[0] if args and isinstance(args[0], DictConfig) else {}
             keys = {str(k): f"{section}.{k}" for k in own}
-        message = str(err)
-        match = re.match(r"[A-Za-z_]\w*", message)
-        if match and match.group(0) in keys:
-            message = keys[match.group(0)] + message[match.end() :]
+        if isinstance(err, ArgumentError) and err.name in keys:
+            message = keys[err.name] + err.detail
         else:
-            message = f"{section}: {message}"
+            message = f"{section}: {err}"
         raise ConfigError(f"invalid configuration: {message}") from err
 
 
@@ -366,7 +363,7 @@ def _instantiate(key: str, node: dict[str, Any]) -> Any:
         return instantiate(node)
     except InstantiationException as err:
         cause = err.__cause__ if isinstance(err.__cause__, (ValueError, TypeError)) else err
-        raise ValueError(f"{key}: {cause}") from err
+        raise ArgumentError(key, f": {cause}") from err
 
 
 def env_label(cfg: DictConfig) -> str:
@@ -418,5 +415,5 @@ def _dtype(name: str | torch.dtype) -> torch.dtype:
         return name
     dtype = getattr(torch, str(name), None)
     if not isinstance(dtype, torch.dtype):
-        raise ValueError(f"dtype must name a torch dtype, got {name!r}")
+        raise ArgumentError("dtype", f" must name a torch dtype, got {name!r}")
     return dtype

@@ -1,7 +1,7 @@
 """Argument checks shared by every constructor of the package (one home, one wording).
 
-Each check raises ``ValueError`` naming the argument and the value it got, and returns the
-value converted to its canonical type, so a constructor can write
+Each check raises :class:`ArgumentError` (a ``ValueError``) naming the argument and the value
+it got, and returns the value converted to its canonical type, so a constructor can write
 ``self.horizon = check_int("planning_horizon", planning_horizon, minimum=1)``. Booleans are
 never accepted as numbers, and strings never as anything but choices: ``alpha="0.5"`` is a
 typo in a config file, not a float. Integers are any ``numbers.Integral`` (NumPy's too),
@@ -18,6 +18,7 @@ from typing import Any
 import torch
 
 __all__ = [
+    "ArgumentError",
     "check_batch_size",
     "check_action",
     "check_bool",
@@ -29,6 +30,26 @@ __all__ = [
     "check_optional_float",
     "check_optional_int",
 ]
+
+
+class ArgumentError(ValueError):
+    """A bad argument value, raised by the ``check_*`` functions and by constructors.
+
+    Its message is ``name + detail``. A caller that knows the argument under another name (a
+    recipe's config key, a settings field) puts its own name in front of ``detail``: the
+    mapping is by ``name``, never by parsing the message.
+
+    Attributes:
+        name: the argument's name (``"num_candidates"``), dotted for an entry of a mapping.
+        detail: the rest of the message (``" must be an int >= 1, got 0"``).
+    """
+
+    def __init__(self, name: str, detail: str) -> None:
+        super().__init__(f"{name}{detail}")
+        self.name, self.detail = name, detail
+
+    def __reduce__(self) -> tuple[Any, ...]:  # picklable across processes (launchers)
+        return type(self), (self.name, self.detail)
 
 
 def _is_real(value: Any) -> bool:
@@ -52,11 +73,11 @@ def check_int(name: str, value: Any, minimum: int | None = None) -> int:
         >>> check_int("num_particles", 0, minimum=1)
         Traceback (most recent call last):
         ...
-        ValueError: num_particles must be an int >= 1, got 0
+        torchrl_ramco._checks.ArgumentError: num_particles must be an int >= 1, got 0
     """
     if not _is_int(value, minimum):
         bound = "" if minimum is None else f" >= {minimum}"
-        raise ValueError(f"{name} must be an int{bound}, got {value!r}")
+        raise ArgumentError(name, f" must be an int{bound}, got {value!r}")
     return int(value)
 
 
@@ -66,7 +87,7 @@ def check_optional_int(name: str, value: Any, minimum: int | None = None) -> int
         return None
     if not _is_int(value, minimum):
         bound = "" if minimum is None else f" >= {minimum}"
-        raise ValueError(f"{name} must be None or an int{bound}, got {value!r}")
+        raise ArgumentError(name, f" must be None or an int{bound}, got {value!r}")
     return int(value)
 
 
@@ -76,17 +97,17 @@ def check_int_sequence(name: str, value: Any, minimum: int | None = None) -> tup
     Examples:
         >>> check_int_sequence("hidden_sizes", [64, 64], minimum=1)
         (64, 64)
-        >>> check_int_sequence("hidden_sizes", (64, 0), minimum=1)
+        >>> check_int_sequence("widths", (64, 0), minimum=1)
         Traceback (most recent call last):
         ...
-        ValueError: hidden_sizes must be a sequence of ints >= 1, got (64, 0)
+        torchrl_ramco._checks.ArgumentError: widths must be a sequence of ints >= 1, got (64, 0)
     """
     items = None
     if isinstance(value, Iterable) and not isinstance(value, (str, bytes)):
         items = tuple(value)
     if items is None or not all(_is_int(v, minimum) for v in items):
         bound = "" if minimum is None else f" >= {minimum}"
-        raise ValueError(f"{name} must be a sequence of ints{bound}, got {value!r}")
+        raise ArgumentError(name, f" must be a sequence of ints{bound}, got {value!r}")
     return tuple(int(v) for v in items)
 
 
@@ -96,17 +117,17 @@ def check_batch_size(value: Any, name: str = "batch_size") -> torch.Size:
     Examples:
         >>> check_batch_size(4), check_batch_size((2, 3)), check_batch_size(())
         (torch.Size([4]), torch.Size([2, 3]), torch.Size([]))
-        >>> check_batch_size((4, 0))
+        >>> check_batch_size((4, 0), "b")
         Traceback (most recent call last):
         ...
-        ValueError: batch_size must be an int or a sequence of ints >= 1, got (4, 0)
+        torchrl_ramco._checks.ArgumentError: b must be an int or a sequence of ints >= 1, got (4, 0)
     """
     sizes = (value,) if _is_int(value, None) else value
     try:
         return torch.Size(check_int_sequence(name, sizes, minimum=1))
-    except ValueError:
-        raise ValueError(
-            f"{name} must be an int or a sequence of ints >= 1, got {value!r}"
+    except ArgumentError:
+        raise ArgumentError(
+            name, f" must be an int or a sequence of ints >= 1, got {value!r}"
         ) from None
 
 
@@ -130,7 +151,7 @@ def check_float(
         >>> check_float("alpha", "0.5", 0.0, 1.0, low_open=True)
         Traceback (most recent call last):
         ...
-        ValueError: alpha must be a float in (0, 1], got '0.5'
+        torchrl_ramco._checks.ArgumentError: alpha must be a float in (0, 1], got '0.5'
     """
     if isinstance(value, torch.Tensor) and value.numel() == 1 and value.is_floating_point():
         value = float(value)
@@ -140,7 +161,7 @@ def check_float(
     if ok and high is not None:
         ok = value < high if high_open else value <= high
     if not ok:
-        raise ValueError(f"{name} must be a float{_interval(low, high, low_open, high_open)}, "
+        raise ArgumentError(name, f" must be a float{_interval(low, high, low_open, high_open)}, "
                          f"got {value!r}")  # fmt: skip
     return float(value)
 
@@ -162,14 +183,16 @@ def check_optional_float(
         >>> check_optional_float("reward_snr_db", float("inf"))
         Traceback (most recent call last):
         ...
-        ValueError: reward_snr_db must be None or a float (finite), got inf
+        torchrl_ramco._checks.ArgumentError: reward_snr_db must be None or a float (finite), got inf
     """
     if value is None:
         return None
     try:
         return check_float(name, value, low, high, low_open=low_open, high_open=high_open)
-    except ValueError as err:
-        raise ValueError(str(err).replace(" must be a ", " must be None or a ", 1)) from None
+    except ArgumentError as err:
+        raise ArgumentError(
+            name, err.detail.replace(" must be a ", " must be None or a ", 1)
+        ) from None
 
 
 def _interval(low: float | None, high: float | None, low_open: bool, high_open: bool) -> str:
@@ -196,10 +219,10 @@ def check_bool(name: str, value: Any) -> bool:
         >>> check_bool("unbiased", "false")
         Traceback (most recent call last):
         ...
-        ValueError: unbiased must be a bool, got 'false'
+        torchrl_ramco._checks.ArgumentError: unbiased must be a bool, got 'false'
     """
     if not isinstance(value, bool):
-        raise ValueError(f"{name} must be a bool, got {value!r}")
+        raise ArgumentError(name, f" must be a bool, got {value!r}")
     return value
 
 
@@ -212,12 +235,12 @@ def check_choice(name: str, value: Any, choices: Iterable[Any]) -> Any:
         >>> check_choice("mode", "fix", ("fixed", "fresh", "mean"))
         Traceback (most recent call last):
         ...
-        ValueError: mode must be one of 'fixed', 'fresh', 'mean', got 'fix'
+        torchrl_ramco._checks.ArgumentError: mode must be one of 'fixed', 'fresh', 'mean', got 'fix'
     """
     choices = tuple(choices)
     if value not in choices:
         listed = ", ".join(repr(c) for c in choices)
-        raise ValueError(f"{name} must be one of {listed}, got {value!r}")
+        raise ArgumentError(name, f" must be one of {listed}, got {value!r}")
     return value
 
 
@@ -241,7 +264,7 @@ def check_device(device: Any, name: str = "device") -> torch.device:
         device = torch.device(device)
         torch.empty(0, device=device)
     except (RuntimeError, TypeError, AssertionError) as err:
-        raise ValueError(f"{name} {device!r} is not usable here: {err}") from err
+        raise ArgumentError(name, f" {device!r} is not usable here: {err}") from err
     return device
 
 

@@ -235,6 +235,9 @@ def _check(cfg):
         ("warmup.name=td3", "warmup.name: unknown warm-up agent 'td3': valid choices are"),
         ("warmup.frames_per_batch=0", "warmup.frames_per_batch must be an int >= 1"),
         ("world_model.dtype=bad", "world_model.dtype must name a torch dtype"),
+        # inline constructor checks (ArgumentError), not the check_* helpers
+        ("world_model.dropout=[0.1,0.1,0.1,0.1]", "world_model.dropout must be one value or"),
+        ("env.observation_dim=99", r"env.observation_dim \(99\) must not exceed state_dim"),
         ("logger.backend=tensorboard", "logger.backend must be one of"),
         ("+logger.bad_key=1", r"logger: unknown keys \['bad_key'\] for the csv backend"),
         ("baselines=[random,banana]", "baselines must be null or a list of distinct names"),

@@ -15,6 +15,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_ramco._checks import (
+    ArgumentError,
     check_action,
     check_batch_size,
     check_device,
@@ -148,7 +149,7 @@ class AntXEnv(EnvBase):
         max_steps = check_int("max_steps", max_steps, minimum=1)
         reset_noise_scale = check_float("reset_noise_scale", reset_noise_scale, 0.0)
         if not dtype.is_floating_point:
-            raise ValueError(f"dtype must be a floating dtype, got {dtype}")
+            raise ArgumentError("dtype", f" must be a floating dtype, got {dtype}")
         device = check_device(device)
         super().__init__(device=device, batch_size=batch_size)
         self.max_steps = max_steps

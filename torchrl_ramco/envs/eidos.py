@@ -12,6 +12,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_ramco._checks import (
+    ArgumentError,
     check_action,
     check_batch_size,
     check_device,
@@ -168,13 +169,15 @@ class EidosEnv(EnvBase):
             observation_dim = state_dim
         observation_dim = check_int("observation_dim", observation_dim, minimum=1)
         if observation_dim > state_dim:
-            raise ValueError(
-                f"observation_dim ({observation_dim}) must not exceed state_dim ({state_dim})"
+            raise ArgumentError(
+                "observation_dim", f" ({observation_dim}) must not exceed state_dim ({state_dim})"
             )
         world_seed = check_int("world_seed", world_seed)
         hazard_dims = check_int("hazard_dims", hazard_dims, minimum=0)
         if hazard_dims > state_dim:
-            raise ValueError(f"hazard_dims ({hazard_dims}) must not exceed state_dim ({state_dim})")
+            raise ArgumentError(
+                "hazard_dims", f" ({hazard_dims}) must not exceed state_dim ({state_dim})"
+            )
         hazard_offset = check_float("hazard_offset", hazard_offset, low=0.0, low_open=True)
         hazard_penalty = check_float("hazard_penalty", hazard_penalty, low=0.0)
         self._state_noise = _snr_factor("state_snr_db", state_snr_db)

@@ -13,6 +13,7 @@ from torchrl.envs import DoubleToFloat, GymEnv, TransformedEnv
 
 import torchrl_ramco.envs.registration  # noqa: F401  (the package's own gymnasium ids)
 from torchrl_ramco._checks import (
+    ArgumentError,
     check_action,
     check_batch_size,
     check_device,
@@ -30,11 +31,11 @@ __all__ = ["GymTaskEnv"]
 
 def _gym_spec(id: str) -> Any:
     if not isinstance(id, str) or not id:
-        raise ValueError(f"id must be a gymnasium env id such as 'Pendulum-v1', got {id!r}")
+        raise ArgumentError("id", f" must be a gymnasium env id such as 'Pendulum-v1', got {id!r}")
     try:
         return gymnasium.spec(id)
     except gymnasium.error.Error as err:
-        raise ValueError(f"id {id!r} is not a registered gymnasium env ({err})") from None
+        raise ArgumentError("id", f" {id!r} is not a registered gymnasium env ({err})") from None
 
 
 class GymTaskEnv(TransformedEnv):
@@ -101,7 +102,9 @@ class GymTaskEnv(TransformedEnv):
         spec = _gym_spec(id)
         max_steps = check_optional_int("max_steps", max_steps, minimum=1)
         if check_batch_size(batch_size) != torch.Size(()):
-            raise ValueError(f"batch_size must be () (one gymnasium env), got {batch_size!r}")
+            raise ArgumentError(
+                "batch_size", f" must be () (one gymnasium env), got {batch_size!r}"
+            )
         device = check_device(device)
         if max_steps is not None:
             gym_kwargs["max_episode_steps"] = max_steps
@@ -124,15 +127,17 @@ class GymTaskEnv(TransformedEnv):
     def _check_spaces(id: str, base: GymEnv) -> None:
         obs_spec = base.observation_spec
         if list(obs_spec.keys()) != ["observation"] or obs_spec["observation"].ndim != 1:
-            raise ValueError(
-                f"id {id!r} must have a flat Box observation space (one 'observation' vector), "
-                f"got {base._env.observation_space}"
+            raise ArgumentError(
+                "id",
+                f" {id!r} must have a flat Box observation space (one 'observation' vector), "
+                f"got {base._env.observation_space}",
             )
         action_spec = base.action_spec
         if not isinstance(action_spec, Bounded) or not action_spec.dtype.is_floating_point:
-            raise ValueError(
-                f"id {id!r} must have a bounded continuous (Box) action space, got "
-                f"{base._env.action_space}"
+            raise ArgumentError(
+                "id",
+                f" {id!r} must have a bounded continuous (Box) action space, got "
+                f"{base._env.action_space}",
             )
 
     @staticmethod

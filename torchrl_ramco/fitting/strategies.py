@@ -26,7 +26,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
-from torchrl_ramco._checks import check_float
+from torchrl_ramco._checks import ArgumentError, check_float
 from torchrl_ramco.objectives.ensemble_loss import EnsembleDynamicsModel, GaussianEnsembleLoss
 from torchrl_ramco.objectives.world_model_loss import DropoutDynamicsModel, DropoutWorldModelLoss
 
@@ -60,8 +60,8 @@ class _FitStrategy:
         if loss_kwargs is None:
             return {}
         if not isinstance(loss_kwargs, Mapping):
-            raise ValueError(
-                f"loss_kwargs must be a mapping or None, got {type(loss_kwargs).__name__}"
+            raise ArgumentError(
+                "loss_kwargs", f" must be a mapping or None, got {type(loss_kwargs).__name__}"
             )
         params = inspect.signature(self.loss_cls).parameters
         allowed = sorted(set(params) - set(self.reserved) - {"world_model"})

@@ -7,7 +7,13 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from torchrl_ramco._checks import check_choice, check_float, check_int, check_int_sequence
+from torchrl_ramco._checks import (
+    ArgumentError,
+    check_choice,
+    check_float,
+    check_int,
+    check_int_sequence,
+)
 
 
 class NonFinitePredictionError(RuntimeError):
@@ -57,8 +63,8 @@ def check_architecture(
     num_layers = len(hidden_sizes) + 1
     drops = (dropout,) * num_layers if isinstance(dropout, (int, float)) else tuple(dropout)
     if len(drops) != num_layers:
-        raise ValueError(
-            f"dropout must be one value or one per layer ({num_layers}), got {dropout!r}"
+        raise ArgumentError(
+            "dropout", f" must be one value or one per layer ({num_layers}), got {dropout!r}"
         )
     drops = tuple(check_float("dropout", d, 0.0, 1.0, high_open=True) for d in drops)
     return hidden_sizes, drops

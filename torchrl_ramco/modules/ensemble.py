@@ -17,7 +17,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from torchrl_ramco._checks import check_choice, check_float, check_int, check_int_sequence
+from torchrl_ramco._checks import (
+    ArgumentError,
+    check_choice,
+    check_float,
+    check_int,
+    check_int_sequence,
+)
 from torchrl_ramco.modules._persistence import ConfigPersistence
 from torchrl_ramco.modules._world_model_checks import broadcast_inputs
 from torchrl_ramco.modules.frames import FramedModel, StateFrame, make_frame
@@ -107,13 +113,15 @@ class GaussianEnsembleWorldModel(FramedModel, ConfigPersistence, nn.Module):
             num_elites = self.ensemble_size
         self.num_elites = check_int("num_elites", num_elites, minimum=1)
         if self.num_elites > self.ensemble_size:
-            raise ValueError(
-                f"num_elites must be <= ensemble_size ({self.ensemble_size}), got {num_elites}"
+            raise ArgumentError(
+                "num_elites", f" must be <= ensemble_size ({self.ensemble_size}), got {num_elites}"
             )
         min_logvar = check_float("min_logvar", min_logvar)
         max_logvar = check_float("max_logvar", max_logvar)
         if not min_logvar < max_logvar:
-            raise ValueError(f"min_logvar ({min_logvar}) must be < max_logvar ({max_logvar})")
+            raise ArgumentError(
+                "min_logvar", f" ({min_logvar}) must be < max_logvar ({max_logvar})"
+            )
         self.output_dim = self.observation_dim + int(self.reward_head)
         self._act = _ACTIVATIONS[self.activation]
         e = self.ensemble_size

@@ -16,7 +16,7 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.objectives.common import LossModule
 
-from torchrl_ramco._checks import check_float
+from torchrl_ramco._checks import ArgumentError, check_float
 from torchrl_ramco.objectives.world_model_loss import read_entry, read_transition
 
 __all__ = [
@@ -182,8 +182,9 @@ class GaussianEnsembleLoss(LossModule):
         elif isinstance(weight_decay, Sequence) and not isinstance(weight_decay, str):
             decay = tuple(check_float("weight_decay", w, 0.0) for w in weight_decay)
             if len(decay) != num_layers:
-                raise ValueError(
-                    f"weight_decay must have one value per layer ({num_layers}), got {len(decay)}"
+                raise ArgumentError(
+                    "weight_decay",
+                    f" must have one value per layer ({num_layers}), got {len(decay)}",
                 )
         else:
             decay = (check_float("weight_decay", weight_decay, 0.0),) * num_layers

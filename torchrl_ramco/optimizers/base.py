@@ -24,7 +24,7 @@ from typing import Any, ClassVar, Literal
 import torch
 from torch import Tensor
 
-from torchrl_ramco._checks import check_choice, check_int
+from torchrl_ramco._checks import ArgumentError, check_choice, check_int
 from torchrl_ramco.optimizers.state import OptimizerState, as_bound, broadcast_value
 
 __all__ = ["Optimizer"]
@@ -143,9 +143,10 @@ class Optimizer(abc.ABC):
         if population_size is None:
             population_size = self.default_population_size(dim)
         if population_size is None:
-            raise ValueError(
-                f"population_size is required for {type(self).__name__} (it has no default): "
-                "pass it to the constructor or to reset()"
+            raise ArgumentError(
+                "population_size",
+                f" is required for {type(self).__name__} (it has no default): "
+                "pass it to the constructor or to reset()",
             )
         population_size = self.check_population_size(population_size)
         lower, upper = as_bound(lower, mean, "lower"), as_bound(upper, mean, "upper")

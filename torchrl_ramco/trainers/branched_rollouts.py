@@ -27,7 +27,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from torchrl_ramco._checks import check_float, check_int
+from torchrl_ramco._checks import ArgumentError, check_float, check_int
 from torchrl_ramco.results.transitions import TRANSITION_KEYS
 from torchrl_ramco.warmup.sac import SACWarmup, load_replay_state_dict, replay_state_dict
 
@@ -79,9 +79,9 @@ def check_schedule(value: Any) -> tuple[int, int, int, int] | None:
     if value is None:
         return None
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 4:
-        raise ValueError(
-            "rollout_schedule must be None or (min_epoch, max_epoch, min_length, max_length), "
-            f"got {value!r}"
+        raise ArgumentError(
+            "rollout_schedule",
+            f" must be None or (min_epoch, max_epoch, min_length, max_length), got {value!r}",
         )
     min_epoch = check_int("rollout_schedule[0] (min_epoch)", value[0], minimum=0)
     max_epoch = check_int("rollout_schedule[1] (max_epoch)", value[1], minimum=min_epoch + 1)

@@ -21,7 +21,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.record.loggers import Logger
 
-from torchrl_ramco._checks import check_int, check_optional_int
+from torchrl_ramco._checks import ArgumentError, check_int, check_optional_int
 from torchrl_ramco.results.episode_log import EpisodeFn
 
 __all__ = ["Controller", "RunContext", "SettingsError", "check_label", "checked"]
@@ -31,34 +31,39 @@ __all__ = ["Controller", "RunContext", "SettingsError", "check_label", "checked"
 Controller = Callable[[TensorDictBase], TensorDictBase]
 
 
-class SettingsError(ValueError):
-    """A bad value of a run's context or settings.
+class SettingsError(ArgumentError):
+    """A bad value of a run's context or settings (an :class:`ArgumentError` on a field).
 
     Attributes:
-        field: the field's name, dotted for an entry of a mapping field (``fit.epochs``).
+        field: the field's name, dotted for an entry of a mapping field (``fit.epochs``); the
+            same as ``name``.
         detail: the message after the name (``" must be an int >= 1, got 0"``), so that a
             caller can put its own name for the field in front.
     """
 
-    def __init__(self, field: str, detail: str) -> None:
-        super().__init__(f"{field}{detail}")
-        self.field, self.detail = field, detail
+    @property
+    def field(self) -> str:
+        """The field's name (``name``)."""
+        return self.name
 
 
 def checked(field: str, check: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-    """``check(field, *args, **kwargs)``; a ``ValueError`` becomes a :class:`SettingsError`.
+    """``check(field, *args, **kwargs)``, raising a :class:`SettingsError` on ``field``.
 
-    ``check`` is one of the package's ``check_*`` functions, whose messages start with the name
-    they are given.
+    ``check`` is one of the package's ``check_*`` functions (or any callable raising an
+    :class:`ArgumentError` for ``field``); any other ``ValueError`` is put after the field's
+    name.
     """
     try:
         return check(field, *args, **kwargs)
     except SettingsError:
         raise
+    except ArgumentError as err:
+        if err.name.startswith(field):  # the field, or an entry of it ("schedule[1] (max)")
+            raise SettingsError(field, err.name[len(field) :] + err.detail) from None
+        raise SettingsError(field, f": {err}") from None
     except ValueError as err:
-        message = str(err)
-        detail = message[len(field) :] if message.startswith(field) else f": {message}"
-        raise SettingsError(field, detail) from None
+        raise SettingsError(field, f": {err}") from None
 
 
 def check_label(name: str, value: Any, optional: bool = True) -> str | None:
@@ -66,7 +71,7 @@ def check_label(name: str, value: Any, optional: bool = True) -> str | None:
     if (value is None and optional) or (isinstance(value, str) and value):
         return value
     what = "None or a non-empty string" if optional else "a non-empty string"
-    raise ValueError(f"{name} must be {what}, got {value!r}")
+    raise ArgumentError(name, f" must be {what}, got {value!r}")
 
 
 @dataclass

@@ -27,7 +27,13 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
-from torchrl_ramco._checks import check_device, check_int, check_int_sequence, check_optional_int
+from torchrl_ramco._checks import (
+    ArgumentError,
+    check_device,
+    check_int,
+    check_int_sequence,
+    check_optional_int,
+)
 from torchrl_ramco._registry import Registry
 from torchrl_ramco.warmup.collection import CollectorStream, _global_rng_from, _in_rng_scope
 
@@ -97,9 +103,9 @@ class WarmupAgent(abc.ABC):
         self.n_env = max(1, env.batch_size.numel())
         frames_per_batch = check_int("frames_per_batch", frames_per_batch, minimum=1)
         if frames_per_batch % self.n_env:
-            raise ValueError(
-                f"frames_per_batch ({frames_per_batch}) must be a multiple of the env batch "
-                f"numel ({self.n_env})."
+            raise ArgumentError(
+                "frames_per_batch",
+                f" ({frames_per_batch}) must be a multiple of the env batch numel ({self.n_env}).",
             )
         self.frames_per_batch = frames_per_batch
         if device is None:
@@ -386,7 +392,7 @@ def _check_hidden_sizes(value: Any) -> list[int]:
     """Hidden layer widths of the SAC / PPO networks: a non-empty sequence of ints >= 1."""
     sizes = check_int_sequence("hidden_sizes", value, minimum=1)
     if not sizes:
-        raise ValueError(f"hidden_sizes must not be empty, got {value!r}")
+        raise ArgumentError("hidden_sizes", f" must not be empty, got {value!r}")
     return list(sizes)
 
 

@@ -16,7 +16,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from torchrl_ramco._checks import check_float, check_int, check_optional_int
+from torchrl_ramco._checks import ArgumentError, check_float, check_int, check_optional_int
 from torchrl_ramco.warmup.base import WARMUP_AGENTS, WarmupAgent, _check_hidden_sizes
 from torchrl_ramco.warmup.policy_heads import _deterministic_policy
 
@@ -133,9 +133,9 @@ class PPOWarmup(WarmupAgent):
         )
         self.update_frames = check_int("update_frames", update_frames, minimum=0)
         if self.update_frames % self.n_env:
-            raise ValueError(
-                f"update_frames ({update_frames}) must be a multiple of the env batch numel "
-                f"({self.n_env})."
+            raise ArgumentError(
+                "update_frames",
+                f" ({update_frames}) must be a multiple of the env batch numel ({self.n_env}).",
             )
         self.num_updates = 0
         # collected batches (n_env, T) not learned from yet: the on-policy batch being filled
@@ -284,9 +284,10 @@ class PPOWarmup(WarmupAgent):
     def check_num_updates(cls, num_updates: int | None) -> None:
         """PPO accepts only None (``update_frames`` frames of its own) or 0 (frozen policy)."""
         if num_updates not in (None, 0) or isinstance(num_updates, bool):
-            raise ValueError(
-                "num_updates must be None (update_frames real frames of its own) or 0 (frozen) "
-                f"for the on-policy PPO warm-up agent, got {num_updates!r}."
+            raise ArgumentError(
+                "num_updates",
+                " must be None (update_frames real frames of its own) or 0 (frozen) "
+                f"for the on-policy PPO warm-up agent, got {num_updates!r}.",
             )
 
     def _extra_state_dict(self) -> dict[str, Any]:

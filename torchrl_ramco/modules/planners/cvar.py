@@ -22,7 +22,14 @@ from torchrl.data import Bounded
 from torchrl.envs import EnvBase
 from torchrl.modules.planners.common import MPCPlannerBase
 
-from torchrl_ramco._checks import check_bool, check_device, check_entries, check_float, check_int
+from torchrl_ramco._checks import (
+    ArgumentError,
+    check_bool,
+    check_device,
+    check_entries,
+    check_float,
+    check_int,
+)
 from torchrl_ramco.modules.planners import _rollout
 from torchrl_ramco.modules.planners.imagination import (
     ExpectedStepEnv,
@@ -154,9 +161,10 @@ class CVaRPlanner(MPCPlannerBase):
         if isinstance(optimizer, str):
             optimizer = make_optimizer(optimizer)
         if not isinstance(optimizer, Optimizer):
-            raise ValueError(
-                "optimizer must be a torchrl_ramco.optimizers.Optimizer or a registered name, "
-                f"got {type(optimizer).__name__}"
+            raise ArgumentError(
+                "optimizer",
+                " must be a torchrl_ramco.optimizers.Optimizer or a registered name, "
+                f"got {type(optimizer).__name__}",
             )
         optimizer.check_population_size(num_candidates, "num_candidates")
         risk = make_risk_measure(risk_measure)
