@@ -36,6 +36,7 @@ from torchrl_ramco_recipes.utils import (
     build,
     check_components,
     env_label,
+    flip_steps_fn,
     forward_displacement_fn,
     hazard_steps_fn,
     make_env,
@@ -92,6 +93,7 @@ def run_context(
         max_episode_steps=max_episode_steps,
         forward_displacement=forward_displacement_fn(cfg.env.name),
         hazard_steps=hazard_steps_fn(env),
+        flip_steps=flip_steps_fn(env),
         generators=generators,
         progress=bool(cfg.progress),
     )

@@ -398,6 +398,15 @@ def hazard_steps_fn(env: EnvBase) -> Any:
     return env.hazard_steps
 
 
+def flip_steps_fn(env: EnvBase) -> Any:
+    """The per-episode flip count of an env whose robot can flip (AntX), else None.
+
+    ``env.flip_steps`` (``(*episodes, T)`` rollouts ``-> (*episodes,)``), the ``flip_steps``
+    column of ``episodes.csv``; ``None`` (an empty column) otherwise.
+    """
+    return getattr(env, "flip_steps", None)
+
+
 # --------------------------------------------------------------------------------- helpers
 def has_reward_fn(env: EnvBase) -> bool:
     """Whether ``env.reward_fn`` computes the reward from observations (``known_env_fn``)."""

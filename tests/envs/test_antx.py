@@ -6,7 +6,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_ramco.envs._antx_model import antx_model
-from torchrl_ramco.envs.antx import DT, AntXEnv, antx_reward, gymnasium_antx
+from torchrl_ramco.envs.antx import DT, AntXEnv, antx_reward, gymnasium_antx, torso_up
 
 
 @pytest.fixture(scope="module")
@@ -216,3 +216,16 @@ def test_reward_fn_bad_shapes():
         antx_reward(torch.zeros(29), torch.zeros(7), torch.zeros(29))
     with pytest.raises(ValueError, match="observation"):
         antx_reward(torch.zeros(28), torch.zeros(8), torch.zeros(29))
+
+
+def test_flip_steps_count_the_steps_with_the_torso_upside_down():
+    env = AntXEnv(batch_size=(2,), num_threads=1)
+    env.set_seed(0)
+    episodes = env.rollout(4, break_when_any_done=False)
+    assert env.flip_steps(episodes).tolist() == [0.0, 0.0]  # a few random steps from rest
+    flipped = episodes["next", "observation"].clone()
+    flipped[1, 2:, 3:7] = torch.tensor([0.0, 0.6, 0.8, 0.0])  # 180 degrees about (0.6, 0.8, 0)
+    flipped[0, 3, 3:7] = torch.tensor([0.8, 0.6, 0.0, 0.0])  # tilted 74 degrees: not flipped
+    episodes["next", "observation"] = flipped
+    assert env.flip_steps(episodes).tolist() == [0.0, 2.0]
+    assert torso_up(flipped[0, 3]).item() == pytest.approx(0.28)

@@ -411,7 +411,7 @@ def test_alpha_study_numbers(alpha_runs, tmp_path):
     config = "RAMCO (random): dropout model, gaussian_cvar, H=10"
     assert f"| Eidos-10 | {config} | 1 | 3 | 3 | 12 | 8.500 [" in md
     # These runs record no hazard entries: both rows say so instead of claiming 0 entries.
-    assert md.count("| no hazard info |") == 2
+    assert md.count("| no hazard or flip info |") == 2
 
 
 def test_alpha_study_keeps_planner_configurations_apart(alpha_runs, tmp_path):

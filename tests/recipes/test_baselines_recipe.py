@@ -112,6 +112,9 @@ def test_every_algorithm_on_antx_and_the_results_format_of_ramco(tmp_path):
         assert [r["phase"] for r in training].count("control") == 1
         assert training[-1]["real_steps_end"] == "220" and res["real_steps"] == 220
         assert all(math.isfinite(float(r["forward_m"])) for r in rows if r["phase"] != "warmup")
+        # AntX's catastrophe count (steps flipped) in every row, Eidos' hazard column empty
+        assert all(float(r["flip_steps"]) >= 0 for r in rows if r["phase"] != "warmup")
+        assert all(r["hazard_steps"] == "" for r in rows)
         assert math.isfinite(res["final_return"])
         assert (folder / "baselines_config.yaml").is_file() and (folder / "baselines.log").is_file()
     # MBPO (its own loop): the same files; 100 real steps of 20-step training episodes

@@ -34,6 +34,7 @@ def _row(k, phase="control", algorithm="ramco", ret=1.0, steps=100, forward=None
         iteration=kw.pop("iteration", -1),
         forward_m=forward,
         hazard_steps=kw.pop("hazard", None),
+        flip_steps=kw.pop("flips", None),
     )
 
 
@@ -63,7 +64,8 @@ def test_write_read_round_trip_is_exact(tmp_path):
     assert back[3]["env"] is None and back[3]["seed"] is None
     assert math.isnan(back[1]["forward_m"]) and back[1]["length"] == -1
     assert math.isnan(back[0]["hazard_steps"]) and back[3]["hazard_steps"] == 7.0
-    assert path.read_text().splitlines()[1].endswith(",0.0,")  # forward 0.0, no hazard: empty
+    # forward 0.0, no hazard and no flips: empty cells
+    assert path.read_text().splitlines()[1].endswith(",0.0,,")
     # The file holds no temporary left-over (atomic write).
     assert [p.name for p in path.parent.iterdir()] == ["episodes.csv"]
 
@@ -166,6 +168,7 @@ def test_summary_on_rows():
             "real_steps_end": [0, 0],
             "forward_m": a["eval"]["random"]["forward_m"],
             "hazard_steps": a["eval"]["random"]["hazard_steps"],
+            "flip_steps": a["eval"]["random"]["flip_steps"],
         }
     }
     assert math.isnan(a["eval"]["random"]["hazard_steps"])  # no hazard in these rows
@@ -224,42 +227,56 @@ def test_episode_log_reads_rollouts_and_flat_agent_data():
     assert {r["phase"] for r in log.rows} <= set(PHASES)
 
 
-def test_hazard_steps_column_is_last_and_checked():
-    assert EPISODE_COLUMNS[-2:] == ("forward_m", "hazard_steps")
+def test_hazard_and_flip_steps_columns_are_last_and_checked():
+    assert EPISODE_COLUMNS[-3:] == ("forward_m", "hazard_steps", "flip_steps")
+    assert _row(0, flips=torch.tensor(5.0))["flip_steps"] == 5.0 and math.isnan(
+        _row(0)["flip_steps"]
+    )
+    with pytest.raises(ValueError, match="flip_steps must be None, NaN or >= 0"):
+        _row(0, flips=-2)
     assert _row(0, hazard=torch.tensor(3.0))["hazard_steps"] == 3.0  # a tensor count is fine
     assert _row(0, hazard=2)["hazard_steps"] == 2.0 and math.isnan(_row(0)["hazard_steps"])
     with pytest.raises(ValueError, match="hazard_steps must be None, NaN or >= 0"):
         _row(0, hazard=-1)
     with pytest.raises(ValueError, match="hazard_steps must be a real number"):
         _row(0, hazard="3")
-    rows = [_row(0, "eval", "random", hazard=4), _row(1, "eval", "random", hazard=1),
+    rows = [_row(0, "eval", "random", hazard=4, flips=1), _row(1, "eval", "random", hazard=1),
             _row(2, "eval", "zero", hazard=0), _row(3, "control", hazard=2)]  # fmt: skip
     summary = results_summary(rows, algorithm="ramco", env="antx", seed=2, real_steps=100,
                               wall_s=1.0)  # fmt: skip
     assert summary["eval"]["random"]["hazard_steps"] == 2.5
     assert summary["eval"]["zero"]["hazard_steps"] == 0.0
+    assert math.isnan(summary["eval"]["random"]["flip_steps"])  # one row has none: NaN mean
+    assert math.isnan(summary["eval"]["zero"]["flip_steps"])
     assert tuple(summary) == RESULTS_KEYS  # no new top-level key
 
 
 def test_files_and_rows_without_hazard_steps_still_read(tmp_path):
     # An episodes.csv written before the hazard_steps column: NaN there, every other cell as is.
-    old_header = ",".join(EPISODE_COLUMNS[:-1])
+    old_header = ",".join(EPISODE_COLUMNS[:-2])
     path = tmp_path / "episodes.csv"
     path.write_text(f"{old_header}\nramco,eidos,0,0,control,100,61.5,100,2.0,0,\n")
     (row,) = read_episodes_csv(path)
     assert tuple(row) == EPISODE_COLUMNS and row["return"] == 61.5 and row["iteration"] == 0
     assert math.isnan(row["hazard_steps"]) and math.isnan(row["forward_m"])
-    # Rows of that format (an older checkpoint's) are completed, written and summarised.
-    old = {k: v for k, v in _row(0, forward=1.5).items() if k != "hazard_steps"}
+    assert math.isnan(row["flip_steps"])
+    # One written before flip_steps only: its hazard cell is kept.
+    path.write_text(f"{old_header},hazard_steps\nramco,eidos,0,0,control,100,61.5,100,2.0,0,,3.0\n")
+    (row,) = read_episodes_csv(path)
+    assert row["hazard_steps"] == 3.0 and math.isnan(row["flip_steps"])
+    # Rows of those formats (an older checkpoint's) are completed, written and summarised.
+    old = {k: v for k, v in _row(0, forward=1.5).items() if k not in ("hazard_steps", "flip_steps")}
     (new,) = complete_rows([old])
     assert tuple(new) == EPISODE_COLUMNS and math.isnan(new["hazard_steps"])
     assert "hazard_steps" not in old  # a copy: the row given is left as it is
+    newer = {k: v for k, v in _row(1, hazard=2).items() if k != "flip_steps"}
+    assert complete_rows([newer])[0]["hazard_steps"] == 2.0
     write_episodes_csv([old], tmp_path / "again.csv")
     assert read_episodes_csv(tmp_path / "again.csv")[0]["forward_m"] == 1.5
     summary = results_summary([old], algorithm="ramco", env="antx", seed=2, real_steps=100,
                               wall_s=1.0)  # fmt: skip
     assert summary["returns"] == [1.0]
-    # A file with the hazard column but another one missing is still refused.
+    # A file with the added columns but another one missing is still refused.
     path.write_text("algorithm,env,seed,episode,phase,real_steps_end,return,length,wall_s,"
                     "hazard_steps\n")  # fmt: skip
     with pytest.raises(ValueError, match="header must be"):

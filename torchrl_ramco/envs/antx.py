@@ -76,6 +76,24 @@ def antx_reward(
     return forward + 1.0 - 0.5 * action.pow(2).sum(-1, keepdim=True)
 
 
+def torso_up(observation: torch.Tensor) -> torch.Tensor:
+    """The world z component of the torso's up axis, ``(*batch,)``: 1 upright, < 0 flipped.
+
+    ``1 - 2 (q_x^2 + q_y^2)`` of the torso's quaternion (``qpos[3:7]``, order w, x, y, z),
+    normalised first.
+
+    Examples:
+        >>> obs = torch.zeros(2, OBSERVATION_DIM)
+        >>> obs[0, 3] = 1.0  # identity: upright
+        >>> obs[1, 4] = 1.0  # 180 degrees about x: upside down
+        >>> torso_up(obs).tolist()
+        [1.0, -1.0]
+    """
+    q = observation[..., 3:7]
+    q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    return 1 - 2 * (q[..., 1] ** 2 + q[..., 2] ** 2)
+
+
 def _default_num_threads(num_sims: int) -> int:
     """Threads of a MuJoCo batch of ``num_sims`` simulations: one per sim, at most the CPUs."""
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
@@ -213,6 +231,23 @@ class AntXEnv(EnvBase):
         (:class:`~torchrl_ramco.modules.frames.HeadingFrame`, ``world_model.frame=heading``).
         """
         return HeadingFrame(position_index=0, quaternion_index=3, velocity_index=15)
+
+    @staticmethod
+    def flip_steps(episodes: TensorDictBase) -> torch.Tensor:
+        """Steps of each episode whose next state has the ant flipped (the episode log's count).
+
+        Flipped: the torso's up axis points below horizontal (:func:`torso_up` < 0), AntX's
+        catastrophe; an ant on its back does not right itself.
+
+        Args:
+            episodes: rollouts of batch ``(*episodes, T)`` with ``("next", "observation")``,
+                each row one contiguous episode of real steps.
+
+        Returns:
+            ``(*episodes,)`` float counts.
+        """
+        up = torso_up(episodes.get(("next", "observation")))
+        return (up < 0).sum(-1).to(torch.float32)
 
     def _observe(self) -> torch.Tensor:
         state = np.concatenate([self._qpos, self._qvel], axis=-1)

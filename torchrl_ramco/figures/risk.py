@@ -9,8 +9,9 @@ planner's ``control`` episodes, per group, with a two-stage bootstrap 95 % CI ea
 * the std over seeds of the per-seed means (``ddof=1``): how much the outcome depends on
   the seed, the spread Fig. 9's claim is about;
 * CVaR_0.1 of the episode returns (the mean of the worst 10 %, all seeds' episodes);
-* the fraction of catastrophic episodes: ``hazard_steps > 0`` (the episode entered the
-  env's hazard region, where ``episodes.csv`` records it), or a return below the 5th
+* the fraction of catastrophic episodes: ``hazard_steps + flip_steps > 0`` (the episode
+  entered the env's hazard region, or the robot flipped, where ``episodes.csv`` records it:
+  :func:`~torchrl_ramco.figures.runs.hazard_of`), or a return below the 5th
   percentile of the ``random`` controller's episodes of the same env label (all runs'
   ``eval`` rows pooled: a fixed reference, not a spread).
 
@@ -220,13 +221,14 @@ def _alpha_markdown(
         f"RAMCO's planner (`control`) episodes per env and alpha. Mean: mean over seeds of the "
         f"per-seed means; std over seeds: sample std (ddof=1) of the per-seed means; "
         f"CVaR_{cvar_alpha:g}: mean of the worst ceil({cvar_alpha:g} n) episode returns (all "
-        f"seeds); catastrophic: fraction of episodes that entered the hazard (hazard_steps > 0) "
+        f"seeds); catastrophic: fraction of episodes that entered the hazard or flipped "
+        f"(hazard_steps + flip_steps > 0) "
         f"or returned below the {100 * random_quantile:g}th percentile of the random "
         f"controller's episodes of the env. Brackets: {pct} two-stage bootstrap CI (seeds, then "
         f"episodes within seeds; B = {resamples}, percentile).",
         "",
         f"| env | planner | alpha | runs | seeds | episodes | mean [{pct} CI] | std over seeds "
-        f"[CI] | CVaR_{cvar_alpha:g} [CI] | catastrophic [CI] | entered hazard | random p"
+        f"[CI] | CVaR_{cvar_alpha:g} [CI] | catastrophic [CI] | entered hazard / flipped | random p"
         f"{100 * random_quantile:g} (episodes) |",
         "|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
@@ -234,7 +236,7 @@ def _alpha_markdown(
         hazard = (
             f"{format_number(r['hazard_fraction'])} of {r['hazard_episodes']}"
             if r["hazard_episodes"]
-            else "no hazard info"
+            else "no hazard or flip info"
         )
         lines.append(
             f"| {r['env']} | {r['config']} | {r['alpha']:g} | {r['runs']} | {r['seeds']} | "

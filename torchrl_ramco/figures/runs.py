@@ -219,11 +219,22 @@ class Run:
 
 
 def hazard_of(row: Mapping[str, Any]) -> float:
-    """A row's ``hazard_steps``; NaN where the file has no such column or the env no hazard."""
-    value = row.get("hazard_steps")
-    if value is None:
-        return math.nan
-    return float(value)
+    """A row's catastrophe steps: its ``hazard_steps`` plus its ``flip_steps``.
+
+    Each counts where the env records it (a hazard Eidos: steps in the hazard region; AntX:
+    steps flipped); NaN where neither is recorded (no such column, or the env has neither).
+
+    Examples:
+        >>> hazard_of({"hazard_steps": 2.0, "flip_steps": float("nan")})
+        2.0
+        >>> hazard_of({"hazard_steps": float("nan"), "flip_steps": 3.0})
+        3.0
+        >>> math.isnan(hazard_of({"hazard_steps": float("nan")}))
+        True
+    """
+    known = [float(v) for k in ("hazard_steps", "flip_steps") if (v := row.get(k)) is not None]
+    known = [v for v in known if not math.isnan(v)]
+    return sum(known) if known else math.nan
 
 
 def find_run_dirs(folders: Sequence[str | os.PathLike]) -> list[Path]:

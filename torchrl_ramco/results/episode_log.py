@@ -54,6 +54,9 @@ ForwardFn = EpisodeFn
 #: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` steps whose next state lies in the env's
 #: hazard region (e.g. :meth:`~torchrl_ramco.envs.eidos.EidosEnv.hazard_steps`).
 HazardFn = EpisodeFn
+#: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` steps whose next state has the robot flipped
+#: (e.g. :meth:`~torchrl_ramco.envs.antx.AntXEnv.flip_steps`).
+FlipFn = EpisodeFn
 
 _LOG = logging.getLogger(__name__)
 
@@ -158,6 +161,8 @@ class EpisodeLog:
         hazard_steps: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` steps whose next state
             lies in the env's hazard region (``EidosEnv.hazard_steps``), or ``None`` (no
             hazard: NaN).
+        flip_steps: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` steps whose next state
+            has the robot flipped (``AntXEnv.flip_steps``), or ``None`` (NaN).
 
     Attributes:
         rows: the rows, in the order recorded (plain dicts: checkpoint them as they are).
@@ -192,11 +197,13 @@ class EpisodeLog:
         batch_size: Sequence[int] = (),
         forward_displacement: ForwardFn | None = None,
         hazard_steps: HazardFn | None = None,
+        flip_steps: FlipFn | None = None,
     ) -> None:
         self.algorithm, self.env_name, self.seed = algorithm, env_name, seed
         self.batch = max(1, math.prod(batch_size))
         self.forward_displacement = forward_displacement
         self.hazard_steps = hazard_steps
+        self.flip_steps = flip_steps
         self.rows: list[dict[str, Any]] = []
 
     def record_rollouts(
@@ -217,8 +224,8 @@ class EpisodeLog:
             rollouts: one episode per row, ``num_episodes`` a multiple of B, padded rows
                 marked by :data:`~torchrl_ramco.results.transitions.VALID_KEY` (as
                 :func:`~torchrl_ramco.trainers.rollout.controlled_rollouts` returns them).
-                An episode's length, return, forward displacement and hazard steps count
-                its real steps.
+                An episode's length, return, forward displacement, hazard and flip steps
+                count its real steps.
             real_steps: real training steps before the rollouts. Episode ``k`` ended with
                 batched rollout ``k // B``: at ``real_steps`` plus the real steps of the
                 rollouts up to that one (``(k // B + 1) * B * T`` if no episode ended early;
@@ -247,6 +254,7 @@ class EpisodeLog:
             [t0 + (t1 - t0) * d / num_rollouts for d in done],
             rollout_values(self.forward_displacement, rollouts),
             rollout_values(self.hazard_steps, rollouts),
+            rollout_values(self.flip_steps, rollouts),
             iteration,
             algorithm,
         )
@@ -289,6 +297,7 @@ class EpisodeLog:
             [t0 + (t1 - t0) * end / total for end in ends],
             segment_values(self.forward_displacement, data, ends, batched),
             segment_values(self.hazard_steps, data, ends, batched),
+            segment_values(self.flip_steps, data, ends, batched),
             iteration,
             None,
         )
@@ -302,12 +311,13 @@ class EpisodeLog:
         walls: Sequence[float],
         forward: Sequence[float],
         hazard: Sequence[float],
+        flips: Sequence[float],
         iteration: int,
         algorithm: str | None,
     ) -> list[dict[str, Any]]:
         first = len(self.rows)
-        columns = zip(returns, ends, lengths, walls, forward, hazard, strict=True)
-        for ret, end, length, wall, fwd, haz in columns:
+        columns = zip(returns, ends, lengths, walls, forward, hazard, flips, strict=True)
+        for ret, end, length, wall, fwd, haz, flip in columns:
             self.rows.append(
                 episode_row(
                     algorithm=algorithm or self.algorithm,
@@ -322,6 +332,7 @@ class EpisodeLog:
                     iteration=iteration,
                     forward_m=fwd,
                     hazard_steps=haz,
+                    flip_steps=flip,
                 )
             )
         return self.rows[first:]

@@ -24,12 +24,16 @@ algorithm, so that figure code can put any two runs side by side at equal real s
 ``iteration``      the loop's iteration (-1 where none: eval, warm-up)
 ``forward_m``      forward displacement in metres (empty / NaN where the env has no position)
 ``hazard_steps``   steps of the episode whose next state lies in the env's hazard region
-                   (float count; empty / NaN where the env has no hazard, e.g. a hazard Eidos)
+                   (float count; empty / NaN where the env has no hazard region, e.g. a
+                   plain Eidos)
+``flip_steps``     steps of the episode whose next state has the robot flipped (AntX: the
+                   torso's up axis below horizontal; float count; empty / NaN where the env
+                   has no such state, e.g. Eidos)
 =================  ========================================================================
 
-Files written before ``hazard_steps`` existed (the same columns without it) are read with NaN
-there, and rows of that format (e.g. in an older checkpoint) are completed the same way
-(:func:`complete_rows`).
+Files written before ``hazard_steps`` or ``flip_steps`` existed (the same columns without the
+last one or two) are read with NaN there, and rows of those formats (e.g. in an older
+checkpoint) are completed the same way (:func:`complete_rows`).
 
 *Phases* (:data:`PHASES`): ``warmup`` (the warm-up agent's episodes), ``control`` (MPC
 episodes: the planner of RAMCO / PETS / MBMF chooses every action), ``update`` (episodes an
@@ -77,12 +81,16 @@ EPISODE_COLUMNS: tuple[str, ...] = (
     "iteration",
     "forward_m",
     "hazard_steps",
+    "flip_steps",
 )
-#: The columns before ``hazard_steps`` was added: files and rows of this format are completed
-#: with a NaN ``hazard_steps`` (:func:`read_episodes_csv`, :func:`complete_rows`).
-_LEGACY_COLUMNS: tuple[str, ...] = EPISODE_COLUMNS[:-1]
+#: The columns added last, in order: files and rows of an older format (the columns before one
+#: of them) are completed with NaN there (:func:`read_episodes_csv`, :func:`complete_rows`).
+_ADDED_COLUMNS: tuple[str, ...] = ("hazard_steps", "flip_steps")
+_LEGACY_HEADERS: tuple[tuple[str, ...], ...] = tuple(
+    EPISODE_COLUMNS[: len(EPISODE_COLUMNS) - k] for k in range(1, len(_ADDED_COLUMNS) + 1)
+)
 #: Float columns written empty where NaN (no such quantity for the env).
-_OPTIONAL_FLOATS = ("forward_m", "hazard_steps")
+_OPTIONAL_FLOATS = ("forward_m", "hazard_steps", "flip_steps")
 #: Values of the ``phase`` column.
 PHASES: tuple[str, ...] = ("warmup", "control", "update", "train", "eval")
 #: Phases whose episodes are real training steps (every phase but ``eval``).
@@ -116,6 +124,7 @@ def episode_row(
     iteration: int = -1,
     forward_m: float | None = None,
     hazard_steps: float | None = None,
+    flip_steps: float | None = None,
 ) -> dict[str, Any]:
     """One row of ``episodes.csv``: a plain dict with the keys :data:`EPISODE_COLUMNS`.
 
@@ -133,6 +142,8 @@ def episode_row(
         forward_m: forward displacement in metres; ``None`` or NaN: none.
         hazard_steps: steps whose next state lies in the env's hazard region, ``>= 0``;
             ``None`` or NaN: the env has no hazard.
+        flip_steps: steps whose next state has the robot flipped, ``>= 0``; ``None`` or NaN:
+            the env has no such state.
 
     Raises:
         ValueError: naming the argument (``phase`` not in :data:`PHASES`, ...).
@@ -143,8 +154,8 @@ def episode_row(
         ...                   length=100, env="eidos", seed=0, iteration=0)
         >>> list(row) == list(EPISODE_COLUMNS), row["return"], math.isnan(row["forward_m"])
         (True, 61.5, True)
-        >>> math.isnan(row["hazard_steps"])
-        True
+        >>> math.isnan(row["hazard_steps"]), math.isnan(row["flip_steps"])
+        (True, True)
     """
     if not isinstance(algorithm, str) or not algorithm:
         raise ValueError(f"algorithm must be a non-empty string, got {algorithm!r}")
@@ -163,6 +174,7 @@ def episode_row(
         "iteration": check_int("iteration", iteration, minimum=-1),
         "forward_m": math.nan if forward_m is None else _check_real("forward_m", forward_m),
         "hazard_steps": _check_count("hazard_steps", hazard_steps),
+        "flip_steps": _check_count("flip_steps", flip_steps),
     }
 
 
@@ -179,18 +191,19 @@ def _check_count(name: str, value: Any) -> float:
 
 
 def complete_rows(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Copies of ``rows``, those of the format before ``hazard_steps`` completed with NaN.
+    """Copies of ``rows``, those of a format before ``hazard_steps`` / ``flip_steps`` completed.
 
-    Rows with every column are copied as they are; rows of another format are left for
-    :func:`write_episodes_csv` / :func:`results_summary` to reject. A NaN ``forward_m`` or
-    ``hazard_steps`` (e.g. unpickled from a checkpoint) becomes ``math.nan`` itself, as
+    Rows with every column are copied as they are; rows of an older format get NaN in the
+    columns they lack; rows of another format are left for :func:`write_episodes_csv` /
+    :func:`results_summary` to reject. A NaN ``forward_m``, ``hazard_steps`` or
+    ``flip_steps`` (e.g. unpickled from a checkpoint) becomes ``math.nan`` itself, as
     :func:`episode_row` and :func:`read_episodes_csv` write it, so that rows restored from a
     checkpoint compare equal (``==``) to the rows saved.
 
     Examples:
         >>> old = episode_row(algorithm="pets", phase="control", episode=0, real_steps_end=200,
         ...                   episode_return=1.0, wall_s=3.5)
-        >>> del old["hazard_steps"]
+        >>> del old["hazard_steps"], old["flip_steps"]
         >>> new = complete_rows([old])[0]
         >>> tuple(new) == EPISODE_COLUMNS, math.isnan(new["hazard_steps"])
         (True, True)
@@ -198,8 +211,9 @@ def complete_rows(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for row in rows:
         row = dict(row)
-        if tuple(row) == _LEGACY_COLUMNS:
-            row["hazard_steps"] = math.nan
+        if tuple(row) in _LEGACY_HEADERS:
+            for column in EPISODE_COLUMNS[len(row) :]:
+                row[column] = math.nan
         for column in _OPTIONAL_FLOATS:
             value = row.get(column)
             if isinstance(value, float) and math.isnan(value):
@@ -233,12 +247,12 @@ def _cell(column: str, value: Any) -> str:
 def write_episodes_csv(rows: Iterable[Mapping[str, Any]], path: str | os.PathLike) -> Path:
     """Write :func:`episode_row` rows to ``path`` atomically (header :data:`EPISODE_COLUMNS`).
 
-    Floats are written exactly (``repr``); ``None`` (env, seed) and a NaN ``forward_m`` or
-    ``hazard_steps`` as empty cells. Rows without ``hazard_steps`` (the older format) get an
-    empty one.
+    Floats are written exactly (``repr``); ``None`` (env, seed) and a NaN ``forward_m``,
+    ``hazard_steps`` or ``flip_steps`` as empty cells. Rows of an older format (without
+    ``flip_steps``, or without both) get empty ones.
 
     Raises:
-        ValueError: if a row lacks a column (``hazard_steps`` aside), has another, or has an
+        ValueError: if a row lacks a column (the added ones aside), has another, or has an
             unknown phase (nothing is written then).
 
     Returns:
@@ -269,17 +283,18 @@ _READERS = {
     "iteration": int,
     "forward_m": lambda s: float(s) if s else math.nan,
     "hazard_steps": lambda s: float(s) if s else math.nan,
+    "flip_steps": lambda s: float(s) if s else math.nan,
 }
 
 
 def read_episodes_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
     """The rows of an ``episodes.csv``, typed as :func:`episode_row` builds them.
 
-    A file of the format before ``hazard_steps`` (the same header without it) reads with a NaN
-    ``hazard_steps`` in every row.
+    A file of a format before ``hazard_steps`` or ``flip_steps`` (the same header without the
+    last one or two) reads with NaN there in every row.
 
     Raises:
-        ValueError: if the header is neither :data:`EPISODE_COLUMNS` nor that older header, or a
+        ValueError: if the header is neither :data:`EPISODE_COLUMNS` nor an older header, or a
             phase is unknown.
 
     Examples:
@@ -294,7 +309,7 @@ def read_episodes_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
     with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.reader(handle)
         header = tuple(next(reader, ()))
-        if header not in (EPISODE_COLUMNS, _LEGACY_COLUMNS):
+        if header != EPISODE_COLUMNS and header not in _LEGACY_HEADERS:
             raise ValueError(f"{path}: header must be {list(EPISODE_COLUMNS)}, got {list(header)}")
         rows = [
             {c: _READERS[c](cell) for c, cell in zip(header, cells, strict=True)}

@@ -91,10 +91,10 @@ def results_summary(
         mean, population std and mean forward displacement of the last ``last_k`` training
         episodes; ``"final_return"``: the last training episode's (NaN where there is none);
         ``"eval"``: ``{name: {"episodes", "return_mean", "return_std", "returns",
-        "real_steps_end", "forward_m", "hazard_steps"}}`` of the ``eval`` rows by
-        ``algorithm`` in first-seen order (``forward_m``, ``hazard_steps``: their means; NaN
-        where the env has none); ``"details"``; ``"versions"``. The training episodes'
-        ``hazard_steps`` are in ``episodes.csv`` only.
+        "real_steps_end", "forward_m", "hazard_steps", "flip_steps"}}`` of the ``eval`` rows
+        by ``algorithm`` in first-seen order (``forward_m``, ``hazard_steps``, ``flip_steps``:
+        their means; NaN where the env has none); ``"details"``; ``"versions"``. The training
+        episodes' ``hazard_steps`` and ``flip_steps`` are in ``episodes.csv`` only.
 
     Raises:
         ValueError: if a row is malformed, a training row's algorithm is not ``algorithm``,
@@ -130,6 +130,7 @@ def results_summary(
             "real_steps_end": [r["real_steps_end"] for r in group],
             "forward_m": mean([r["forward_m"] for r in group]),
             "hazard_steps": mean([r["hazard_steps"] for r in group]),
+            "flip_steps": mean([r["flip_steps"] for r in group]),
         }
     out = {
         "algorithm": algorithm,

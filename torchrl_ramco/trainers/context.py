@@ -96,6 +96,9 @@ class RunContext:
         hazard_steps: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` steps whose next state
             lies in the env's hazard region (``EidosEnv.hazard_steps``), the ``hazard_steps``
             of every row; ``None``: NaN.
+        flip_steps: ``(*episodes, T)`` rollouts ``-> (*episodes,)`` steps whose next state
+            has the robot flipped (``AntXEnv.flip_steps``), the ``flip_steps`` of every row;
+            ``None``: NaN.
         generators: every generator the run's components sample from, by name: their states
             are checkpointed.
         logger: a TorchRL logger, or ``None``.
@@ -116,6 +119,7 @@ class RunContext:
     max_episode_steps: int | None = None
     forward_displacement: EpisodeFn | None = None
     hazard_steps: EpisodeFn | None = None
+    flip_steps: EpisodeFn | None = None
     generators: Mapping[str, torch.Generator] = field(default_factory=dict)
     logger: Logger | None = None
     extra_state: Callable[[], Any] | None = None

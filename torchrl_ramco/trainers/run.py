@@ -93,6 +93,8 @@ def record_baselines(
         hazard = ""
         if log.hazard_steps is not None:
             hazard = f", {mean([row['hazard_steps'] for row in rows]):.2f} hazard steps per episode"
+        if log.flip_steps is not None:
+            hazard += f", {mean([row['flip_steps'] for row in rows]):.2f} flipped steps per episode"
         (text_logger or _LOG).info(
             "baseline %s: return %.3f over %d episodes, %.1f ms per step%s",
             name,
@@ -162,6 +164,7 @@ class RunLoop:
             batch_size=env.batch_size,
             forward_displacement=context.forward_displacement,
             hazard_steps=context.hazard_steps,
+            flip_steps=context.flip_steps,
         )
         self._t0: float | None = None  # perf_counter() when the running train() started
         self._wall0 = 0.0  # wall_time then
@@ -206,6 +209,11 @@ class RunLoop:
     def hazard_steps(self) -> EpisodeFn | None:
         """The rows' hazard-steps function."""
         return self.context.hazard_steps
+
+    @property
+    def flip_steps(self) -> EpisodeFn | None:
+        """The rows' flip-steps function."""
+        return self.context.flip_steps
 
     @property
     def episodes(self) -> list[dict[str, Any]]:

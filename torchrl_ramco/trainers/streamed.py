@@ -142,18 +142,20 @@ class StreamedLoop(RunLoop):
     def _record(self, data: TensorDictBase) -> None:
         self._episode_return += float(data["next", "reward"].sum())
         self._episode_steps += 1
-        per_episode = (self.forward_displacement, self.hazard_steps)
+        per_episode = (self.forward_displacement, self.hazard_steps, self.flip_steps)
         if any(fn is not None for fn in per_episode):
             self._episode_data.append(data.select(*TRANSITION_KEYS))
         if not bool(data["next", "done"].any()):
             return
-        forward = hazard = None
+        forward = hazard = flips = None
         if self._episode_data:
             episode = torch.cat(self._episode_data, 0).unsqueeze(0)
             if self.forward_displacement is not None:
                 forward = float(self.forward_displacement(episode)[0])
             if self.hazard_steps is not None:
                 hazard = float(self.hazard_steps(episode)[0])
+            if self.flip_steps is not None:
+                flips = float(self.flip_steps(episode)[0])
         phase, iteration = self._phase_of(self.real_steps - 1)  # of the episode's last step
         row = episode_row(
             algorithm=self.algorithm,
@@ -168,6 +170,7 @@ class StreamedLoop(RunLoop):
             iteration=iteration,
             forward_m=forward,
             hazard_steps=hazard,
+            flip_steps=flips,
         )
         self.episodes.append(row)
         self._log({"train/episode_return": row["return"], "train/episode_length": row["length"]})
