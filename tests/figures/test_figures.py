@@ -36,7 +36,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def write_run(
     folder, algorithm, seed, training, *, evals=None, details=None, env="eidos", length=100
 ):
-    """A run folder from ``training``: ``(phase, iteration, return[, hazard_steps])`` rows.
+    """A run folder from ``training``: ``(phase, iteration, return[, hazard[, flips]])`` rows.
 
     Each training episode takes ``length`` real steps; ``evals``: ``{controller: returns}``
     rows first (``eval`` phase, no real step).
@@ -57,9 +57,9 @@ def write_run(
                     seed=seed,
                 )
             )
-    for phase, iteration, ret, *hazard in training:
+    for phase, iteration, ret, *counts in training:
         steps += length
-        extra = {"hazard_steps": hazard[0]} if hazard else {}
+        extra = dict(zip(("hazard_steps", "flip_steps"), counts))
         rows.append(
             episode_row(
                 algorithm=algorithm,
@@ -457,6 +457,28 @@ def test_alpha_study_counts_hazard_entries(tmp_path):
     (row,) = read_csv(paths["csv"])
     assert (num(row["catastrophic"]), num(row["hazard_fraction"])) == (0.25, 0.25)
     assert int(row["hazard_episodes"]) == 8
+
+
+def test_alpha_study_takes_pets_runs_and_counts_flips(tmp_path):
+    # PETS' runs carry the same details: their own rows beside RAMCO's; an AntX episode that
+    # flipped (flip_steps > 0, no hazard column value) is catastrophic too.
+    root = tmp_path / "pets"
+    for k in range(2):
+        write_run(root / f"pets_mean_{k}", "pets", k,
+                  [("control", 0, 50.0, math.nan, float(f)) for f in (0, 0, 2, 0)],
+                  evals={"random": [0.0]},
+                  details=ramco_details(alpha=1.0, world_model="ensemble", risk="mean",
+                                        label="AntX"))  # fmt: skip
+        write_run(root / f"ramco_{k}", "ramco", k,
+                  [("control", 0, 60.0, math.nan, 0.0)] * 4, evals={"random": [0.0]},
+                  details=ramco_details(alpha=0.05, label="AntX"))  # fmt: skip
+    paths = draw_figure("alpha", find_run_dirs([root]), tmp_path / "out")
+    rows = {r["config"]: r for r in read_csv(paths["csv"])}
+    pets = rows["PETS: ensemble model, mean, H=10"]
+    assert (float(pets["alpha"]), num(pets["catastrophic"]), int(pets["seeds"])) == (1.0, 0.25, 2)
+    ramco = rows["RAMCO (random): dropout model, gaussian_cvar, H=10"]
+    assert (num(ramco["catastrophic"]), num(ramco["mean"])) == (0.0, 60.0)
+    assert "| 0.250 of 8 |" in paths["md"].read_text()  # entered hazard / flipped
 
 
 def test_ablation_rows(tmp_path):

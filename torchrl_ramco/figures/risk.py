@@ -1,8 +1,10 @@
 """The alpha study, reported with honest statistics.
 
 *Alpha study* (:func:`draw_alpha_study`, the risk study the paper names as future work):
-RAMCO runs grouped by env label and CVaR level ``alpha`` (``details["alpha"]``); on the
-planner's ``control`` episodes, per group, with a two-stage bootstrap 95 % CI each
+the runs of an MPC planner (RAMCO, and PETS / MBMF, whose ``details`` carry the same
+``alpha``, ``world_model`` and ``risk_measure``) grouped by env label, planner configuration
+and CVaR level ``alpha`` (``details["alpha"]``); on the planner's ``control`` episodes,
+per group, with a two-stage bootstrap 95 % CI each
 (:func:`~torchrl_ramco.figures.stats.bootstrap_ci`: seeds, then episodes within seeds):
 
 * the mean return (mean over seeds of the per-seed means);
@@ -138,8 +140,8 @@ def alpha_rows(
     runs of different configurations are never merged.
 
     Args:
-        runs: any runs; the RAMCO runs with ``details["alpha"]`` and ``control`` episodes are
-            grouped, every run of an env label contributes its ``random`` eval episodes to
+        runs: any runs; those with ``details["alpha"]`` and ``control`` episodes (RAMCO, PETS,
+            MBMF) are grouped, every run of an env label contributes its ``random`` eval episodes to
             the catastrophe threshold (:func:`random_threshold`).
         cvar_alpha: tail fraction of the reported CVaR (0.1: CVaR_0.1).
         random_quantile: quantile of the random controller's returns below which an episode
@@ -152,17 +154,15 @@ def alpha_rows(
         Rows with the keys :data:`ALPHA_COLUMNS`, by env label, configuration, then alpha.
 
     Raises:
-        ValueError: if no run is a RAMCO run with an alpha and control episodes.
+        ValueError: if no run has an alpha and control episodes.
     """
     ci = {"num_resamples": num_resamples, "level": level, "seed": seed}
     rows = []
     by_env = group_runs(runs, lambda r: r.env_label)
     for env, mine in by_env.items():
         threshold, random_episodes = random_threshold(mine, random_quantile)
-        ramco = [
-            r for r in mine if r.is_ramco and alpha_of(r) is not None and r.phase_rows("control")
-        ]
-        keyed = group_runs(ramco, lambda r: (planner_config(r), alpha_of(r)))
+        planned = [r for r in mine if alpha_of(r) is not None and r.phase_rows("control")]
+        keyed = group_runs(planned, lambda r: (planner_config(r), alpha_of(r)))
         for (config, alpha), group in sorted(keyed.items(), key=_config_order):
             returns = per_seed(group, lambda r: [x["return"] for x in r.phase_rows("control")])
             hazards = per_seed(group, lambda r: [hazard_of(x) for x in r.phase_rows("control")])
@@ -193,7 +193,7 @@ def alpha_rows(
             rows.append(row)
     if not rows:
         raise ValueError(
-            "no RAMCO run with details['alpha'] and control episodes among the "
+            "no run with details['alpha'] and control episodes (RAMCO, PETS, MBMF) among the "
             f"{len(runs)} runs: the alpha study needs them"
         )
     return rows
@@ -218,8 +218,8 @@ def _alpha_markdown(
     lines = [
         f"# {title}",
         "",
-        f"RAMCO's planner (`control`) episodes per env and alpha. Mean: mean over seeds of the "
-        f"per-seed means; std over seeds: sample std (ddof=1) of the per-seed means; "
+        f"The planner's (`control`) episodes per env, planner and alpha. Mean: mean over seeds "
+        f"of the per-seed means; std over seeds: sample std (ddof=1) of the per-seed means; "
         f"CVaR_{cvar_alpha:g}: mean of the worst ceil({cvar_alpha:g} n) episode returns (all "
         f"seeds); catastrophic: fraction of episodes that entered the hazard or flipped "
         f"(hazard_steps + flip_steps > 0) "
@@ -288,7 +288,7 @@ def draw_alpha_study(
         level=level,
         seed=seed,
     )
-    title = title or "Alpha study: RAMCO's planner episodes against the CVaR level alpha"
+    title = title or "Alpha study: the planner's episodes against the CVaR level alpha"
     panels = (
         ("mean", "mean return"),
         ("seed_std", "std over seeds of the mean return"),
