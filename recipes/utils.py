@@ -323,10 +323,19 @@ def make_model_env(
 ) -> EnvBase:
     """The imagined env ``WORLD_MODELS[cfg.name].model_env`` on ``world_model``.
 
-    It has the real env's specs, and its ``reward_fn`` unless the model learns the reward.
+    It has the real env's specs, and its ``reward_fn`` unless the model learns the reward;
+    ``model_env.termination_fn`` may name a registered termination function
+    (``TERMINATION_FNS``, e.g. ``antx_flip``: imagined particles end at a flip), else the env's
+    own rule, if any, applies.
     """
     kind = build("world_model.name", WORLD_MODELS.get, cfg.get("name"))
     kwargs = _container(cfg.get("model_env") or {})
+    if isinstance(kwargs.get("termination_fn"), str):  # a name in TERMINATION_FNS
+        from torchrl_ramco.envs.rewards import TERMINATION_FNS, known_termination_fn
+
+        name = kwargs["termination_fn"]
+        build("world_model.model_env.termination_fn", TERMINATION_FNS.get, name)
+        kwargs["termination_fn"] = known_termination_fn(name, env)
     reward_fn = env.reward_fn if not world_model.reward_head else None
     return kind.model_env.from_env(
         env, world_model, reward_fn=reward_fn, generator=generator, **kwargs

@@ -28,3 +28,5 @@ validation:
 model_env:
   num_samples: 1            # dropout samples K per imagined planning step (Eq. 9; original: 1)
   expected_num_samples: 5   # K of the warm start's moment-matched step (Eq. 12; original: 5)
+  termination_fn: null      # a TERMINATION_FNS name ends imagined particles (antx_flip: at a
+                            # flip, a planning prior beyond the paper); null: the env's own rule

@@ -31,3 +31,4 @@ validation:
 model_env:
   propagation: tsinf              # one member per particle for the whole rollout (PETS' TS-inf)
   sample: true                    # draw from each member's Gaussian (aleatoric noise)
+  termination_fn: null            # a TERMINATION_FNS name ends imagined particles (antx_flip)

@@ -6,7 +6,14 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_ramco.envs._antx_model import antx_model
-from torchrl_ramco.envs.antx import DT, AntXEnv, antx_reward, gymnasium_antx, torso_up
+from torchrl_ramco.envs.antx import (
+    DT,
+    AntXEnv,
+    antx_flip_termination,
+    antx_reward,
+    gymnasium_antx,
+    torso_up,
+)
 
 
 @pytest.fixture(scope="module")
@@ -229,3 +236,6 @@ def test_flip_steps_count_the_steps_with_the_torso_upside_down():
     episodes["next", "observation"] = flipped
     assert env.flip_steps(episodes).tolist() == [0.0, 2.0]
     assert torso_up(flipped[0, 3]).item() == pytest.approx(0.28)
+    # the same rule as an imagined termination (a planning prior, world_model.model_env)
+    ended = antx_flip_termination(None, None, flipped)
+    assert ended.shape == (2, 4, 1) and ended.squeeze(-1).sum(-1).tolist() == [0, 2]

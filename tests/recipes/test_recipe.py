@@ -204,6 +204,16 @@ def test_paper_presets_compose_and_build(preset):
     assert arguments.settings.num_iterations == cfg.trainer.num_iterations
 
 
+def test_model_env_termination_fn_by_name():
+    # A planning prior named in the config: AntX's imagined particles end at a flip.
+    from torchrl_ramco.envs.antx import antx_flip_termination
+
+    cfg = _compose(["env=antx", "world_model.model_env.termination_fn=antx_flip"])
+    model_env = _check(cfg).components["planner"].env
+    assert model_env.termination_fn is antx_flip_termination
+    assert _check(_compose(["env=antx"])).components["planner"].env.termination_fn is None
+
+
 def _check(cfg):
     """What the recipe does before it writes anything: check_config, then build everything."""
     utils.check_config(cfg)
@@ -235,6 +245,10 @@ def _check(cfg):
         ("warmup.name=td3", "warmup.name: unknown warm-up agent 'td3': valid choices are"),
         ("warmup.frames_per_batch=0", "warmup.frames_per_batch must be an int >= 1"),
         ("world_model.dtype=bad", "world_model.dtype must name a torch dtype"),
+        (
+            "world_model.model_env.termination_fn=nope",
+            "world_model.model_env.termination_fn: unknown termination function 'nope'",
+        ),
         # inline constructor checks (ArgumentError), not the check_* helpers
         ("world_model.dropout=[0.1,0.1,0.1,0.1]", "world_model.dropout must be one value or"),
         ("env.observation_dim=99", r"env.observation_dim \(99\) must not exceed state_dim"),

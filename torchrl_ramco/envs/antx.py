@@ -94,6 +94,18 @@ def torso_up(observation: torch.Tensor) -> torch.Tensor:
     return 1 - 2 * (q[..., 1] ** 2 + q[..., 2] ** 2)
 
 
+def antx_flip_termination(
+    observation: torch.Tensor, action: torch.Tensor, next_observation: torch.Tensor
+) -> torch.Tensor:
+    """``(*batch, 1)`` bool: the next state has the ant flipped (:func:`torso_up` < 0).
+
+    Not AntX's own rule (the real episode never ends, paper sec. 5.1): a planning prior for
+    imagined particles (``world_model.model_env.termination_fn=antx_flip``), which then earn
+    nothing after a flip, so the planner keeps off plans its model expects to flip the ant.
+    """
+    return (torso_up(next_observation) < 0).unsqueeze(-1)
+
+
 def _default_num_threads(num_sims: int) -> int:
     """Threads of a MuJoCo batch of ``num_sims`` simulations: one per sim, at most the CPUs."""
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None

@@ -66,7 +66,7 @@ import torch
 from torch import Tensor
 
 from torchrl_ramco._registry import Registry
-from torchrl_ramco.envs.antx import antx_reward
+from torchrl_ramco.envs.antx import antx_flip_termination, antx_reward
 from torchrl_ramco.envs.eidos import EidosEnv
 from torchrl_ramco.envs.gym_tasks import (
     angle_normalize,
@@ -158,6 +158,8 @@ REWARD_FNS.register("eidos", FromEnv(EidosEnv))
 REWARD_FNS.register(EIDOS_ID, FromEnv(EidosEnv))
 
 #: Termination functions by env name or gymnasium id; no entry: never terminates (or unknown).
+#: ``"antx_flip"`` is no env's own rule but a planning prior a model env can be given by name
+#: (``world_model.model_env.termination_fn=antx_flip``: imagined particles end at a flip).
 TERMINATION_FNS: Registry[Union[TerminationFn, FromEnv]] = Registry("termination function")
 TERMINATION_FNS.register("MountainCarContinuous-v0", mountain_car_continuous_termination)
 TERMINATION_FNS.register("InvertedPendulum-v5", inverted_pendulum_termination)
@@ -165,6 +167,7 @@ TERMINATION_FNS.register("InvertedDoublePendulum-v5", inverted_double_pendulum_t
 TERMINATION_FNS.register("Hopper-v5", hopper_termination)
 TERMINATION_FNS.register("Walker2d-v5", walker2d_termination)
 TERMINATION_FNS.register("Ant-v5", ant_termination)
+TERMINATION_FNS.register("antx_flip", antx_flip_termination)
 
 
 def _known(registry: Registry, name: str, env: Any) -> Callable[..., Tensor] | None:
