@@ -37,7 +37,7 @@ from tensordict import TensorDict  # noqa: E402
 sys.path.insert(0, str(Path(__file__).parent))
 from antx_model_gap import collect, episodes  # noqa: E402
 
-from torchrl_ramco.envs.antx import AntXEnv  # noqa: E402
+from torchrl_ramco.envs.antx import NUM_SUBSTEPS, AntXEnv, torso_up  # noqa: E402
 from torchrl_ramco.envs.oracle import AntXOracleEnv  # noqa: E402
 from torchrl_ramco.fitting.fit import fit_world_model  # noqa: E402
 from torchrl_ramco.modules.ensemble import GaussianEnsembleWorldModel  # noqa: E402
@@ -151,6 +151,62 @@ def multi_step_finetune(
     return time.perf_counter() - t0
 
 
+class SubstepModel(DropoutWorldModel):
+    """A DropoutWorldModel of one ``DT / substeps`` step, applied ``substeps`` times per action.
+
+    Fitted on :func:`collect_substeps` transitions; the planner sees one 0.2 s step (the same
+    dropout mask at every substep of a particle).
+    """
+
+    def __init__(self, *args, substeps: int, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.substeps = substeps
+
+    def _step(self, observation, action, mode, masks, generator, check_finite=None):
+        for _ in range(self.substeps):
+            observation, reward = super()._step(
+                observation, action, mode, masks, generator, check_finite
+            )
+        return observation, reward
+
+    def fixed_mask_network(self, masks, fused=None):
+        net, k = super().fixed_mask_network(masks, fused), self.substeps
+
+        def repeated(obs, act, rows):
+            for _ in range(k):
+                obs, reward = net(obs, act, rows)
+            return obs, reward
+
+        return repeated
+
+
+def collect_substeps(num: int, seed: int, substeps: int) -> TensorDict:
+    """Random-action AntX data at ``DT / substeps``: the action held, the state read between.
+
+    The same i.i.d. uniform actions as :func:`antx_model_gap.collect`, one row per substep.
+    """
+    n = max(1, num // 100)
+    env = AntXEnv(batch_size=(n,), num_threads=1, dtype=torch.float64)
+    env.set_seed(seed)
+    g = torch.Generator().manual_seed(seed)
+    env.reset()
+    obs, act, nxt = [], [], []
+    for _ in range(100):
+        a = torch.rand(n, 8, generator=g, dtype=torch.float64) * 2 - 1
+        env._ctrl[:] = a.numpy()
+        for _ in range(substeps):  # 4 x nstep=5 is bit-identical to one nstep=20
+            obs.append(env._observe())
+            env._batch.step(nstep=NUM_SUBSTEPS // substeps)
+            nxt.append(env._observe())
+            act.append(a)
+        env._obs = env._observe()
+    return TensorDict(
+        {"observation": torch.cat(obs), "action": torch.cat(act),
+         ("next", "observation"): torch.cat(nxt)},
+        batch_size=(len(obs) * n,),
+    )  # fmt: skip
+
+
 def fit(args: argparse.Namespace) -> None:
     plans = _plans(args.plans)
     frame = AntXEnv.heading_frame() if args.frame == "heading" else None
@@ -158,11 +214,28 @@ def fit(args: argparse.Namespace) -> None:
     if args.model == "ensemble":  # PETS' ensemble (conf/world_model/ensemble.yaml's network)
         model = GaussianEnsembleWorldModel(29, 8, ensemble_size=5, frame=frame)
         dropout = None
+    elif args.substeps > 1:
+        model = SubstepModel(29, 8, hidden_sizes=tuple(args.hidden), dropout=dropout,
+                             frame=frame, substeps=args.substeps)  # fmt: skip
     else:
         model = DropoutWorldModel(
             29, 8, hidden_sizes=tuple(args.hidden), dropout=dropout, frame=frame
         )
-    random = collect(args.random_steps, 0) if args.random_steps else None
+    random = None
+    if args.substeps > 1 and not args.load:
+        if args.walking or args.multi_step or args.noise_beta or args.min_scale < 1:
+            raise SystemExit("--substeps takes plain random data only")
+        random = collect_substeps(args.random_steps, 0, args.substeps).reshape(1, -1)
+    elif args.random_steps and args.upright_only:
+        # Random episodes cut at their first flip (the flipping step kept), until random_steps.
+        many = collect(5 * args.random_steps, 0, args.noise_beta, args.min_scale, args.scale_switch)
+        upright = torso_up(many["observation"]) >= 0
+        keep = upright.long().cumprod(-1).bool()  # every state so far upright
+        random = many[keep][: args.random_steps].unsqueeze(0)
+        if random.shape[1] < args.random_steps:
+            raise SystemExit(f"only {random.shape[1]} upright rows in 5x the random steps")
+    elif args.random_steps:
+        random = collect(args.random_steps, 0, args.noise_beta, args.min_scale, args.scale_switch)
     if args.load:
         model.load_state_dict(torch.load(args.load, weights_only=True))
         rows, fit_s = None, 0.0
@@ -190,18 +263,27 @@ def fit(args: argparse.Namespace) -> None:
                                    args.seed)  # fmt: skip
     for horizon, candidates, generations in plans:
         ep = episodes(model, args.alpha, args.particles, 1, args.episodes, args.seed + 100,
-                      n=candidates, g_steps=generations, horizon=horizon)  # fmt: skip
+                      n=candidates, g_steps=generations, horizon=horizon, sigma=args.sigma,
+                      discount=args.discount, ctrl=args.ctrl,
+                      solution=args.solution, flip_termination=args.flip_termination,
+                      flip_threshold=args.flip_threshold)  # fmt: skip
         _write({
             "step": "fit", "seed": args.seed, "model": args.model, "frame": args.frame,
             "dropout": dropout, "hidden": args.hidden if args.model == "dropout" else None,
-            "epochs": args.epochs, "random_steps": args.random_steps, "walking": args.walking,
+            "epochs": args.epochs, "random_steps": args.random_steps, "noise_beta": args.noise_beta,
+            "min_scale": args.min_scale, "scale_switch": args.scale_switch,
+            "substeps": args.substeps, "upright_only": args.upright_only, "walking": args.walking,
             "repeat": args.repeat, "rows": rows, "alpha": args.alpha, "fit_s": fit_s,
             "loaded": args.load, "horizon": horizon, "candidates": candidates,
             "particles": args.particles, "multi_step": args.multi_step,
             "ms_epochs": args.ms_epochs if args.multi_step else None,
             "ms_lr": args.ms_lr if args.multi_step else None, "ms_s": ms_s,
-            "optim_steps": generations, "return_mean": ep["return_mean"],
-            "returns": ep["returns"], "forward_m": ep["forward_m"], "s_per_step": ep["s_per_step"],
+            "optim_steps": generations, "sigma": args.sigma, "discount": args.discount,
+            "ctrl": args.ctrl, "solution": args.solution,
+            "flip_termination": args.flip_termination, "flip_threshold": args.flip_threshold,
+            "return_mean": ep["return_mean"],
+            "returns": ep["returns"], "forward_m": ep["forward_m"],
+            "flip_steps": ep["flip_steps"], "s_per_step": ep["s_per_step"],
         })  # fmt: skip
 
 
@@ -226,6 +308,30 @@ def main() -> None:
     f.add_argument("--random-steps", type=int, default=20000)
     f.add_argument("--walking", nargs="*", default=[])
     f.add_argument("--repeat", type=int, default=1)
+    f.add_argument(
+        "--min-scale",
+        type=float,
+        default=1.0,
+        help="each random episode's actions scaled by U(min_scale, 1) (1: the plain box)",
+    )
+    f.add_argument(
+        "--substeps",
+        type=int,
+        default=1,
+        help="fit the model at DT / substeps and apply it substeps times per action",
+    )
+    f.add_argument(
+        "--scale-switch",
+        type=float,
+        default=0.0,
+        help="re-draw the action scale at each step with this probability (0: per episode)",
+    )
+    f.add_argument(
+        "--noise-beta",
+        type=float,
+        default=0.0,
+        help="colour of the random actions over time: 0 i.i.d. uniform, 1 pink, 2 red",
+    )
     f.add_argument("--alpha", type=float, default=1.0)
     f.add_argument(
         "--particles", type=int, default=10, help="M: imagined trajectories per candidate"
@@ -241,6 +347,23 @@ def main() -> None:
     )
     f.add_argument("--ms-epochs", type=int, default=10, help="epochs of the multi-step fine-tune")
     f.add_argument("--ms-lr", type=float, default=1e-4, help="Adam lr of the multi-step fine-tune")
+    f.add_argument("--sigma", type=float, default=None, help="CMA-ES initial step size")
+    f.add_argument("--discount", type=float, default=1.0, help="the planner's discount")
+    f.add_argument(
+        "--flip-termination",
+        action="store_true",
+        help="imagined particles end when the torso flips (no reward after it)",
+    )
+    f.add_argument(
+        "--flip-threshold",
+        type=float,
+        default=0.0,
+        help="with --flip-termination: end at torso_up below this (0: upside down)",
+    )
+    f.add_argument("--solution", choices=["mean", "best"], default="mean", help="CMA-ES output")
+    f.add_argument(
+        "--ctrl", type=float, default=0.5, help="control-cost weight of the planning reward"
+    )
     f.add_argument("--load", help="plan on this saved state_dict instead of fitting")
     f.add_argument(
         "--plans", nargs="+", default=["5:200:5"],

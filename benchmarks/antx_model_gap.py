@@ -36,7 +36,7 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 from torchrl_ramco._io import write_json  # noqa: E402
-from torchrl_ramco.envs.antx import DT, AntXEnv, antx_reward  # noqa: E402
+from torchrl_ramco.envs.antx import DT, AntXEnv, antx_reward, torso_up  # noqa: E402
 from torchrl_ramco.envs.ensemble_model import EnsembleModelEnv  # noqa: E402
 from torchrl_ramco.envs.model_based import DropoutModelEnv  # noqa: E402
 from torchrl_ramco.fitting.fit import fit_world_model  # noqa: E402
@@ -45,6 +45,7 @@ from torchrl_ramco.modules.planners import _rollout  # noqa: E402
 from torchrl_ramco.modules.planners.cvar import CVaRPlanner  # noqa: E402
 from torchrl_ramco.modules.world_model import DropoutWorldModel  # noqa: E402
 from torchrl_ramco.objectives import GaussianCVaR  # noqa: E402
+from torchrl_ramco.optimizers import CMAES  # noqa: E402
 
 X, VX = 0, 15  # qpos x, qvel x
 OUT = Path(__file__).parent / "results" / "antx_model_gap.json"
@@ -98,26 +99,69 @@ VARIANTS = {
 
 
 # ------------------------------------------------------------------------------------ data
-def collect(num: int, seed: int) -> TensorDict:
-    """Random-action AntX episodes of 100 steps, float64, shape ``(num // 100, 100)``."""
+def colored_uniform(shape: tuple[int, int, int], beta: float, g: torch.Generator) -> torch.Tensor:
+    """Actions in [-1, 1] with uniform marginals and a 1/f^beta power spectrum along dim 1.
+
+    ``shape = (episodes, steps, action_dim)``. ``beta = 0`` is i.i.d. uniform (white), 1 pink,
+    2 red (Brownian-like) noise: Gaussian noise shaped in the frequency domain, standardised per
+    sequence, then mapped through the normal CDF so that every action has the uniform marginal
+    of the white case and only its temporal correlation changes.
+    """
+    n, t, d = shape
+    if beta == 0:  # step by step, as the rows measured before colouring was added
+        return torch.stack(
+            [torch.rand(n, d, generator=g, dtype=torch.float64) * 2 - 1 for _ in range(t)], 1
+        )
+    f = torch.fft.rfftfreq(t, dtype=torch.float64)
+    f[0] = f[1]  # keep some power at zero frequency (a finite-length sequence's mean)
+    scale = f ** (-beta / 2)
+    re = torch.randn(n, d, f.numel(), generator=g, dtype=torch.float64)
+    im = torch.randn(n, d, f.numel(), generator=g, dtype=torch.float64)
+    z = torch.fft.irfft(torch.complex(re, im) * scale, n=t)
+    z = (z - z.mean(-1, keepdim=True)) / z.std(-1, keepdim=True)
+    u = torch.special.ndtr(z) * 2 - 1
+    return u.transpose(1, 2).contiguous()
+
+
+def collect(
+    num: int, seed: int, beta: float = 0.0, min_scale: float = 1.0, switch: float = 0.0
+) -> TensorDict:
+    """Random-action AntX episodes of 100 steps, float64, shape ``(num // 100, 100)``.
+
+    ``beta`` colours the actions' noise over time (:func:`colored_uniform`; 0 = i.i.d. uniform).
+    ``min_scale < 1`` multiplies each episode's actions by its own scale drawn uniformly from
+    ``[min_scale, 1]`` (1: the plain uniform box); with ``switch > 0`` the scale is instead
+    re-drawn at every step with probability ``switch`` (a scale process that ignores episodes).
+    """
     episodes = max(1, num // 100)
     env = AntXEnv(batch_size=(episodes,), num_threads=1, dtype=torch.float64)
     env.set_seed(seed)
     g = torch.Generator().manual_seed(seed)
+    actions = colored_uniform((episodes, 100, 8), beta, g)
+    if min_scale < 1.0:
+        draw = lambda *shape: min_scale + (1 - min_scale) * torch.rand(*shape, generator=g)  # noqa: E731
+        if switch > 0:
+            scale = torch.empty(episodes, 100, 1)
+            current = draw(episodes, 1)
+            for t in range(100):
+                redraw = torch.rand(episodes, 1, generator=g) < switch
+                current = torch.where(redraw, draw(episodes, 1), current)
+                scale[:, t] = current
+        else:
+            scale = draw(episodes, 1, 1)
+        actions = actions * scale.double()
     td = env.reset()
-    obs, act, nxt = [], [], []
-    for _ in range(100):
-        a = torch.rand(episodes, 8, generator=g, dtype=torch.float64) * 2 - 1
-        td["action"] = a
+    obs, nxt = [], []
+    for i in range(100):
+        td["action"] = actions[:, i]
         out = env.step(td)["next"]
         obs.append(td["observation"])
-        act.append(a)
         nxt.append(out["observation"])
         td = out.select("observation")
     return TensorDict(
         {
             "observation": torch.stack(obs, 1),
-            "action": torch.stack(act, 1),
+            "action": actions,
             ("next", "observation"): torch.stack(nxt, 1),
         },
         batch_size=(episodes, 100),
@@ -512,7 +556,15 @@ def oracle_view(model, orc: dict, seed: int, m: int = 10) -> dict:
 
 
 # --------------------------------------------------------------------------------- planner
-def make_planner(model, alpha, n, g_steps, m, k, seed, horizon=5, ctrl=0.5):
+def flipped(observation, action, next_observation, threshold=0.0):
+    """Imagined termination: the torso's up axis below ``threshold`` (0: upside down)."""
+    return (torso_up(next_observation) < threshold).unsqueeze(-1)
+
+
+def make_planner(
+    model, alpha, n, g_steps, m, k, seed, horizon=5, ctrl=0.5, sigma=None, discount=1.0,
+    solution="mean", flip_termination=False, flip_threshold=0.0,
+):  # fmt: skip
     ref = AntXEnv(num_threads=1)
     gen = torch.Generator().manual_seed(seed)
 
@@ -525,7 +577,14 @@ def make_planner(model, alpha, n, g_steps, m, k, seed, horizon=5, ctrl=0.5):
         )
     else:
         menv = DropoutModelEnv.from_env(
-            ref, model, generator=gen, num_samples=k, reward_fn=reward_fn if ctrl != 0.5 else None
+            ref,
+            model,
+            generator=gen,
+            num_samples=k,
+            reward_fn=reward_fn if ctrl != 0.5 else None,
+            termination_fn=(lambda o, a, o2: flipped(o, a, o2, flip_threshold))
+            if flip_termination
+            else None,
         )
     return CVaRPlanner(
         menv,
@@ -534,7 +593,8 @@ def make_planner(model, alpha, n, g_steps, m, k, seed, horizon=5, ctrl=0.5):
         num_candidates=n,
         num_particles=m,
         risk_measure=GaussianCVaR(alpha=alpha),
-        discount=1.0,
+        discount=discount,
+        optimizer=CMAES(sigma=sigma, solution=solution),
         generator=gen,
     )
 
@@ -591,15 +651,18 @@ def consistency_check(model, probe: dict, seed: int) -> dict:
 
 
 def episodes(
-    model, alpha, m, k, num, seed, n=200, g_steps=5, steps=100, ctrl=0.5, horizon=5
+    model, alpha, m, k, num, seed, n=200, g_steps=5, steps=100, ctrl=0.5, horizon=5, **planner
 ) -> dict:
     """``num`` controlled episodes of ``steps`` in parallel (one planner call per step)."""
     env = AntXEnv(batch_size=(num,), num_threads=1)
     env.set_seed(seed)
-    planner = make_planner(model, alpha, n, g_steps, m, k, seed, horizon=horizon, ctrl=ctrl)
+    planner = make_planner(
+        model, alpha, n, g_steps, m, k, seed, horizon=horizon, ctrl=ctrl, **planner
+    )
     td = env.reset()
     x0 = td["observation"][:, X].double().clone()
     ret = torch.zeros(num, dtype=torch.float64)
+    flips = torch.zeros(num)
     pred = []
     t0 = time.perf_counter()
     for _ in range(steps):
@@ -607,12 +670,14 @@ def episodes(
         pred.append(float(planner.last_info["return_mean"].mean()))
         out = env.step(td)["next"]
         ret += out["reward"].squeeze(-1).double()
+        flips += (torso_up(out["observation"]) < 0).float()
         td = out.select("observation")
     fwd = td["observation"][:, X].double() - x0
     return {
         "returns": ret.tolist(),
         "return_mean": float(ret.mean()),
         "forward_m": fwd.tolist(),
+        "flip_steps": flips.tolist(),
         "pred_return_mean_over_steps": float(np.mean(pred)),
         "s_per_step": (time.perf_counter() - t0) / steps,
     }
