@@ -272,7 +272,8 @@ def fit(args: argparse.Namespace) -> None:
             "dropout": dropout, "hidden": args.hidden if args.model == "dropout" else None,
             "epochs": args.epochs, "random_steps": args.random_steps, "noise_beta": args.noise_beta,
             "min_scale": args.min_scale, "scale_switch": args.scale_switch,
-            "substeps": args.substeps, "upright_only": args.upright_only, "walking": args.walking,
+            "substeps": args.substeps, "upright_only": args.upright_only,
+            "walking": args.walking,
             "repeat": args.repeat, "rows": rows, "alpha": args.alpha, "fit_s": fit_s,
             "loaded": args.load, "horizon": horizon, "candidates": candidates,
             "particles": args.particles, "multi_step": args.multi_step,
@@ -313,6 +314,11 @@ def main() -> None:
         type=float,
         default=1.0,
         help="each random episode's actions scaled by U(min_scale, 1) (1: the plain box)",
+    )
+    f.add_argument(
+        "--upright-only",
+        action="store_true",
+        help="random episodes cut at their first flip (5x the steps collected)",
     )
     f.add_argument(
         "--substeps",

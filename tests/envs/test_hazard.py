@@ -187,10 +187,10 @@ def test_streamed_loop_rows_count_the_hazard_and_old_checkpoints_load():
     counts = [row["hazard_steps"] for row in trainer.episodes]
     assert len(counts) == 4 and sum(counts) > 0
     assert counts == [float(round(-row["return"] / 1000.0)) for row in trainer.episodes]
-    # A checkpoint from before the column (rows without it) loads, with NaN there.
+    # A checkpoint from before the hazard and flip columns (rows without them) loads, NaN there.
     state = trainer.state_dict()
     for row in state["episodes"]:
-        del row["hazard_steps"]
+        del row["hazard_steps"], row["flip_steps"]
     again = build()
     again.load_state_dict(state)
     assert all(tuple(r) == EPISODE_COLUMNS and math.isnan(r["hazard_steps"])

@@ -160,7 +160,7 @@ class GaussianCVaR(RiskMeasure):
         >>> GaussianCVaR(alpha=0.0)
         Traceback (most recent call last):
         ...
-        ValueError: alpha must be a float in (0, 1], got 0.0
+        torchrl_ramco._checks.ArgumentError: alpha must be a float in (0, 1], got 0.0
     """
 
     def __init__(self, alpha: float = 0.05, unbiased: bool = False) -> None:

@@ -181,7 +181,7 @@ class WarmupAgent(abc.ABC):
             >>> PPOWarmup.check_num_updates(5)  # doctest: +ELLIPSIS
             Traceback (most recent call last):
             ...
-            ValueError: num_updates must be None ... got 5.
+            torchrl_ramco._checks.ArgumentError: num_updates must be None ... got 5.
         """
         check_optional_int("num_updates", num_updates, minimum=0)
 
