@@ -9,4 +9,3 @@ import torch  # noqa: E402
 
 # The suite is many small networks: two intra-op threads mostly add contention on a 2-core CI box.
 torch.set_num_threads(1)
-

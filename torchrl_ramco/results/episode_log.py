@@ -206,6 +206,15 @@ class EpisodeLog:
         self.flip_steps = flip_steps
         self.rows: list[dict[str, Any]] = []
 
+    @property
+    def metric_fns(self) -> dict[str, EpisodeFn | None]:
+        """The per-episode functions by the :func:`episode_row` argument they fill."""
+        return {
+            "forward_m": self.forward_displacement,
+            "hazard_steps": self.hazard_steps,
+            "flip_steps": self.flip_steps,
+        }
+
     def record_rollouts(
         self,
         phase: str,
@@ -252,9 +261,7 @@ class EpisodeLog:
             ends,
             lengths,
             [t0 + (t1 - t0) * d / num_rollouts for d in done],
-            rollout_values(self.forward_displacement, rollouts),
-            rollout_values(self.hazard_steps, rollouts),
-            rollout_values(self.flip_steps, rollouts),
+            {name: rollout_values(fn, rollouts) for name, fn in self.metric_fns.items()},
             iteration,
             algorithm,
         )
@@ -295,9 +302,7 @@ class EpisodeLog:
             [start + end for end in ends],
             segment_lengths(data, ends, batched),
             [t0 + (t1 - t0) * end / total for end in ends],
-            segment_values(self.forward_displacement, data, ends, batched),
-            segment_values(self.hazard_steps, data, ends, batched),
-            segment_values(self.flip_steps, data, ends, batched),
+            {name: segment_values(fn, data, ends, batched) for name, fn in self.metric_fns.items()},
             iteration,
             None,
         )
@@ -309,15 +314,14 @@ class EpisodeLog:
         ends: Sequence[int],
         lengths: Sequence[int],
         walls: Sequence[float],
-        forward: Sequence[float],
-        hazard: Sequence[float],
-        flips: Sequence[float],
+        metrics: dict[str, Sequence[float]],
         iteration: int,
         algorithm: str | None,
     ) -> list[dict[str, Any]]:
         first = len(self.rows)
-        columns = zip(returns, ends, lengths, walls, forward, hazard, flips, strict=True)
-        for ret, end, length, wall, fwd, haz, flip in columns:
+        per_row = [dict(zip(metrics, v, strict=True)) for v in zip(*metrics.values(), strict=True)]
+        columns = zip(returns, ends, lengths, walls, per_row, strict=True)
+        for ret, end, length, wall, values in columns:
             self.rows.append(
                 episode_row(
                     algorithm=algorithm or self.algorithm,
@@ -330,9 +334,7 @@ class EpisodeLog:
                     env=self.env_name,
                     seed=self.seed,
                     iteration=iteration,
-                    forward_m=fwd,
-                    hazard_steps=haz,
-                    flip_steps=flip,
+                    **values,
                 )
             )
         return self.rows[first:]

@@ -22,7 +22,7 @@ import torch
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
-from torchrl_ramco.results.episode_log import EpisodeFn, EpisodeLog
+from torchrl_ramco.results.episode_log import EpisodeLog
 from torchrl_ramco.results.rows import complete_rows
 from torchrl_ramco.results.summary import mean, results_summary
 from torchrl_ramco.trainers._helpers import rewrite_csv
@@ -90,11 +90,12 @@ def record_baselines(
             "eval", rollouts, real_steps=real_steps, t0=t0, t1=clock(), algorithm=name
         )
         out[name] = (rows, ms)
-        hazard = ""
-        if log.hazard_steps is not None:
-            hazard = f", {mean([row['hazard_steps'] for row in rows]):.2f} hazard steps per episode"
-        if log.flip_steps is not None:
-            hazard += f", {mean([row['flip_steps'] for row in rows]):.2f} flipped steps per episode"
+        counts = {"hazard_steps": "hazard steps", "flip_steps": "flipped steps"}
+        hazard = "".join(
+            f", {mean([row[key] for row in rows]):.2f} {text} per episode"
+            for key, text in counts.items()
+            if log.metric_fns[key] is not None
+        )
         (text_logger or _LOG).info(
             "baseline %s: return %.3f over %d episodes, %.1f ms per step%s",
             name,
@@ -199,21 +200,6 @@ class RunLoop:
     def checkpoint_path(self) -> Path | None:
         """Where checkpoints go."""
         return self.context.checkpoint_path
-
-    @property
-    def forward_displacement(self) -> EpisodeFn | None:
-        """The rows' forward-metres function."""
-        return self.context.forward_displacement
-
-    @property
-    def hazard_steps(self) -> EpisodeFn | None:
-        """The rows' hazard-steps function."""
-        return self.context.hazard_steps
-
-    @property
-    def flip_steps(self) -> EpisodeFn | None:
-        """The rows' flip-steps function."""
-        return self.context.flip_steps
 
     @property
     def episodes(self) -> list[dict[str, Any]]:

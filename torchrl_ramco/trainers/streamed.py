@@ -142,20 +142,17 @@ class StreamedLoop(RunLoop):
     def _record(self, data: TensorDictBase) -> None:
         self._episode_return += float(data["next", "reward"].sum())
         self._episode_steps += 1
-        per_episode = (self.forward_displacement, self.hazard_steps, self.flip_steps)
-        if any(fn is not None for fn in per_episode):
+        metric_fns = self.episode_log.metric_fns
+        if any(fn is not None for fn in metric_fns.values()):
             self._episode_data.append(data.select(*TRANSITION_KEYS))
         if not bool(data["next", "done"].any()):
             return
-        forward = hazard = flips = None
+        values: dict[str, float | None] = dict.fromkeys(metric_fns)
         if self._episode_data:
             episode = torch.cat(self._episode_data, 0).unsqueeze(0)
-            if self.forward_displacement is not None:
-                forward = float(self.forward_displacement(episode)[0])
-            if self.hazard_steps is not None:
-                hazard = float(self.hazard_steps(episode)[0])
-            if self.flip_steps is not None:
-                flips = float(self.flip_steps(episode)[0])
+            for name, fn in metric_fns.items():
+                if fn is not None:
+                    values[name] = float(fn(episode)[0])
         phase, iteration = self._phase_of(self.real_steps - 1)  # of the episode's last step
         row = episode_row(
             algorithm=self.algorithm,
@@ -168,9 +165,7 @@ class StreamedLoop(RunLoop):
             env=self.env_name,
             seed=self.seed,
             iteration=iteration,
-            forward_m=forward,
-            hazard_steps=hazard,
-            flip_steps=flips,
+            **values,
         )
         self.episodes.append(row)
         self._log({"train/episode_return": row["return"], "train/episode_length": row["length"]})
